@@ -1,0 +1,284 @@
+"""MuJoCo adapter of the CCS needle robot: scene building, joint I/O, the unit boundary.
+
+MuJoCo runs in SI.  Everything this module takes or returns is in *needle units*:
+positions in mm (world = the needle model frame scaled by 1e-3, entry point at the
+origin, insertion along +x, z up), joint vectors ``[s mm, delta mm, theta rad]`` and their
+rates ``[mm/s, mm/s, rad/s]``.  Joint forces are returned in SI (N, N, N*m).  This is the
+only module that converts mm <-> m (through :mod:`ccs_mj.units`).
+
+Typical loop::
+
+    sim = build_model(obstacles_mm, target_mm, target_radius_mm, needle_diameter_mm, gains)
+    reset(sim)
+    for each control tick:
+        q, qd = read_joints(sim)
+        set_joint_reference(sim, q_ref, qd_ref)
+        apply_tissue_load(sim, tissue_params, inserted_mm=q[0])   # optional
+        step(sim, n_physics_steps_per_tick)
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ccs_mj import units
+from ccs_mj.tissue import TissueParams, apply_tissue, remember_base, tissue_load
+from controllers import pd
+
+JOINT_NAMES = pd.JOINT_NAMES
+
+# Needle units per SI unit, per joint: s [mm], delta [mm], theta [rad].
+_TO_NEEDLE = np.array([units.MM_PER_M, units.MM_PER_M, 1.0])
+_TO_SI = np.array([units.M_PER_MM, units.M_PER_MM, 1.0])
+
+OBSTACLE_RGBA = (0.85, 0.2, 0.2, 0.45)
+TARGET_RGBA = (0.15, 0.8, 0.3, 0.6)
+TIP_RGBA = (1.0, 0.8, 0.1, 1.0)
+PATH_RGBA = (0.25, 0.55, 1.0, 0.9)
+PATH_POINT_RADIUS_MM = 0.4
+# Where unused path markers are parked (under the table, out of every camera).
+_PARK_M = np.array([0.0, 0.0, -0.5])
+
+
+def scene_path() -> str:
+    """Filesystem path of the shipped ``scene.xml``."""
+    return str(importlib.resources.files("ccs_mj.models").joinpath("scene.xml"))
+
+
+@dataclass(frozen=True, eq=False)
+class SimModel:
+    """A compiled scene and the precomputed indices the per-tick functions use.
+
+    ``model``/``data`` are the live MuJoCo objects (mutable); everything else is fixed.
+    Index arrays are in ``JOINT_NAMES`` order.
+    """
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    gains: pd.PDGains
+    joint_ids: np.ndarray
+    qpos_adr: np.ndarray
+    dof_ids: np.ndarray
+    act_ids: np.ndarray
+    act_adr: np.ndarray
+    force_limit: np.ndarray  # N, N, N*m
+    obstacle_mocap: np.ndarray  # mocap ids of obstacle_0..M-1
+    target_mocap: int
+    tip_mocap: int
+    path_mocap: np.ndarray  # mocap ids of path_0..P-1
+    base_frictionloss: np.ndarray  # joints' own dof_frictionloss (no tissue)
+    base_damping: np.ndarray  # joints' own dof_damping (no tissue)
+    needle_diameter_mm: float
+    target_radius_mm: float
+
+    @property
+    def n_obstacles(self) -> int:
+        return int(self.obstacle_mocap.size)
+
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+
+def _check_point(name: str, p) -> np.ndarray:
+    a = np.asarray(p, dtype=float).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be 3 finite numbers (mm), got {p!r}")
+    return a
+
+
+def _check_radius(name: str, r) -> float:
+    r = float(r)
+    if not math.isfinite(r) or r <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0 (mm), got {r!r}")
+    return r
+
+
+def _add_mocap_sphere(spec: mujoco.MjSpec, name: str, pos_m, radius_m: float, rgba, group: int) -> None:
+    body = spec.worldbody.add_body(name=name, mocap=True, pos=list(map(float, pos_m)))
+    body.add_geom(
+        name=f"{name}_geom",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[radius_m, 0.0, 0.0],
+        rgba=list(rgba),
+        contype=0,
+        conaffinity=0,
+        group=group,
+        density=0.0,
+    )
+
+
+def build_model(
+    obstacles_mm: Sequence[tuple[Sequence[float], float]],
+    target_mm: Sequence[float],
+    target_radius_mm: float,
+    needle_diameter_mm: float,
+    gains: pd.PDGains | None = None,
+    max_path_points: int = 0,
+) -> SimModel:
+    """Load ``scene.xml``, add the mocap bodies with MjSpec, compile, apply the PD gains.
+
+    Mocap bodies (spheres, no collision): ``obstacle_0..M-1`` (red, translucent, radius of
+    each obstacle), ``target`` (green), ``tip`` (needle tip, radius = needle radius) and
+    ``path_0..P-1`` (``P = max_path_points`` small blue markers for a planned path,
+    parked out of view until :func:`set_path` is called).
+    """
+    gains = pd.PDGains() if gains is None else gains
+    obstacles = [(_check_point(f"obstacle {i} center", c), _check_radius(f"obstacle {i} radius", r))
+                 for i, (c, r) in enumerate(obstacles_mm)]
+    target = _check_point("target", target_mm)
+    target_r = _check_radius("target_radius_mm", target_radius_mm)
+    needle_d = _check_radius("needle_diameter_mm", needle_diameter_mm)
+    if int(max_path_points) < 0:
+        raise ValueError(f"max_path_points must be >= 0, got {max_path_points!r}")
+
+    spec = mujoco.MjSpec.from_file(scene_path())
+    for i, (c, r) in enumerate(obstacles):
+        _add_mocap_sphere(spec, f"obstacle_{i}", units.mm_to_m(c), units.mm_to_m(r), OBSTACLE_RGBA, 1)
+    _add_mocap_sphere(spec, "target", units.mm_to_m(target), units.mm_to_m(target_r), TARGET_RGBA, 1)
+    _add_mocap_sphere(spec, "tip", (0.0, 0.0, 0.0), units.mm_to_m(0.5 * needle_d), TIP_RGBA, 1)
+    for k in range(int(max_path_points)):
+        _add_mocap_sphere(spec, f"path_{k}", _PARK_M, units.mm_to_m(PATH_POINT_RADIUS_MM), PATH_RGBA, 1)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+
+    def _id(obj, name):
+        i = mujoco.mj_name2id(model, obj, name)
+        if i < 0:
+            raise ValueError(f"scene has no {obj.name} named {name!r}")
+        return i
+
+    joint_ids = np.array([_id(mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES], dtype=np.intp)
+    act_ids = pd.actuator_ids(model)
+    for a, j in zip(act_ids, joint_ids, strict=True):
+        if model.actuator_trnid[a, 0] != j:
+            raise ValueError(
+                f"actuator {model.actuator(a).name!r} does not drive joint {model.joint(j).name!r}"
+            )
+
+    def mocap_id(name):
+        return int(model.body_mocapid[_id(mujoco.mjtObj.mjOBJ_BODY, name)])
+
+    dof_ids = model.jnt_dofadr[joint_ids].astype(np.intp)
+    base_fl, base_dm = remember_base(model, dof_ids)
+    pd.apply_gains(model, gains, act_ids)
+    sim = SimModel(
+        model=model,
+        data=data,
+        gains=gains,
+        joint_ids=joint_ids,
+        qpos_adr=model.jnt_qposadr[joint_ids].astype(np.intp),
+        dof_ids=dof_ids,
+        act_ids=act_ids,
+        act_adr=model.actuator_actadr[act_ids].astype(np.intp),
+        force_limit=pd.force_limits(model, act_ids),
+        obstacle_mocap=np.array([mocap_id(f"obstacle_{i}") for i in range(len(obstacles))], dtype=np.intp),
+        target_mocap=mocap_id("target"),
+        tip_mocap=mocap_id("tip"),
+        path_mocap=np.array([mocap_id(f"path_{k}") for k in range(int(max_path_points))], dtype=np.intp),
+        base_frictionloss=base_fl,
+        base_damping=base_dm,
+        needle_diameter_mm=needle_d,
+        target_radius_mm=target_r,
+    )
+    reset(sim)
+    return sim
+
+
+def reset(sim: SimModel, key: str = "home") -> None:
+    """Reset ``sim.data`` to keyframe ``key`` (joints at 0, servo references at 0) and forward.
+
+    Mocap positions are kept (they are scene content, not state).
+    """
+    m, d = sim.model, sim.data
+    mocap = d.mocap_pos.copy()
+    mujoco.mj_resetDataKeyframe(m, d, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, key))
+    d.mocap_pos[:] = mocap
+    mujoco.mj_forward(m, d)
+
+
+def read_joints(sim: SimModel) -> tuple[np.ndarray, np.ndarray]:
+    """Joint positions ``[s mm, delta mm, theta rad]`` and rates ``[mm/s, mm/s, rad/s]``."""
+    d = sim.data
+    return d.qpos[sim.qpos_adr] * _TO_NEEDLE, d.qvel[sim.dof_ids] * _TO_NEEDLE
+
+
+def to_si(q_needle) -> np.ndarray:
+    """Joint vector(s) in needle units ``[mm, mm, rad]`` -> SI ``[m, m, rad]`` (last axis)."""
+    return np.asarray(q_needle, dtype=float) * _TO_SI
+
+
+def to_needle(q_si) -> np.ndarray:
+    """Joint vector(s) in SI ``[m, m, rad]`` -> needle units ``[mm, mm, rad]`` (last axis)."""
+    return np.asarray(q_si, dtype=float) * _TO_NEEDLE
+
+
+def set_joint_reference(sim: SimModel, q_ref, qd_ref) -> None:
+    """Servo reference for the next tick, needle units: ``q_ref`` now, ``qd_ref`` its rate.
+
+    theta is unwrapped next to the current stylet angle so the servo takes the short way.
+    """
+    q = np.asarray(q_ref, dtype=float) * _TO_SI
+    q[2] = pd.unwrap_near(float(q[2]), float(sim.data.qpos[sim.qpos_adr[2]]))
+    pd.set_reference(sim.model, sim.data, q, np.asarray(qd_ref, dtype=float) * _TO_SI, sim.gains,
+                     sim.act_ids, sim.act_adr)
+
+
+def joint_forces(sim: SimModel) -> np.ndarray:
+    """Actuator forces ``[N, N, N*m]`` of the last computed step (``data.actuator_force``)."""
+    return sim.data.actuator_force[sim.act_ids].copy()
+
+
+def set_mocap(sim: SimModel, tip_mm=None, obstacles_mm=None, target_mm=None) -> None:
+    """Move the ``tip`` / ``obstacle_i`` / ``target`` markers (mm; ``None`` leaves one as is)."""
+    mp = sim.data.mocap_pos
+    if tip_mm is not None:
+        mp[sim.tip_mocap] = np.asarray(tip_mm, dtype=float) * units.M_PER_MM
+    if obstacles_mm is not None:
+        obs = np.asarray(obstacles_mm, dtype=float).reshape(-1, 3)
+        if obs.shape[0] != sim.n_obstacles:
+            raise ValueError(f"expected {sim.n_obstacles} obstacle centers, got {obs.shape[0]}")
+        mp[sim.obstacle_mocap] = obs * units.M_PER_MM
+    if target_mm is not None:
+        mp[sim.target_mocap] = np.asarray(target_mm, dtype=float) * units.M_PER_MM
+
+
+def set_path(sim: SimModel, points_mm) -> None:
+    """Place the path markers on ``points_mm`` (N x 3, mm; subsampled evenly if N > P)."""
+    P = sim.path_mocap.size
+    if P == 0:
+        return
+    pts = np.asarray(points_mm, dtype=float).reshape(-1, 3)
+    mp = sim.data.mocap_pos
+    mp[sim.path_mocap] = _PARK_M
+    if pts.shape[0] == 0:
+        return
+    if pts.shape[0] > P:
+        pts = pts[np.round(np.linspace(0, pts.shape[0] - 1, P)).astype(int)]
+    mp[sim.path_mocap[: pts.shape[0]]] = pts * units.M_PER_MM
+
+
+def apply_tissue_load(sim: SimModel, params: TissueParams, inserted_mm: float) -> None:
+    """Set the tissue friction/damping for the current inserted length [mm]."""
+    apply_tissue(sim.model, tissue_load(params, inserted_mm), sim.dof_ids,
+                 sim.base_frictionloss, sim.base_damping)
+
+
+def step(sim: SimModel, nstep: int = 1) -> None:
+    """Advance ``nstep`` physics steps (the PD runs inside ``mj_step``)."""
+    mujoco.mj_step(sim.model, sim.data, nstep=nstep)
+
+
+def warnings(sim: SimModel) -> dict[str, int]:
+    """MuJoCo warnings raised so far, ``{name: count}`` for nonzero counts."""
+    out = {}
+    for i, w in enumerate(sim.data.warning):
+        if w.number:
+            out[mujoco.mjtWarning(i).name] = int(w.number)
+    return out

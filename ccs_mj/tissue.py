@@ -1,0 +1,180 @@
+"""Needle--tissue load on the robot joints.
+
+Model structure after Okamura, Simone & O'Leary (2004), "Force modeling for needle
+insertion into soft tissue", IEEE Trans. Biomed. Eng. 51(10):1707-1716: after the
+capsule is punctured the axial force on the needle is the sum of
+
+* a **cutting force** at the tip, constant for a given tissue and needle while the
+  needle advances, and
+* **shaft friction**, distributed along the inserted length, which they fit with a
+  modified Karnopp model (Coulomb + viscous terms).  Here both terms are taken
+  proportional to the inserted length (contact area).
+
+Capsule stiffness / puncture (the pre-puncture spring) is not modelled: the
+simulation starts with the needle at the entry point.
+
+The load is realised with MuJoCo's own dissipative joint terms, which the solver
+handles implicitly and robustly:
+
+* cannula_translation: ``frictionloss += cutting (if inserted) + friction_n_per_mm * L``,
+  ``damping += viscous_ns_per_m_per_mm * L``
+* stylet_rotation: ``frictionloss += torsion_nm_per_mm * L``
+* stylet_translation: unchanged (the stylet slides inside the cannula).
+
+Approximation: ``frictionloss`` is symmetric, so the cutting term also resists
+retraction; the planners here only insert (ds/dt >= 0), where this is exact.
+
+Numerical defaults are **assumptions** of this project, chosen to be of the order of the
+forces reported for needle insertion into soft tissue (sub-newton to a few newtons
+over ~0.1 m of insertion; Okamura et al. 2004 measured bovine liver with 18-gauge
+needles).  They are not fitted values; replace them with identified ones when available.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import mujoco
+import numpy as np
+
+# JOINT_NAMES order: cannula_translation, stylet_translation, stylet_rotation
+_CANNULA, _STYLET, _ROTATION = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class TissueParams:
+    """Needle--tissue load parameters (every value finite and >= 0).
+
+    Attributes
+    ----------
+    cutting_force_n:
+        Tip cutting force [N], acting on the cannula while inserted length > 0.
+        Assumption: 0.5 N (constant per tissue, as in Okamura et al. 2004).
+    friction_n_per_mm:
+        Coulomb shaft friction per mm inserted [N/mm].  Assumption: 0.005 N/mm
+        (1 N at 200 mm).
+    viscous_ns_per_m_per_mm:
+        Viscous shaft friction per mm inserted [(N*s/m)/mm].  Assumption: 0.05
+        (at 100 mm and 10 mm/s: 0.05 N).
+    torsion_nm_per_mm:
+        Torsional (Coulomb) friction on the stylet rotation per mm inserted [N*m/mm].
+        Assumption: 2.5e-6 N*m/mm = friction_n_per_mm times a 0.5 mm shaft radius.
+    """
+
+    cutting_force_n: float = 0.5
+    friction_n_per_mm: float = 0.005
+    viscous_ns_per_m_per_mm: float = 0.05
+    torsion_nm_per_mm: float = 2.5e-6
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"tissue parameter {f.name!r} must be a number, got {v!r}") from None
+            if not math.isfinite(fv) or fv < 0.0:
+                raise ValueError(f"tissue parameter {f.name!r} must be finite and >= 0, got {v!r}")
+            object.__setattr__(self, f.name, fv)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TissueParams:
+        """Build from a mapping of field names; missing fields keep their defaults.
+
+        Raises ``ValueError`` naming an unknown key or a bad (non-numeric, non-finite,
+        negative) value.
+        """
+        if not isinstance(d, Mapping):
+            raise ValueError(f"tissue parameters must be a mapping, got {type(d).__name__}")
+        names = {f.name for f in fields(cls)}
+        for k in d:
+            if k not in names:
+                raise ValueError(f"unknown tissue parameter {k!r} (expected one of {sorted(names)})")
+        return cls(**dict(d))
+
+    def to_dict(self) -> dict[str, float]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class TissueLoad:
+    """Tissue contribution to joint friction and damping, SI, ``JOINT_NAMES`` order.
+
+    ``frictionloss``: N, N, N*m.  ``damping``: N*s/m, N*s/m, N*m*s/rad.
+    """
+
+    frictionloss: tuple[float, float, float]
+    damping: tuple[float, float, float]
+
+    @property
+    def axial_force_n(self) -> float:
+        """Resisting axial force on the cannula at steady insertion speed 0 (Coulomb part)."""
+        return self.frictionloss[_CANNULA]
+
+    def cannula_force_n(self, speed_m_s: float) -> float:
+        """Resisting axial force on the cannula while inserting at ``speed_m_s`` > 0."""
+        return self.frictionloss[_CANNULA] + self.damping[_CANNULA] * speed_m_s
+
+
+def tissue_load(params: TissueParams, inserted_mm: float) -> TissueLoad:
+    """Load for an inserted needle length ``inserted_mm`` [mm] (negative counts as 0).
+
+    Linear in the inserted length; the cutting term is present only when inserted (> 0).
+    """
+    L = max(float(inserted_mm), 0.0)
+    cut = params.cutting_force_n if L > 0.0 else 0.0
+    return TissueLoad(
+        frictionloss=(cut + params.friction_n_per_mm * L, 0.0, params.torsion_nm_per_mm * L),
+        damping=(params.viscous_ns_per_m_per_mm * L, 0.0, 0.0),
+    )
+
+
+# Base (tissue-free) dof friction/damping of each model, recorded once.
+_BASE: weakref.WeakKeyDictionary[mujoco.MjModel, tuple[np.ndarray, np.ndarray, np.ndarray]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def remember_base(model: mujoco.MjModel, dof_indices) -> tuple[np.ndarray, np.ndarray]:
+    """Record the joints' own ``dof_frictionloss`` / ``dof_damping`` (call at build time).
+
+    Returns copies ``(base_frictionloss[3], base_damping[3])``.
+    """
+    dofs = np.asarray(dof_indices, dtype=np.intp).copy()
+    fl = model.dof_frictionloss[dofs].copy()
+    dm = model.dof_damping[dofs].copy()
+    _BASE[model] = (dofs, fl, dm)
+    return fl.copy(), dm.copy()
+
+
+def apply_tissue(
+    model: mujoco.MjModel,
+    load: TissueLoad,
+    dof_indices,
+    base_frictionloss=None,
+    base_damping=None,
+) -> None:
+    """Write ``dof_frictionloss = base + load.frictionloss`` and the same for ``dof_damping``.
+
+    ``dof_indices`` are the dofs of the three joints in ``JOINT_NAMES`` order.  The base
+    values are taken from the arguments if given, else from :func:`remember_base`
+    (``ccs_mj.model.build_model`` calls it); if neither, the current values are recorded
+    as the base on this first call.
+    """
+    dofs = np.asarray(dof_indices, dtype=np.intp)
+    if base_frictionloss is None or base_damping is None:
+        rec = _BASE.get(model)
+        if rec is None or not np.array_equal(rec[0], dofs):
+            remember_base(model, dofs)
+            rec = _BASE[model]
+        fl0 = rec[1] if base_frictionloss is None else np.asarray(base_frictionloss, dtype=float)
+        dm0 = rec[2] if base_damping is None else np.asarray(base_damping, dtype=float)
+    else:
+        fl0 = np.asarray(base_frictionloss, dtype=float)
+        dm0 = np.asarray(base_damping, dtype=float)
+    model.dof_frictionloss[dofs] = fl0 + load.frictionloss
+    model.dof_damping[dofs] = dm0 + load.damping

@@ -1,0 +1,7 @@
+"""``python -m ccs_mj`` = the ``ccs-mj`` command."""
+
+import sys
+
+from ccs_mj.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Motion planning for the CCS needle (paper §3, Algorithms 1-2), split the OMPL way."""

@@ -1,0 +1,60 @@
+"""Planner parameters (the scenario's ``[planner]`` section). Lengths in mm."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Parameters of Algorithms 1-2 (paper Table 1 and §5)."""
+
+    max_iterations: int = 40  # maxIteration per tree
+    goal_bias: float = 0.15  # P_threshold
+    trees_static: int = 200  # ValidTreeNum, preoperative (Fig. 8)
+    trees_intraop: int = 3  # ValidTreeNum, intraoperative
+    thresnum: int = 3  # trees with index < thresnum use BestSelection (Algorithm 2)
+    step_mm: float = 30.0  # arc length s at which NewNode cuts a segment
+    neighbor_radius_mm: float = 40.0  # FindNeighbor radius r
+    goal_tolerance_mm: float = 1.0  # d in Algorithm 1 line 6
+    clearance_margin_mm: float = 1.0  # added to needle radius + obstacle radius
+    max_angle_deg: float = 45.0  # bound on |β|, |γ| along every arc
+    sample_spacing_mm: float = 0.5  # dense sampling of arcs for clearance
+    c1: float = 0.1  # weight of f_L (relative length)
+    c2: float = 0.5  # weight of f_R (needle rotation)
+    c3: float = 0.4  # weight of f_C (obstacle proximity)
+    proximity_mm: float = 10.0  # f_C is non-zero for points closer than this to an obstacle centre
+    c_d: float = 1.0  # C_d of eq. 12
+    replan_interval_mm: float = 1.0  # intraoperative update resolution
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PlannerParams:
+        """Build from a TOML table; unknown keys and bad values raise ValueError naming the key."""
+        known = {f.name: f for f in fields(cls)}
+        out: dict[str, Any] = {}
+        for key, val in d.items():
+            if key not in known:
+                raise ValueError(f"unknown key '{key}' (known: {', '.join(known)})")
+            default = known[key].default
+            if isinstance(default, int) and not isinstance(default, bool):
+                if not isinstance(val, int) or isinstance(val, bool) or val < 1:
+                    raise ValueError(f"'{key}' must be a positive integer, got {val!r}")
+            else:
+                if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(val):
+                    raise ValueError(f"'{key}' must be a finite number, got {val!r}")
+                if val < 0:
+                    raise ValueError(f"'{key}' must be >= 0, got {val!r}")
+                val = float(val)
+            out[key] = val
+        p = cls(**out)
+        if not 0.0 <= p.goal_bias <= 1.0:
+            raise ValueError(f"'goal_bias' must be in [0, 1], got {p.goal_bias}")
+        if not 0.0 < p.max_angle_deg < 90.0:
+            raise ValueError(f"'max_angle_deg' must be in (0, 90), got {p.max_angle_deg}")
+        for key in ("step_mm", "neighbor_radius_mm", "goal_tolerance_mm", "sample_spacing_mm",
+                    "replan_interval_mm", "proximity_mm"):
+            if getattr(p, key) <= 0:
+                raise ValueError(f"'{key}' must be > 0, got {getattr(p, key)}")
+        return p

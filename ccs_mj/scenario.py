@@ -1,0 +1,395 @@
+"""Scenarios: TOML files describing the needle, the tissue scene and the run.
+
+A scenario is loaded by name (``paper`` → ``ccs_mj/scenarios/paper.toml``) or by path.
+Every value is validated on load; a bad file raises :class:`ScenarioError` whose message
+names the file, the key and the fix. Units: mm, s, degrees where the key says ``_deg``.
+
+Sections (all optional; omitted ones take the defaults of ``paper.toml``'s dataclasses):
+``[needle] [entry] [workspace] [[targets]] [[obstacles]] [disturbance] [planner]
+[controller] [joints] [tissue] [sim]``.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import math
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed; the message names the file, key and problem."""
+
+
+# --- value objects ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Sinusoidal motion about the initial position: P(t) = P0 + amplitude·sin(2πt/period)·P.
+
+    P is a unit direction redrawn (seeded) each time the sine crosses zero (paper eq. 23).
+    """
+
+    amplitude_mm: float = 0.0
+    period_s: float = 1.0
+
+    @property
+    def moving(self) -> bool:
+        return self.amplitude_mm > 0.0
+
+
+@dataclass(frozen=True)
+class Needle:
+    k: float = 3.0e-3  # steering coefficient [mm^-2], Table 1
+    delta_min: float = 0.5  # minimal stylet offset used by the planner [mm] (rho_min = k*delta_min)
+    delta_max: float = 6.67  # maximal stylet offset used by the planner [mm] (rho_max = k*delta_max)
+    diameter: float = 0.432  # needle diameter [mm] (paper §5.3)
+    speed: float = 1.0  # desired insertion velocity v_d [mm/s], Table 1
+
+    @property
+    def rho_min(self) -> float:
+        return self.k * self.delta_min
+
+    @property
+    def rho_max(self) -> float:
+        return self.k * self.delta_max
+
+
+@dataclass(frozen=True)
+class Entry:
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [mm]
+    angles_deg: tuple[float, float] = (0.0, 0.0)  # (beta0, gamma0) [deg]
+
+    @property
+    def beta(self) -> float:
+        return math.radians(self.angles_deg[0])
+
+    @property
+    def gamma(self) -> float:
+        return math.radians(self.angles_deg[1])
+
+
+@dataclass(frozen=True)
+class Workspace:
+    min: tuple[float, float, float] = (0.0, -100.0, -100.0)  # [mm]
+    max: tuple[float, float, float] = (200.0, 100.0, 100.0)  # [mm]
+
+    def contains(self, p: np.ndarray, margin: float = 0.0) -> bool:
+        p = np.asarray(p, float)
+        return bool(np.all(p >= np.add(self.min, margin)) and np.all(p <= np.subtract(self.max, margin)))
+
+
+@dataclass(frozen=True)
+class Target:
+    position: tuple[float, float, float]  # initial position [mm]
+    tolerance: float = 1.0  # goal tolerance [mm]
+    motion: Motion = Motion()
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    center: tuple[float, float, float]  # initial centre [mm]
+    radius: float  # [mm]
+    motion: Motion = Motion()
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Lateral tip offsets of ``magnitude`` mm applied at the given insertion depths."""
+
+    depths: tuple[float, ...] = ()  # [mm of inserted length]
+    magnitude: float = 0.0  # [mm]
+
+
+@dataclass(frozen=True)
+class ProgramStep:
+    """Open-loop stylet program entry: hold (delta, theta) until inserted length ``until_mm``."""
+
+    until_mm: float
+    delta: float  # [mm]
+    theta_deg: float  # [deg]
+
+
+@dataclass(frozen=True)
+class Sim:
+    physics_dt: float = 0.001  # [s]
+    control_dt: float = 0.01  # [s], a whole number of physics steps
+    max_time: float = 400.0  # [s], hard stop
+    program: tuple[ProgramStep, ...] = ()  # optional piecewise-constant open-loop program
+
+    @property
+    def steps_per_tick(self) -> int:
+        return int(round(self.control_dt / self.physics_dt))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: str  # file the scenario came from
+    needle: Needle = Needle()
+    entry: Entry = Entry()
+    workspace: Workspace = Workspace()
+    targets: tuple[Target, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()
+    disturbance: Disturbance = Disturbance()
+    sim: Sim = Sim()
+    planner: Any = None  # ccs_mj.planning.params.PlannerParams
+    controller: Any = None  # controllers.chained.ChainedGains
+    joints: Any = None  # controllers.pd.PDGains
+    tissue: Any = None  # ccs_mj.tissue.TissueParams
+    raw: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def target(self, index: int) -> Target:
+        """Target by 1-based index (the CLI's ``--target I``)."""
+        if not 1 <= index <= len(self.targets):
+            raise ScenarioError(
+                f"{self.source}: --target {index} does not exist; this scenario has "
+                f"{len(self.targets)} target(s): use 1..{len(self.targets)}"
+            )
+        return self.targets[index - 1]
+
+    def with_sim(self, **kw: Any) -> Scenario:
+        return replace(self, sim=replace(self.sim, **kw))
+
+
+# --- parsing helpers ----------------------------------------------------------------
+
+
+class _Ctx:
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, key: str, msg: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: [{key}] {msg}")
+
+
+def _num(ctx: _Ctx, key: str, v: Any, *, lo: float | None = None, lo_open: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ctx.fail(key, f"must be a number, got {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ctx.fail(key, f"must be finite, got {v!r}")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise ctx.fail(key, f"must be {'>' if lo_open else '>='} {lo}, got {v!r}")
+    return v
+
+
+def _vec(ctx: _Ctx, key: str, v: Any, n: int) -> tuple[float, ...]:
+    if not isinstance(v, list | tuple) or len(v) != n:
+        raise ctx.fail(key, f"must be a list of {n} numbers, got {v!r}")
+    return tuple(_num(ctx, key, x) for x in v)
+
+
+def _table(ctx: _Ctx, key: str, d: Any, allowed: set[str]) -> dict:
+    if not isinstance(d, dict):
+        raise ctx.fail(key, f"must be a table, got {type(d).__name__}")
+    unknown = set(d) - allowed
+    if unknown:
+        bad = sorted(unknown)[0]
+        hint = _closest(bad, allowed)
+        raise ctx.fail(f"{key}.{bad}", "unknown key" + (f"; did you mean '{hint}'?" if hint else "")
+                       + f" (allowed: {', '.join(sorted(allowed))})")
+    return d
+
+
+def _closest(word: str, options: set[str]) -> str | None:
+    import difflib
+
+    m = difflib.get_close_matches(word, sorted(options), n=1, cutoff=0.6)
+    return m[0] if m else None
+
+
+def _motion(ctx: _Ctx, key: str, d: Any) -> Motion:
+    d = _table(ctx, key, d, {"amplitude", "period"})
+    amp = _num(ctx, f"{key}.amplitude", d.get("amplitude", 0.0), lo=0.0)
+    per = _num(ctx, f"{key}.period", d.get("period", 1.0), lo=0.0, lo_open=True)
+    return Motion(amp, per)
+
+
+def _delegated(ctx: _Ctx, key: str, d: Any, builder: Callable[[dict], Any]) -> Any:
+    if not isinstance(d, dict):
+        raise ctx.fail(key, f"must be a table, got {type(d).__name__}")
+    try:
+        return builder(d)
+    except (ValueError, TypeError) as exc:
+        raise ctx.fail(key, str(exc)) from None
+
+
+# --- the loader ---------------------------------------------------------------------
+
+_SECTIONS = {"name", "description", "needle", "entry", "workspace", "targets", "obstacles", "disturbance",
+             "planner", "controller", "joints", "tissue", "sim"}
+
+
+def builtin_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    root = importlib.resources.files("ccs_mj.scenarios")
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def resolve(name_or_path: str | Path) -> Path:
+    """A built-in scenario name or a path to a TOML file → the file's path."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ScenarioError(f"scenario file '{p}' does not exist")
+        return p
+    root = importlib.resources.files("ccs_mj.scenarios")
+    cand = root / f"{name_or_path}.toml"
+    if not cand.is_file():
+        raise ScenarioError(
+            f"unknown scenario '{name_or_path}': give a path to a .toml file or one of "
+            f"{', '.join(builtin_scenarios())}"
+        )
+    return Path(str(cand))
+
+
+def load(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario (built-in name or path)."""
+    path = resolve(name_or_path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return from_dict(raw, source=str(path), name=path.stem)
+
+
+def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scenario:
+    """Validate a parsed TOML document into a :class:`Scenario`."""
+    ctx = _Ctx(source)
+    _table(ctx, "top level", raw, _SECTIONS)
+    name = str(raw.get("name", name))
+
+    d = _table(ctx, "needle", raw.get("needle", {}), {"k", "delta_min", "delta_max", "diameter", "speed"})
+    base = Needle()
+    needle = Needle(
+        k=_num(ctx, "needle.k", d.get("k", base.k), lo=0.0, lo_open=True),
+        delta_min=_num(ctx, "needle.delta_min", d.get("delta_min", base.delta_min), lo=0.0, lo_open=True),
+        delta_max=_num(ctx, "needle.delta_max", d.get("delta_max", base.delta_max), lo=0.0, lo_open=True),
+        diameter=_num(ctx, "needle.diameter", d.get("diameter", base.diameter), lo=0.0, lo_open=True),
+        speed=_num(ctx, "needle.speed", d.get("speed", base.speed), lo=0.0, lo_open=True),
+    )
+    if needle.delta_min >= needle.delta_max:
+        raise ctx.fail("needle.delta_min", f"must be < delta_max ({needle.delta_max}), got {needle.delta_min}")
+
+    d = _table(ctx, "entry", raw.get("entry", {}), {"position", "angles_deg"})
+    entry = Entry(
+        position=_vec(ctx, "entry.position", d.get("position", [0, 0, 0]), 3),
+        angles_deg=_vec(ctx, "entry.angles_deg", d.get("angles_deg", [0, 0]), 2),
+    )
+    if any(abs(a) >= 90 for a in entry.angles_deg):
+        raise ctx.fail("entry.angles_deg", f"|beta|, |gamma| must be < 90 deg, got {list(entry.angles_deg)}")
+
+    d = _table(ctx, "workspace", raw.get("workspace", {}), {"min", "max"})
+    ws = Workspace(_vec(ctx, "workspace.min", d.get("min", list(Workspace.min)), 3),
+                   _vec(ctx, "workspace.max", d.get("max", list(Workspace.max)), 3))
+    if any(a >= b for a, b in zip(ws.min, ws.max, strict=True)):
+        raise ctx.fail("workspace", f"min {list(ws.min)} must be below max {list(ws.max)} on every axis")
+    if not ws.contains(np.array(entry.position)):
+        raise ctx.fail("entry.position", f"{list(entry.position)} is outside the workspace "
+                       f"{list(ws.min)}..{list(ws.max)}")
+
+    tl = raw.get("targets", [])
+    if not isinstance(tl, list) or not tl:
+        raise ctx.fail("targets", "needs at least one [[targets]] entry with a position")
+    targets = []
+    for i, t in enumerate(tl):
+        key = f"targets[{i}]"
+        t = _table(ctx, key, t, {"position", "tolerance", "motion"})
+        if "position" not in t:
+            raise ctx.fail(key, "missing 'position' = [x, y, z] in mm")
+        tgt = Target(
+            position=_vec(ctx, f"{key}.position", t["position"], 3),
+            tolerance=_num(ctx, f"{key}.tolerance", t.get("tolerance", 1.0), lo=0.0, lo_open=True),
+            motion=_motion(ctx, f"{key}.motion", t.get("motion", {})),
+        )
+        if not ws.contains(np.array(tgt.position), margin=tgt.motion.amplitude_mm):
+            raise ctx.fail(f"{key}.position", f"{list(tgt.position)} (± motion {tgt.motion.amplitude_mm} mm) "
+                           f"is outside the workspace {list(ws.min)}..{list(ws.max)}: move it inside")
+        if tgt.position[0] <= entry.position[0]:
+            raise ctx.fail(f"{key}.position", f"must lie deeper (larger x) than the entry point "
+                           f"{list(entry.position)}: the needle only moves forward")
+        targets.append(tgt)
+
+    ol = raw.get("obstacles", [])
+    if not isinstance(ol, list):
+        raise ctx.fail("obstacles", "must be an array of tables [[obstacles]]")
+    obstacles = []
+    for i, o in enumerate(ol):
+        key = f"obstacles[{i}]"
+        o = _table(ctx, key, o, {"center", "radius", "motion"})
+        for req in ("center", "radius"):
+            if req not in o:
+                raise ctx.fail(key, f"missing '{req}'")
+        ob = Obstacle(
+            center=_vec(ctx, f"{key}.center", o["center"], 3),
+            radius=_num(ctx, f"{key}.radius", o["radius"], lo=0.0, lo_open=True),
+            motion=_motion(ctx, f"{key}.motion", o.get("motion", {})),
+        )
+        reach = ob.radius + ob.motion.amplitude_mm + needle.diameter / 2
+        if np.linalg.norm(np.subtract(ob.center, entry.position)) <= reach:
+            raise ctx.fail(f"{key}.center", f"obstacle (radius {ob.radius} mm, motion ± "
+                           f"{ob.motion.amplitude_mm} mm) covers the entry point {list(entry.position)}: "
+                           "move it away or shrink it")
+        for j, tgt in enumerate(targets):
+            dist = np.linalg.norm(np.subtract(ob.center, tgt.position))
+            if dist <= ob.radius + tgt.tolerance:
+                raise ctx.fail(f"{key}.center", f"target {j + 1} at {list(tgt.position)} lies inside this "
+                               f"obstacle (distance {dist:.2f} mm <= radius {ob.radius} mm)")
+        obstacles.append(ob)
+
+    d = _table(ctx, "disturbance", raw.get("disturbance", {}), {"depths", "magnitude"})
+    depths = d.get("depths", [])
+    if not isinstance(depths, list):
+        raise ctx.fail("disturbance.depths", f"must be a list of depths in mm, got {depths!r}")
+    dist = Disturbance(tuple(_num(ctx, "disturbance.depths", x, lo=0.0) for x in depths),
+                       _num(ctx, "disturbance.magnitude", d.get("magnitude", 0.0), lo=0.0))
+
+    d = _table(ctx, "sim", raw.get("sim", {}), {"physics_dt", "control_dt", "max_time", "program"})
+    program = []
+    for i, st in enumerate(d.get("program", [])):
+        key = f"sim.program[{i}]"
+        st = _table(ctx, key, st, {"until_mm", "delta", "theta_deg"})
+        for req in ("until_mm", "delta", "theta_deg"):
+            if req not in st:
+                raise ctx.fail(key, f"missing '{req}'")
+        program.append(ProgramStep(_num(ctx, f"{key}.until_mm", st["until_mm"], lo=0.0),
+                                   _num(ctx, f"{key}.delta", st["delta"], lo=0.0),
+                                   _num(ctx, f"{key}.theta_deg", st["theta_deg"])))
+    sim = Sim(
+        physics_dt=_num(ctx, "sim.physics_dt", d.get("physics_dt", Sim.physics_dt), lo=0.0, lo_open=True),
+        control_dt=_num(ctx, "sim.control_dt", d.get("control_dt", Sim.control_dt), lo=0.0, lo_open=True),
+        max_time=_num(ctx, "sim.max_time", d.get("max_time", Sim.max_time), lo=0.0, lo_open=True),
+        program=tuple(program),
+    )
+    ratio = sim.control_dt / sim.physics_dt
+    if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+        raise ctx.fail("sim.control_dt", f"{sim.control_dt} s must be a whole number of physics steps "
+                       f"({sim.physics_dt} s); e.g. control_dt = {max(1, round(ratio)) * sim.physics_dt:g}")
+
+    from ccs_mj.planning.params import PlannerParams
+
+    planner = _delegated(ctx, "planner", raw.get("planner", {}), PlannerParams.from_dict)
+    controller = _load_optional(ctx, "controller", raw, "controllers.chained", "ChainedGains")
+    joints = _load_optional(ctx, "joints", raw, "controllers.pd", "PDGains")
+    tissue = _load_optional(ctx, "tissue", raw, "ccs_mj.tissue", "TissueParams")
+
+    return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
+                    targets=tuple(targets), obstacles=tuple(obstacles), disturbance=dist, sim=sim,
+                    planner=planner, controller=controller, joints=joints, tissue=tissue, raw=raw)
+
+
+def _load_optional(ctx: _Ctx, key: str, raw: dict, module: str, cls_name: str) -> Any:
+    import importlib
+
+    try:
+        cls = getattr(importlib.import_module(module), cls_name)
+    except (ImportError, AttributeError):  # pragma: no cover - during bootstrapping only
+        return raw.get(key)
+    return _delegated(ctx, key, raw.get(key, {}), cls.from_dict)

@@ -58,7 +58,7 @@
     </body>
 
     <!-- Cameras framing the workspace (x in [0, 0.2] m) and the robot nose. -->
-    <camera name="iso" pos="0.55 -0.6 0.38" xyaxes="0.7372 0.6757 0 -0.298 0.3251 0.8975" fovy="45"/>
+    <camera name="iso" pos="0.42 -0.45 0.28" xyaxes="0.7150 0.6991 0 -0.3169 0.3241 0.8914" fovy="45"/>
     <camera name="side" pos="0.05 -0.62 0" xyaxes="1 0 0 0 0 1" fovy="40"/>
     <camera name="top" pos="0.05 0 0.62" xyaxes="1 0 0 0 1 0" fovy="40"/>
   </worldbody>

@@ -21,8 +21,9 @@ Two implementations that agree to round-off (see ``tests/test_pd.py``):
   so during physics step ``k`` of the tick ``act = q_r + qd_r*k*h + (Kd/Kp) qd_r`` and the
   force is exactly ``Kp (q_r + qd_r*k*h - q) + Kd (qd_r - qd)``: a ramp reference with
   velocity feed-forward, evaluated at every physics step, with no Python in the loop.
-  (Verified in MuJoCo 4.0.1: ``act`` advances by ``h*ctrl`` per step, Euler and
-  RK4 alike integrate it exactly for constant ``ctrl``.)
+  (Verified with the shipped Euler integrator in MuJoCo 4.0.1: ``act`` advances by
+  exactly ``h*ctrl`` per step and the force uses the pre-step ``act``; see
+  ``tests/test_pd.py::test_in_step_servo_equals_python_pd_loop``.)
 
 The hinge ``stylet_rotation`` is unlimited: references are unwrapped next to the
 current angle with :func:`unwrap_near` so the servo never takes the long way round.

@@ -26,7 +26,8 @@ class PlannerParams:
     c2: float = 0.5  # weight of f_R (needle rotation)
     c3: float = 0.4  # weight of f_C (obstacle proximity)
     proximity_mm: float = 10.0  # f_C is non-zero for points closer than this to an obstacle centre
-    c_d: float = 1.0  # C_d of eq. 12
+    c_d: float = 5.0  # C_d of eq. 12 [mm]: f_C = 2 C_d / d_min (see planning/cost.py)
+    sample_margin_mm: float = 30.0  # lateral widening of the sampling box around root and goal
     replan_interval_mm: float = 1.0  # intraoperative update resolution
 
     @classmethod

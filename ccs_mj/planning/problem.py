@@ -1,0 +1,119 @@
+"""Planning problem: start state, goal, obstacles, workspace, needle limits (OMPL ProblemDefinition).
+
+Units: mm, 1/mm; vectors in the world frame W. Obstacles are spheres. Positions of the
+obstacles and the target can be overridden (moving environments, Algorithm 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ccs_mj import kinematics as kin
+from ccs_mj.scenario import Scenario, ScenarioError
+
+
+@dataclass(frozen=True, eq=False)
+class StartState:
+    """Tip state: ``position`` [mm], unit ``tangent``, and optionally the current bending-plane
+    normal ``binormal`` (b = t × n of the segment being executed). With a binormal, the first
+    planned segment pays f_R = |Δψ| from it; without, f_R of the first segment is 0."""
+
+    position: np.ndarray
+    tangent: np.ndarray
+    binormal: np.ndarray | None = None
+
+    @staticmethod
+    def make(position: np.ndarray, tangent: np.ndarray, binormal: np.ndarray | None = None) -> StartState:
+        """Validate shapes and normalise the tangent (and project/normalise the binormal)."""
+        p = np.asarray(position, float).reshape(3)
+        t = np.asarray(tangent, float).reshape(3)
+        t = t / np.linalg.norm(t)
+        b = None
+        if binormal is not None:
+            b = np.asarray(binormal, float).reshape(3)
+            b = b - (b @ t) * t
+            nb = np.linalg.norm(b)
+            b = b / nb if nb > 1e-12 else None
+        return StartState(p, t, b)
+
+    @staticmethod
+    def from_segment(seg: object, s: float) -> StartState:
+        """State at arc length ``s`` [mm] along a :class:`~ccs_mj.planning.result.Segment`."""
+        s = float(np.clip(s, 0.0, seg.length))  # type: ignore[attr-defined]
+        return StartState.make(seg.point(s), seg.tangent(s), seg.binormal)  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """Everything a planner call needs besides its parameters.
+
+    ``obstacle_centers`` (K,3) and ``obstacle_radii`` (K,) [mm]; ``needle_radius`` [mm];
+    ``rho_min``/``rho_max`` [1/mm] nominal (k·δ_min, k·δ_max); ``goal_tolerance`` [mm].
+    """
+
+    start: StartState
+    goal: np.ndarray
+    goal_tolerance: float
+    obstacle_centers: np.ndarray
+    obstacle_radii: np.ndarray
+    workspace_min: np.ndarray
+    workspace_max: np.ndarray
+    rho_min: float
+    rho_max: float
+    needle_radius: float
+    k: float = 3.0e-3
+
+    def with_environment(self, obstacles_mm: np.ndarray | None = None, target_mm: np.ndarray | None = None,
+                         start: StartState | None = None) -> Problem:
+        """A copy with moved obstacles (K,3), target (3,) and/or a new start state."""
+        obs = self.obstacle_centers if obstacles_mm is None else np.asarray(obstacles_mm, float).reshape(-1, 3)
+        if obs.shape != self.obstacle_centers.shape:
+            raise ValueError(f"obstacles_mm must have shape {self.obstacle_centers.shape}, got {obs.shape}")
+        goal = self.goal if target_mm is None else np.asarray(target_mm, float).reshape(3)
+        return Problem(start or self.start, goal, self.goal_tolerance, obs, self.obstacle_radii,
+                       self.workspace_min, self.workspace_max, self.rho_min, self.rho_max,
+                       self.needle_radius, self.k)
+
+
+def make_problem(start: StartState, goal: np.ndarray, *, obstacles: np.ndarray | None = None,
+                 radii: np.ndarray | None = None, tolerance: float = 1.0,
+                 workspace: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+                     (0.0, -100.0, -100.0), (200.0, 100.0, 100.0)),
+                 k: float = 3.0e-3, delta_min: float = 0.5, delta_max: float = 6.67,
+                 needle_diameter: float = 0.432) -> Problem:
+    """Build a :class:`Problem` by hand (tests, experiments). Defaults are the paper's needle."""
+    obs = np.zeros((0, 3)) if obstacles is None else np.asarray(obstacles, float).reshape(-1, 3)
+    rad = np.zeros(0) if radii is None else np.asarray(radii, float).reshape(-1)
+    if rad.shape[0] != obs.shape[0]:
+        raise ValueError("obstacles and radii must have the same length")
+    return Problem(start, np.asarray(goal, float).reshape(3), float(tolerance), obs, rad,
+                   np.asarray(workspace[0], float), np.asarray(workspace[1], float),
+                   k * delta_min, k * delta_max, needle_diameter / 2.0, k)
+
+
+def problem_from_scenario(scenario: Scenario, target_index: int, obstacles_mm: np.ndarray | None = None,
+                          target_mm: np.ndarray | None = None, start: StartState | None = None) -> Problem:
+    """Problem for target ``target_index`` (1-based) of ``scenario``.
+
+    ``obstacles_mm`` (K,3) / ``target_mm`` (3,) override the scenario's initial positions
+    (moving environment); ``start`` overrides the entry state (entry point, tangent from the
+    entry angles (β0, γ0), no plane). Raises :class:`ScenarioError` for a bad target index.
+    """
+    tgt = scenario.target(target_index)
+    if start is None:
+        t0 = kin.tangent(scenario.entry.beta, scenario.entry.gamma)
+        start = StartState.make(np.array(scenario.entry.position, float), t0)
+    centers = np.array([o.center for o in scenario.obstacles], float).reshape(-1, 3)
+    radii = np.array([o.radius for o in scenario.obstacles], float)
+    if obstacles_mm is not None:
+        o = np.asarray(obstacles_mm, float).reshape(-1, 3)
+        if o.shape != centers.shape:
+            raise ScenarioError(f"obstacles_mm has shape {o.shape}; the scenario has {centers.shape[0]} obstacles")
+        centers = o
+    goal = np.array(tgt.position, float) if target_mm is None else np.asarray(target_mm, float).reshape(3)
+    nd = scenario.needle
+    return Problem(start, goal, float(tgt.tolerance), centers, radii,
+                   np.array(scenario.workspace.min, float), np.array(scenario.workspace.max, float),
+                   nd.rho_min, nd.rho_max, nd.diameter / 2.0, nd.k)

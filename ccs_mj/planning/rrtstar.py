@@ -1,0 +1,330 @@
+"""Static motion planner (paper Algorithm 1): goal-biased RRT* over tangent-continuous arcs.
+
+Units: mm, 1/mm, rad; world frame W.
+
+One tree, per iteration j ≤ maxIteration:
+
+1. RandomSample (Function 1): the goal with probability P_threshold (``direct``), else a point of
+   the sampling region (see :mod:`~ccs_mj.planning.space`).
+2. NearestNode: steering-aware arc-length metric (space.nearest).
+3. ConstrainsFree on the arc q_near → q_samp (validity.Validator.motion); if infeasible, next j.
+4. InputComputation: the arc (ρ, n, L) ↔ stylet (δ = ρ/k, θ = plane angle).
+5. VarSegLen (Function 2, ``proposed``): direct → q_new = q_samp (the goal itself); otherwise
+   NewNode cuts the arc at arc length s = ``step_mm`` (q_new = q_samp if L ≤ s).
+   ``conventional``: the goal sample is cut at s too; the goal is reached when a node lands
+   within the goal tolerance.
+6. FindNeighbor: nodes within ``neighbor_radius_mm`` (Euclidean) of q_new.
+7. OptNewNodePar: the neighbour behind q_new with the lowest cost-to-come + c_S whose arc to
+   q_new is feasible becomes the parent (q_new's tangent is the end tangent of that arc).
+8. OptNeighborPar (rewire): each neighbour x deeper than q_new (not an ancestor) may take
+   q_new as parent. That changes x's tangent, so x's whole subtree is re-derived (every
+   child's arc recomputed from the new tangent) and re-checked; the rewire is accepted only if
+   every re-derived arc is feasible and the summed cost-to-come of the subtree decreases.
+   Every edge therefore stays tangent-continuous and feasible.
+9. The tree is valid as soon as q_new is within the goal tolerance.
+
+Trees are independent given the generator; same seed → same result.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ccs_mj.planning.cost import proximity_term
+from ccs_mj.planning.geometry import arc_end, plane_angle, rotation_angle, steer
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.problem import Problem, StartState
+from ccs_mj.planning.result import PlanResult, Segment, Status, Trajectory
+from ccs_mj.planning.space import Sampler, nearest
+from ccs_mj.planning.validity import Validator
+
+VARIANTS = ("proposed", "conventional")
+
+# A sample source: tree → (q_samp, direct, pre-validated (i_near, arc tuple, d_min) or None)
+SampleFn = Callable[["Tree"], tuple[np.ndarray, bool, tuple | None]]
+
+
+class Tree:
+    """Arrays of one RRT* tree. Node 0 is the root (start state)."""
+
+    def __init__(self, start: StartState, capacity: int) -> None:
+        cap = capacity + 1
+        self.P = np.zeros((cap, 3))
+        self.T = np.zeros((cap, 3))
+        self.B = np.zeros((cap, 3))  # incoming bending-plane normal; zero = none (root without plane)
+        self.cost = np.zeros(cap)
+        self.parent = np.full(cap, -1, dtype=np.int64)
+        self.seg_rho = np.zeros(cap)
+        self.seg_n = np.zeros((cap, 3))
+        self.seg_len = np.zeros(cap)
+        self.seg_rot = np.zeros(cap)
+        self.seg_cost = np.zeros(cap)
+        self.seg_dmin = np.full(cap, np.inf)
+        self.children: list[list[int]] = [[] for _ in range(cap)]
+        self.P[0] = start.position
+        self.T[0] = start.tangent
+        if start.binormal is not None:
+            self.B[0] = start.binormal
+        self.n = 1
+        self.rewires = 0
+
+    def add(self, parent: int, p: np.ndarray, t: np.ndarray, b: np.ndarray, rho: float, n: np.ndarray,
+            length: float, rot: float, cseg: float, dmin: float) -> int:
+        i = self.n
+        self.n += 1
+        self.P[i], self.T[i], self.B[i] = p, t, b
+        self._set_edge(i, parent, rho, n, length, rot, cseg, dmin)
+        self.cost[i] = self.cost[parent] + cseg
+        self.children[parent].append(i)
+        return i
+
+    def _set_edge(self, i: int, parent: int, rho: float, n: np.ndarray, length: float, rot: float,
+                  cseg: float, dmin: float) -> None:
+        self.parent[i] = parent
+        self.seg_rho[i], self.seg_n[i], self.seg_len[i] = rho, n, length
+        self.seg_rot[i], self.seg_cost[i], self.seg_dmin[i] = rot, cseg, dmin
+
+    def is_ancestor(self, a: int, i: int) -> bool:
+        while i >= 0:
+            if i == a:
+                return True
+            i = int(self.parent[i])
+        return False
+
+    def path(self, i: int) -> list[int]:
+        out = []
+        while i >= 0:
+            out.append(i)
+            i = int(self.parent[i])
+        return out[::-1]
+
+    def segments(self, i: int) -> tuple[Segment, ...]:
+        idx = self.path(i)
+        segs = []
+        for a, b in zip(idx[:-1], idx[1:], strict=True):
+            t = self.T[a].copy()
+            n = self.seg_n[b].copy()
+            segs.append(Segment(start=self.P[a].copy(), start_tangent=t, end=self.P[b].copy(),
+                                end_tangent=self.T[b].copy(), normal=n, curvature=float(self.seg_rho[b]),
+                                plane_angle=float(plane_angle(t, n)), length=float(self.seg_len[b]),
+                                rotation=float(self.seg_rot[b]), cost=float(self.seg_cost[b])))
+        return tuple(segs)
+
+
+class Planner:
+    """Shared machinery of Algorithms 1-2 for one problem (validator, costs, tree growth)."""
+
+    def __init__(self, problem: Problem, params: PlannerParams) -> None:
+        self.problem = problem
+        self.params = params
+        self.val = Validator(problem, params)
+        self.rho_min = problem.rho_min
+        self.rho_max = problem.rho_max
+        self.goal = problem.goal
+        self.tol = problem.goal_tolerance if params.goal_tolerance_mm is None else min(
+            problem.goal_tolerance, params.goal_tolerance_mm)
+        p = params
+        self._c = (p.c1 / self.rho_min, p.c2, p.c3)
+
+    # --- start/goal ------------------------------------------------------------------
+    def check_endpoints(self) -> Status | None:
+        """INVALID_START / INVALID_GOAL, or None when both are valid."""
+        st = self.problem.start
+        if not self.val.state(st.position, st.tangent):
+            return Status.INVALID_START
+        if self.goal[0] <= st.position[0] or not self.val.state(self.goal):
+            return Status.INVALID_GOAL
+        return None
+
+    # --- one arc ---------------------------------------------------------------------
+    def connect(self, p: np.ndarray, t: np.ndarray, b_in: np.ndarray, q: np.ndarray) -> tuple | None:
+        """Feasible arc p,t → q as (rho, phi, L, n, b, t_q, rot, d_min), or None."""
+        a = steer(p, t, q)
+        rho = float(a.rho)
+        if not (self.rho_min <= rho <= self.rho_max and a.td > 0.0):
+            return None
+        dmin = self.val.motion(p, t, a.normal, rho, float(a.phi), float(a.length), float(a.td))
+        if dmin is None:
+            return None
+        rot = float(rotation_angle(b_in, a.binormal, t)) if b_in.any() else 0.0
+        return rho, float(a.phi), float(a.length), a.normal, a.binormal, a.end_tangent, rot, dmin
+
+    def seg_cost(self, rho: float, rot: float, dmin: float) -> float:
+        c1, c2, c3 = self._c
+        return c1 * rho + c2 * abs(rot) + c3 * proximity_term(dmin, self.params)
+
+    # --- Algorithm 1 lines 5-23 --------------------------------------------------------
+    def grow(self, tree: Tree, sample: SampleFn, variant: str, max_iter: int) -> tuple[int | None, int]:
+        """Grow ``tree``; returns (goal node index or None, iterations used)."""
+        prm = self.params
+        step = prm.step_mm
+        r2 = prm.neighbor_radius_mm ** 2
+        proposed = variant == "proposed"
+        for j in range(1, max_iter + 1):
+            q, direct, pre = sample(tree)
+            if pre is None:
+                i_near = nearest(tree.P[: tree.n], tree.T[: tree.n], q, self.rho_min, self.rho_max)
+                if i_near is None:
+                    continue
+                arc = self.connect(tree.P[i_near], tree.T[i_near], tree.B[i_near], q)
+                if arc is None:
+                    continue
+            else:
+                i_near, arc = pre
+            rho, phi, L, n, b, tq, rot, dmin = arc
+            if (direct and proposed) or L <= step:
+                q_new, t_new, L_new = q, tq, L
+            else:  # NewNode: cut at arc length s
+                q_new, t_new = arc_end(tree.P[i_near], tree.T[i_near], n, rho, step)
+                L_new = step
+                dmin = self.val.min_center_distance(tree.P[i_near], tree.T[i_near], n, rho, L_new)
+            best = (i_near, rho, n, b, t_new, L_new, rot, dmin,
+                    tree.cost[i_near] + self.seg_cost(rho, rot, dmin))
+            # FindNeighbor
+            d2 = np.sum((tree.P[: tree.n] - q_new) ** 2, axis=1)
+            nb = np.flatnonzero(d2 <= r2)
+            behind = nb[tree.P[nb, 0] < q_new[0]]
+            ahead = nb[tree.P[nb, 0] > q_new[0]]
+            best = self._opt_new_parent(tree, q_new, behind, best)
+            i_par, rho, n, b, t_new, L_new, rot, dmin, c_new = best
+            i_new = tree.add(i_par, q_new, t_new, b, rho, n, L_new, rot, c_new - tree.cost[i_par], dmin)
+            self._opt_neighbors(tree, i_new, ahead)
+            if np.sum((q_new - self.goal) ** 2) <= self.tol ** 2:
+                return i_new, j
+        return None, max_iter
+
+    def _opt_new_parent(self, tree: Tree, q: np.ndarray, cand: np.ndarray, best: tuple) -> tuple:
+        """OptNewNodePar: cheapest feasible parent among ``cand`` (lower bound first, early-out)."""
+        cand = cand[cand != best[0]]
+        if cand.size == 0:
+            return best
+        a = steer(tree.P[cand], tree.T[cand], q)
+        ok = (a.td > 0.0) & (a.rho >= self.rho_min) & (a.rho <= self.rho_max)
+        if not ok.any():
+            return best
+        cand = cand[ok]
+        rho = a.rho[ok]
+        phi, L, n, bb, tq = a.phi[ok], a.length[ok], a.normal[ok], a.binormal[ok], a.end_tangent[ok]
+        Bp = tree.B[cand]
+        has_b = np.any(Bp != 0.0, axis=1)
+        rot = np.where(has_b, rotation_angle(Bp, bb, tree.T[cand]), 0.0)
+        c1, c2, _ = self._c
+        lb = tree.cost[cand] + c1 * rho + c2 * np.abs(rot)
+        best_cost = best[8]
+        for k in np.argsort(lb, kind="stable"):
+            if lb[k] >= best_cost:
+                break
+            i = int(cand[k])
+            dmin = self.val.motion(tree.P[i], tree.T[i], n[k], float(rho[k]), float(phi[k]), float(L[k]),
+                                   1.0)
+            if dmin is None:
+                continue
+            c = tree.cost[i] + self.seg_cost(float(rho[k]), float(rot[k]), dmin)
+            if c < best_cost:
+                best_cost = c
+                best = (i, float(rho[k]), n[k], bb[k], tq[k], float(L[k]), float(rot[k]), dmin, c)
+        return best
+
+    def _opt_neighbors(self, tree: Tree, i_new: int, ahead: np.ndarray) -> None:
+        """OptNeighborPar: rewire deeper neighbours through ``i_new`` with subtree re-derivation."""
+        for x in ahead.tolist():
+            if x == 0 or tree.is_ancestor(x, i_new):
+                continue
+            arc = self.connect(tree.P[i_new], tree.T[i_new], tree.B[i_new], tree.P[x])
+            if arc is None:
+                continue
+            rho, _phi, L, n, b, tq, rot, dmin = arc
+            c_x = tree.cost[i_new] + self.seg_cost(rho, rot, dmin)
+            if c_x >= tree.cost[x]:
+                continue
+            # re-derive the subtree of x with x's new tangent/plane
+            updates = {x: (i_new, rho, n, L, rot, dmin, tq, b, c_x)}
+            old_sum, new_sum = tree.cost[x], c_x
+            stack = [x]
+            feasible = True
+            while stack and feasible:
+                u = stack.pop()
+                tu, bu, cu = updates[u][6], updates[u][7], updates[u][8]
+                for c in tree.children[u]:
+                    a = self.connect(tree.P[u], tu, bu, tree.P[c])
+                    if a is None:
+                        feasible = False
+                        break
+                    crho, _cphi, cL, cn, cb, ctq, crot, cdmin = a
+                    cc = cu + self.seg_cost(crho, crot, cdmin)
+                    updates[c] = (u, crho, cn, cL, crot, cdmin, ctq, cb, cc)
+                    old_sum += tree.cost[c]
+                    new_sum += cc
+                    stack.append(c)
+            if not feasible or new_sum >= old_sum:
+                continue
+            old_parent = int(tree.parent[x])
+            tree.children[old_parent].remove(x)
+            tree.children[i_new].append(x)
+            for u, (par, urho, un, uL, urot, udmin, utq, ub, uc) in updates.items():
+                tree._set_edge(u, par, urho, un, uL, urot, uc - tree_cost_of(updates, tree, par), udmin)
+                tree.T[u], tree.B[u], tree.cost[u] = utq, ub, uc
+            tree.rewires += 1
+
+    # --- results -----------------------------------------------------------------------
+    def trajectory(self, tree: Tree, goal: int | None, iterations: int, kind: str) -> Trajectory:
+        if goal is None:
+            return Trajectory(False, 0, math.inf, iterations, (), tree.rewires, kind)
+        segs = tree.segments(goal)
+        return Trajectory(True, len(segs) + 1, float(sum(s.cost for s in segs)), iterations, segs,
+                          tree.rewires, kind)
+
+
+def tree_cost_of(updates: dict, tree: Tree, par: int) -> float:
+    """Cost-to-come of ``par`` after the pending rewire (updated value if re-derived)."""
+    return updates[par][8] if par in updates else float(tree.cost[par])
+
+
+def random_sampler(sampler: Sampler) -> SampleFn:
+    def f(_tree: Tree) -> tuple[np.ndarray, bool, None]:
+        q, direct = sampler.sample()
+        return q, direct, None
+
+    return f
+
+
+def select_best(trajs: list[Trajectory]) -> int | None:
+    """SelectBestTrajectory: index of the valid trajectory with the lowest cost (first on ties)."""
+    best, cost = None, math.inf
+    for i, t in enumerate(trajs):
+        if t.valid and t.cost < cost:
+            best, cost = i, t.cost
+    return best
+
+
+def plan_static(problem: Problem, params: PlannerParams, rng: np.random.Generator,
+                variant: str = "proposed", trees: int | None = None) -> PlanResult:
+    """Algorithm 1: grow ``trees`` (default ``params.trees_static``) trees and select the best.
+
+    ``variant`` = ``"proposed"`` (with VarSegLen) or ``"conventional"`` (fixed step s).
+    Returns INVALID_START / INVALID_GOAL without growing, NO_SOLUTION when no tree reached the
+    goal within ``params.max_iterations``, else EXACT_SOLUTION with ``best`` set.
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    t0 = time.perf_counter()
+    planner = Planner(problem, params)
+    bad = planner.check_endpoints()
+    if bad is not None:
+        return PlanResult(bad, time.perf_counter() - t0, None, (), {"variant": variant})
+    n_trees = params.trees_static if trees is None else int(trees)
+    sampler = Sampler(problem, params, rng)
+    sample = random_sampler(sampler)
+    out = []
+    for _ in range(n_trees):
+        tree = Tree(problem.start, params.max_iterations + 1)
+        goal, iters = planner.grow(tree, sample, variant, params.max_iterations)
+        out.append(planner.trajectory(tree, goal, iters, variant))
+    best = select_best(out)
+    status = Status.EXACT_SOLUTION if best is not None else Status.NO_SOLUTION
+    return PlanResult(status, time.perf_counter() - t0, best, tuple(out),
+                      {"variant": variant, "rewires": int(sum(t.rewires for t in out))})

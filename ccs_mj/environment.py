@@ -55,12 +55,17 @@ class MovingPoints:
 
     def at(self, t: float) -> np.ndarray:
         """Positions (M, 3) at time ``t`` [s] (t ≥ 0)."""
+        return self.at_many(np.array([t]))[0]
+
+    def at_many(self, t: np.ndarray) -> np.ndarray:
+        """Positions (N, M, 3) at the times ``t`` (N,) [s], vectorised."""
+        t = np.asarray(t, float).reshape(-1, 1)
         if len(self.p0) == 0:
-            return self.p0.copy()
+            return np.zeros((len(t), 0, 3))
         w = 2.0 * math.pi / self.period
-        h = np.minimum((2.0 * t / self.period).astype(int), self.directions.shape[1] - 1)
-        d = self.directions[np.arange(len(self.p0)), h]
-        return self.p0 + (self.amplitude * np.sin(w * t))[:, None] * d
+        h = np.minimum((2.0 * t / self.period).astype(int), self.directions.shape[1] - 1)  # (N, M)
+        d = self.directions[np.arange(len(self.p0))[None, :], h]  # (N, M, 3)
+        return self.p0[None] + (self.amplitude * np.sin(w * t))[..., None] * d
 
     def velocity(self, t: float) -> np.ndarray:
         """Velocities (M, 3) [mm/s] at time ``t`` (within a half period)."""

@@ -1,0 +1,118 @@
+"""``ccs-mj run``: scenario → co-simulation → log → video.
+
+Cases:
+
+* ``open-loop`` — constant (``--open-loop DELTA_MM,THETA_DEG``) or piecewise (the
+  scenario's ``[sim].program``) stylet at insertion speed v_d; what a researcher uses to
+  calibrate k.
+* ``preop`` (Case I) — the preoperative static plan tracked by the chained-form controller.
+* ``intraop`` (Case II, default) — the same with intraoperative replanning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ccs_mj import scenario as S
+from ccs_mj.errors import UserError
+from ccs_mj.scenario import ProgramStep
+from ccs_mj.sim import OpenLoopProgram, RunResult, run_cosim
+
+CASES = ("intraop", "preop", "open-loop")
+
+
+def default_out(scenario: str, case: str, target: int, seed: int) -> Path:
+    return Path("renders") / f"{scenario}-{case}-t{target}-s{seed}"
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper", help="built-in scenario name or path to a .toml (default: paper)")
+    p.add_argument("--target", type=int, default=1, help="1-based target index (default: 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run's random generator (default: 0)")
+    p.add_argument("--case", choices=CASES, default=None,
+                   help="intraop (Case II, default), preop (Case I) or open-loop (implied by --open-loop)")
+    p.add_argument("--open-loop", metavar="DELTA_MM,THETA_DEG", default=None,
+                   help="constant stylet offset and angle for an open-loop insertion")
+    p.add_argument("--length", type=float, default=None,
+                   help="open-loop insertion length in mm (default: the target's depth)")
+    p.add_argument("--static", action="store_true", help="freeze obstacles and target (no eq. 23 motion)")
+    p.add_argument("--no-disturbance", action="store_true", help="disable the lateral tip offsets")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default: renders/<scenario>-<case>-t<target>-s<seed>/)")
+    p.add_argument("--no-video", action="store_true", help="do not render video.mp4")
+    p.add_argument("--camera", default="iso", help="camera of the video (iso, side, top, follow)")
+
+
+def _parse_open_loop(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise UserError(f"--open-loop expects DELTA_MM,THETA_DEG (e.g. 3.0,90), got '{text}'") from None
+    if not (np.isfinite(a) and np.isfinite(b)):
+        raise UserError(f"--open-loop values must be finite, got '{text}'")
+    return a, b
+
+
+def open_loop_program(sc: S.Scenario, target: int, spec: str | None, length: float | None) -> OpenLoopProgram:
+    """The open-loop commander from ``--open-loop`` or the scenario's ``[sim].program``."""
+    if spec is not None:
+        delta, theta = _parse_open_loop(spec)
+        steps: tuple[ProgramStep, ...] = (ProgramStep(float("inf"), delta, theta),)
+    elif sc.sim.program:
+        steps = sc.sim.program
+    else:
+        raise UserError("case open-loop needs --open-loop DELTA_MM,THETA_DEG or a [sim].program in the scenario")
+    if length is None:
+        length = float(sc.target(target).position[0] - sc.entry.position[0])
+    try:
+        return OpenLoopProgram(steps, sc.needle.speed, length)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def run(sc: S.Scenario, target: int, seed: int, case: str, *, open_loop: str | None = None,
+        length: float | None = None, static: bool = False, disturbances: bool = True,
+        out_dir: Path | None = None) -> RunResult:
+    """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given)."""
+    sc.target(target)  # validates the index with a clear message
+    rng = np.random.default_rng(seed)
+    if case == "open-loop":
+        cmd = open_loop_program(sc, target, open_loop, length)
+        return run_cosim(sc, target, cmd, rng, case=case, seed=seed, static=static,
+                         disturbances=disturbances, out_dir=out_dir)
+    from ccs_mj import closed_loop
+
+    return closed_loop.run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances,
+                                       out_dir=out_dir)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    sc = S.load(args.scenario)
+    case = args.case or ("open-loop" if args.open_loop else "intraop")
+    if args.open_loop and case != "open-loop":
+        raise UserError(f"--open-loop contradicts --case {case}")
+    out = args.out or default_out(sc.name, case, args.target, args.seed)
+    res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
+              static=args.static, disturbances=not args.no_disturbance, out_dir=out)
+    s = res.summary
+    line = (f"{case}: {s['stop_reason']} after {s['sim_time_s']:.1f} s simulated "
+            f"({s['realtime_factor']:.0f}x real time), inserted {s['inserted_length_mm']:.1f} mm, "
+            f"target error {s['target_error_mm']:.3f} mm, min clearance {s['min_clearance_mm']:.2f} mm")
+    if "tracking_error_mm" in s:
+        te = s["tracking_error_mm"]
+        line += f", tracking error {te['mean']:.3f} ± {te['std']:.3f} (max {te['max']:.3f}) mm"
+    print(line)
+    if not args.no_video:
+        try:
+            from ccs_mj.render.video import render_run
+        except ImportError as exc:
+            print(f"ccs-mj: video skipped ({exc}); install with pip install -e '.[video]'", file=sys.stderr)
+        else:
+            path = render_run(out, camera=args.camera)
+            print(f"video: {path}")
+    print(f"wrote {out / 'summary.json'} and {out / 'log.npz'}")
+    return 0

@@ -13,6 +13,7 @@ A segment starts at ``p`` with unit tangent ``t`` and reaches the point ``q``:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,7 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a · b over the last axis."""
-    return np.einsum("...i,...i->...", a, b)
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,6 +68,38 @@ def steer(p: np.ndarray, t: np.ndarray, q: np.ndarray) -> Arcs:
     dhat = d / np.sqrt(np.maximum(dd, _EPS))[..., None]
     tq = 2.0 * dot(t, dhat)[..., None] * dhat - t
     return Arcs(rho, phi, length, td, n, b, tq)
+
+
+def arc_metric(P: np.ndarray, T: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ρ, t·d, L) of the arcs from nodes (N,3) to ``q`` — the cheap part of :func:`steer`."""
+    d = q - P
+    dd = dot(d, d)
+    td = dot(T, d)
+    s = np.sqrt(np.maximum(dd - td * td, 0.0))  # |t × d| for unit t
+    rho = 2.0 * s / np.maximum(dd, _EPS)
+    length = np.where(s > _EPS, dd * np.arctan2(s, td) / np.maximum(s, _EPS), np.sqrt(dd))
+    return rho, td, length
+
+
+def steer1(p: np.ndarray, t: np.ndarray, q: np.ndarray) -> tuple | None:
+    """Scalar :func:`steer` for one arc: (ρ, φ, L, t·d, n, b, t_q), or None if straight/degenerate."""
+    px, py, pz = p.tolist()
+    tx, ty, tz = t.tolist()
+    qx, qy, qz = q.tolist()
+    dx, dy, dz = qx - px, qy - py, qz - pz
+    dd = dx * dx + dy * dy + dz * dz
+    td = tx * dx + ty * dy + tz * dz
+    ex, ey, ez = dx - td * tx, dy - td * ty, dz - td * tz
+    s = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if s <= _EPS or dd <= _EPS:
+        return None
+    rho = 2.0 * s / dd
+    half = math.atan2(s, td)
+    ex, ey, ez = ex / s, ey / s, ez / s
+    b = (ty * ez - tz * ey, tz * ex - tx * ez, tx * ey - ty * ex)
+    k = 2.0 * td / dd
+    tq = (k * dx - tx, k * dy - ty, k * dz - tz)
+    return rho, 2.0 * half, dd * half / s, td, np.array((ex, ey, ez)), np.array(b), np.array(tq)
 
 
 def arc_points(p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, s: np.ndarray) -> np.ndarray:

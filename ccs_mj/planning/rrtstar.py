@@ -35,7 +35,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ccs_mj.planning.cost import proximity_term
-from ccs_mj.planning.geometry import arc_end, plane_angle, rotation_angle, steer
+from ccs_mj.planning.geometry import arc_end, plane_angle, rotation_angle, steer, steer1
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.result import PlanResult, Segment, Status, Trajectory
@@ -143,15 +143,17 @@ class Planner:
     # --- one arc ---------------------------------------------------------------------
     def connect(self, p: np.ndarray, t: np.ndarray, b_in: np.ndarray, q: np.ndarray) -> tuple | None:
         """Feasible arc p,t → q as (rho, phi, L, n, b, t_q, rot, d_min), or None."""
-        a = steer(p, t, q)
-        rho = float(a.rho)
-        if not (self.rho_min <= rho <= self.rho_max and a.td > 0.0):
+        a = steer1(p, t, q)
+        if a is None:
             return None
-        dmin = self.val.motion(p, t, a.normal, rho, float(a.phi), float(a.length), float(a.td))
+        rho, phi, L, td, n, b, tq = a
+        if not (self.rho_min <= rho <= self.rho_max and td > 0.0):
+            return None
+        dmin = self.val.motion(p, t, n, rho, phi, L, td)
         if dmin is None:
             return None
-        rot = float(rotation_angle(b_in, a.binormal, t)) if b_in.any() else 0.0
-        return rho, float(a.phi), float(a.length), a.normal, a.binormal, a.end_tangent, rot, dmin
+        rot = _rotation(b_in, b, t) if b_in.any() else 0.0
+        return rho, phi, L, n, b, tq, rot, dmin
 
     def seg_cost(self, rho: float, rot: float, dmin: float) -> float:
         c1, c2, c3 = self._c
@@ -277,6 +279,15 @@ class Planner:
         segs = tree.segments(goal)
         return Trajectory(True, len(segs) + 1, float(sum(s.cost for s in segs)), iterations, segs,
                           tree.rewires, kind)
+
+
+def _rotation(b1: np.ndarray, b2: np.ndarray, t: np.ndarray) -> float:
+    """Scalar Δψ = atan2(t·(b1×b2), b1·b2) [rad]."""
+    x1, y1, z1 = b1.tolist()
+    x2, y2, z2 = b2.tolist()
+    tx, ty, tz = t.tolist()
+    cx, cy, cz = y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2
+    return math.atan2(tx * cx + ty * cy + tz * cz, x1 * x2 + y1 * y2 + z1 * z2)
 
 
 def tree_cost_of(updates: dict, tree: Tree, par: int) -> float:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ccs_mj.planning.geometry import steer
+from ccs_mj.planning.geometry import arc_metric
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 
@@ -51,9 +51,9 @@ class Sampler:
 
 def nearest(P: np.ndarray, T: np.ndarray, q: np.ndarray, rho_min: float, rho_max: float) -> int | None:
     """Index of the nearest node (rows of ``P``, ``T``) to ``q`` under the steering-aware metric."""
-    arcs = steer(P, T, q)
-    ok = (P[:, 0] < q[0]) & (arcs.td > 0.0) & (arcs.rho >= rho_min) & (arcs.rho <= rho_max)
+    rho, td, length = arc_metric(P, T, q)
+    ok = (P[:, 0] < q[0]) & (td > 0.0) & (rho >= rho_min) & (rho <= rho_max)
     if not ok.any():
         return None
-    L = np.where(ok, arcs.length, np.inf)
+    L = np.where(ok, length, np.inf)
     return int(np.argmin(L))

@@ -86,20 +86,18 @@ class Validator:
             return None
         if rho > self.rho_max:
             return None
-        # angles + forward (exact, sinusoids of a = ρs on [0, φ])
-        A = self._U @ t
-        B = self._U @ n
-        if np.any(sinusoid_max(A, B, phi) > self._Ubound + 1e-12):
+        # angles, forward, |β| for derating and workspace in one exact sinusoid evaluation:
+        # u·t(a) = (u·t) cos a + (u·n) sin a;  p(a) = p + n/ρ + (−n cos a + t sin a)/ρ
+        A = np.concatenate((self._U @ t, -n, n))
+        B = np.concatenate((self._U @ n, t, -t))
+        mx = sinusoid_max(A, B, phi)
+        if np.any(mx[:5] > self._Ubound + 1e-12):
             return None
-        # derating by the arc's own worst |β|: max |t_z| along the arc
-        sz = max(float(sinusoid_max(t[2], n[2], phi)), float(sinusoid_max(-t[2], -n[2], phi)))
+        sz = max(float(mx[0]), float(mx[1]))  # max |t_z| = sin(max |β|) along the arc
         if rho > self.rho_max * math.sqrt(max(0.0, 1.0 - sz * sz)):
             return None
-        # workspace (exact): p(a) = p + (sin a) t/ρ + (1 − cos a) n/ρ = p + n/ρ + (−n cos a + t sin a)/ρ
         c = p + n / rho
-        hi = c + sinusoid_max(-n, t, phi) / rho
-        lo = c - sinusoid_max(n, -t, phi) / rho
-        if np.any(hi > self.wmax) or np.any(lo < self.wmin):
+        if np.any(c + mx[5:8] / rho > self.wmax) or np.any(c - mx[8:11] / rho < self.wmin):
             return None
         return self._clearance(p, t, n, rho, length)
 

@@ -1,0 +1,512 @@
+"""Chained-form feed-forward + full-state feedback for the CCS needle tip (paper §4, EQUATIONS.md §2-5).
+
+Units: mm, s, rad; the steering coefficient ``k`` is in mm⁻². All quantities are in the world
+frame W of :mod:`ccs_mj.kinematics` (origin at the entry point, x along the insertion direction).
+
+State    q = [x, y, z, β, γ, δ_in, δ_off]                       (mm, mm, mm, rad, rad, mm, mm)
+Input    v = [v_x, ω_y, ω_z]                                      (mm/s, mm/s, mm/s)
+Chained  ξ = M(q) = [x, y_xx, y_x, y, z_xx, z_x, z]               (mm, mm⁻¹, 1, mm, mm⁻¹, 1, mm)
+Inputs   u = A(q)·v = [ẋ, dξ2/dt, dξ5/dt]                         (mm/s, mm⁻¹/s, mm⁻¹/s)
+
+Two chains share u1 (EQUATIONS §2)::
+
+    ξ̇1 = u1,  ξ̇2 = u2,  ξ̇3 = ξ2 u1,  ξ̇4 = ξ3 u1,  ξ̇5 = u3,  ξ̇6 = ξ5 u1,  ξ̇7 = ξ6 u1
+
+Tracking law (EQUATIONS §5), e = ξ_d − ξ, u = u_d + e_u::
+
+    standard   e_u1 = k1 e1
+               e_u2 = k2 e2 + k3 u_d1 e3 + k4 u_d1² e4
+               e_u3 = k5 e5 + k6 u_d1 e6 + k7 u_d1² e7
+    normalised e_u1 = u_d1 · k1 e1
+               e_u2 = u_d1 · (k2 e2 + k3 e3 + k4 e4)
+               e_u3 = u_d1 · (k5 e5 + k6 e6 + k7 e7)
+
+The standard law has the characteristic polynomial
+(λ + k1)(λ³ + k2λ² + k3V²λ + k4V⁴)(λ³ + k5λ² + k6V²λ + k7V⁴) at constant u_d1 = V, which is
+Hurwitz only for |V| < √(min(k2k3/k4, k5k6/k7)) (2.76 mm/s for the paper's gains).
+
+In the normalised law every feedback term is scaled by the insertion speed, so the gains are
+*per mm of depth*: k1, k2, k5 in mm⁻¹, k3, k6 in mm⁻², k4, k7 in mm⁻³. The poles are λ = V·μ with
+μ the (fixed) roots of (μ + k1)(μ³ + k2μ² + k3μ + k4)(μ³ + k5μ² + k6μ + k7), i.e. the error decays
+over a fixed insertion depth whatever the speed. At V = 1 mm/s both laws coincide. The normalised
+law is Hurwitz for every V > 0 (forward insertion) and unstable for V < 0 (retraction).
+
+All functions are pure and broadcast over leading axes unless stated otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from ccs_mj import kinematics as kin
+
+CHAINED_DIM = 7
+CHAINED_INPUT_DIM = 3
+
+__all__ = [
+    "ChainedGains",
+    "chained_state",
+    "state_from_chained",
+    "chained_rates",
+    "input_map_A",
+    "input_map_N",
+    "jacobian_M",
+    "stability_bound",
+    "check_speed",
+    "closed_loop_matrix",
+    "closed_loop_poles",
+    "error_input",
+    "feedback",
+    "control",
+    "desired_from_derivatives",
+    "simulate_kinematic",
+]
+
+
+# --- chained form: state map M, inverse, input maps A and N ---------------------------------------
+
+
+def _angles_offsets(q: np.ndarray) -> tuple[np.ndarray, ...]:
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1] != kin.STATE_DIM:
+        raise ValueError(f"q must have last dimension {kin.STATE_DIM}, got shape {q.shape}")
+    return q[..., 3], q[..., 4], q[..., 5], q[..., 6]
+
+
+def chained_state(q: np.ndarray, k: float) -> np.ndarray:
+    """ξ = M(q) (EQUATIONS §2). ``q`` (..., 7) → ξ (..., 7).
+
+    ξ = [x, k δ_off sec³γ secβ, tanγ, y,
+         −k sec²γ secβ (δ_in sec²β + δ_off tanβ tanγ), −tanβ secγ, z].
+    Valid for |β|, |γ| < 90° (path monotone in x).
+    """
+    q = np.asarray(q, dtype=float)
+    beta, gamma, d_in, d_off = _angles_offsets(q)
+    cb, cg = np.cos(beta), np.cos(gamma)
+    tb, tg = np.tan(beta), np.tan(gamma)
+    xi2 = k * d_off / (cg**3 * cb)
+    xi5 = -k / (cg**2 * cb) * (d_in / cb**2 + d_off * tb * tg)
+    return np.stack([q[..., 0], xi2, tg, q[..., 1], xi5, -tb / cg, q[..., 2]], axis=-1)
+
+
+def state_from_chained(xi: np.ndarray, k: float) -> np.ndarray:
+    """q = M⁻¹(ξ) (EQUATIONS §2). ``xi`` (..., 7) → q (..., 7); angles in (−90°, 90°).
+
+    γ = atan ξ3, β = −atan(ξ6 cosγ), δ_off = ξ2 cos³γ cosβ / k,
+    δ_in = −ξ5 cos³β cos²γ / k − δ_off sinβ cosβ tanγ.
+    """
+    xi = np.asarray(xi, dtype=float)
+    if xi.shape[-1] != CHAINED_DIM:
+        raise ValueError(f"xi must have last dimension {CHAINED_DIM}, got shape {xi.shape}")
+    gamma = np.arctan(xi[..., 2])
+    cg = np.cos(gamma)
+    beta = -np.arctan(xi[..., 5] * cg)
+    cb, sb = np.cos(beta), np.sin(beta)
+    d_off = xi[..., 1] * cg**3 * cb / k
+    d_in = -xi[..., 4] * cb**3 * cg**2 / k - d_off * sb * cb * xi[..., 2]
+    return np.stack([xi[..., 0], xi[..., 3], xi[..., 6], beta, gamma, d_in, d_off], axis=-1)
+
+
+def chained_rates(xi: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """ξ̇ of the two chains sharing u1: [u1, u2, ξ2u1, ξ3u1, u3, ξ5u1, ξ6u1]. (..., 7), (..., 3)."""
+    xi = np.asarray(xi, dtype=float)
+    u = np.asarray(u, dtype=float)
+    u1 = u[..., 0]
+    return np.stack(
+        [u1, u[..., 1], xi[..., 1] * u1, xi[..., 2] * u1, u[..., 2], xi[..., 4] * u1, xi[..., 5] * u1],
+        axis=-1,
+    )
+
+
+def input_map_A(q: np.ndarray, k: float) -> np.ndarray:
+    """A(q) (..., 3, 3) with u = A(q)·v (EQUATIONS §3); rows (u1, u2, u3), columns (v_x, ω_y, ω_z)."""
+    beta, gamma, d_in, d_off = _angles_offsets(q)
+    cb, sb, cg, sg = np.cos(beta), np.sin(beta), np.cos(gamma), np.sin(gamma)
+    tb, tg = sb / cb, sg / cg
+    zero = np.zeros_like(cb)
+    a11 = cb * cg
+    a21 = k**2 * d_off * (d_in * tb + 3.0 * d_off * tg) / (cb * cg**3)
+    a23 = k / (cb * cg**3)
+    a31 = -(k**2) * (
+        3.0 * d_in**2 * sb / (cb**4 * cg**2)
+        + d_in * d_off * (3.0 + sb**2) * sg / (cb**3 * cg**3)
+        + d_off**2 * (1.0 + 2.0 * sg**2) * sb / (cb**2 * cg**4)
+    )
+    a32 = -k / (cb**3 * cg**2)
+    a33 = -k * sb * sg / (cb**2 * cg**3)
+    return np.stack(
+        [
+            np.stack([a11, zero, zero], axis=-1),
+            np.stack([a21, zero, a23], axis=-1),
+            np.stack([a31, a32, a33], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def input_map_N(q: np.ndarray, k: float) -> np.ndarray:
+    """N(q) = A(q)⁻¹ (..., 3, 3) with v = N(q)·u (EQUATIONS §3, corrected; det N = c³β c⁴γ / k²).
+
+    Rows (v_x, ω_y, ω_z), columns (u1, u2, u3). Unlike the paper's printed N, N22 ≠ 0 and N21
+    carries a δ_in δ_off term (from the cross term of ξ5).
+    """
+    beta, gamma, d_in, d_off = _angles_offsets(q)
+    cb, sb, cg, sg = np.cos(beta), np.sin(beta), np.cos(gamma), np.sin(gamma)
+    tb, tg = sb / cb, sg / cg
+    zero = np.zeros_like(cb)
+    n11 = 1.0 / (cg * cb)
+    n21 = -k * (3.0 * d_in**2 * tb + 3.0 * d_in * d_off * tg + d_off**2 * sb * cb) / (cb * cg)
+    n22 = -sb * cb**2 * sg * cg**2 / k
+    n23 = -(cb**3) * cg**2 / k
+    n31 = -k * d_off * (d_in * tb + 3.0 * d_off * tg) / (cb * cg)
+    n32 = cb * cg**3 / k
+    return np.stack(
+        [
+            np.stack([n11, zero, zero], axis=-1),
+            np.stack([n21, n22, n23], axis=-1),
+            np.stack([n31, n32, zero], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def jacobian_M(q: np.ndarray, k: float, h: float = 1e-6) -> np.ndarray:
+    """∂M/∂q (7, 7) at a single state by central differences (step ``h`` in mm / rad)."""
+    q = np.asarray(q, dtype=float)
+    J = np.empty((CHAINED_DIM, kin.STATE_DIM))
+    for j in range(kin.STATE_DIM):
+        dq = np.zeros(kin.STATE_DIM)
+        dq[j] = h
+        J[:, j] = (chained_state(q + dq, k) - chained_state(q - dq, k)) / (2.0 * h)
+    return J
+
+
+# --- gains and stability ----------------------------------------------------------------------------
+
+_GAIN_NAMES = ("k1", "k2", "k3", "k4", "k5", "k6", "k7")
+
+
+@dataclass(frozen=True)
+class ChainedGains:
+    """Full-state feedback gains of the chained-form tracker (EQUATIONS §5).
+
+    ``normalised = False`` (paper law): e_u1 = k1 e1, e_u2 = k2 e2 + k3 u_d1 e3 + k4 u_d1² e4 and
+    likewise (k5, k6, k7) on (e5, e6, e7). Units: k1, k2, k5 in s⁻¹; k3, k6 in s⁻¹ mm⁻¹;
+    k4, k7 in s⁻¹ mm⁻². Hurwitz only below :func:`stability_bound`.
+
+    ``normalised = True`` (speed-normalised law): e_u1 = u_d1 k1 e1,
+    e_u2 = u_d1 (k2 e2 + k3 e3 + k4 e4), e_u3 = u_d1 (k5 e5 + k6 e6 + k7 e7). The gains are then
+    the coefficients (a2, a1, a0) of the per-mm characteristic polynomials μ³ + a2μ² + a1μ + a0 (and
+    μ + k1), in mm⁻¹, mm⁻², mm⁻³; the poles are λ = V·μ for every speed V, so the decay per mm of
+    depth is fixed. At V = 1 mm/s the two laws are identical.
+
+    All gains must be finite and > 0.
+    """
+
+    k1: float = 0.1
+    k2: float = 0.8
+    k3: float = 0.2
+    k4: float = 0.021
+    k5: float = 0.8
+    k6: float = 0.2
+    k7: float = 0.021
+    normalised: bool = False
+
+    def __post_init__(self) -> None:
+        for name in _GAIN_NAMES:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+                raise ValueError(f"gain {name!r} must be a number, got {value!r}")
+            if not math.isfinite(value) or value <= 0.0:
+                raise ValueError(f"gain {name!r} must be finite and > 0, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if not isinstance(self.normalised, bool | np.bool_):
+            raise ValueError(f"gain 'normalised' must be a bool, got {self.normalised!r}")
+        object.__setattr__(self, "normalised", bool(self.normalised))
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ChainedGains:
+        """Build from a mapping (e.g. a TOML table); unknown keys or bad values raise ValueError naming the key.
+
+        Missing keys take the defaults. ``normalised`` accepts a bool only.
+        """
+        allowed = set(_GAIN_NAMES) | {"normalised"}
+        for key in d:
+            if key not in allowed:
+                raise ValueError(f"unknown gain {key!r}; expected one of {sorted(allowed)}")
+        return cls(**dict(d))
+
+    def to_dict(self) -> dict[str, float | bool]:
+        """Plain dict of the fields (inverse of :meth:`from_dict`)."""
+        return dataclasses.asdict(self)
+
+    @property
+    def as_array(self) -> np.ndarray:
+        """[k1, …, k7] as a float array."""
+        return np.array([getattr(self, n) for n in _GAIN_NAMES])
+
+
+def stability_bound(gains: ChainedGains) -> float:
+    """Largest |V| (mm/s) below which the closed loop is Hurwitz (EQUATIONS §5).
+
+    √(min(k2k3/k4, k5k6/k7)) for the standard law; ``inf`` for the normalised law (Hurwitz for
+    every V > 0). At V = 0 neither law is Hurwitz (the lateral chains lose their feedback).
+    """
+    if gains.normalised:
+        return math.inf
+    return math.sqrt(min(gains.k2 * gains.k3 / gains.k4, gains.k5 * gains.k6 / gains.k7))
+
+
+def check_speed(gains: ChainedGains, v_d: float) -> None:
+    """Raise ValueError if the insertion speed ``v_d`` (mm/s) makes the closed loop unstable.
+
+    Standard law: refuses |v_d| ≥ :func:`stability_bound`. Normalised law: refuses v_d ≤ 0.
+    """
+    if gains.normalised:
+        if not v_d > 0.0:
+            raise ValueError(
+                f"speed-normalised chained law needs forward insertion v_d > 0 mm/s, got {v_d!r}"
+            )
+        return
+    bound = stability_bound(gains)
+    if not abs(v_d) < bound:
+        raise ValueError(
+            f"insertion speed {v_d:g} mm/s makes the chained-form loop unstable with gains "
+            f"k2..k7 = ({gains.k2:g}, {gains.k3:g}, {gains.k4:g}, {gains.k5:g}, {gains.k6:g}, {gains.k7:g}): "
+            f"it is Hurwitz only for |v_d| < {bound:.4g} mm/s = sqrt(min(k2*k3/k4, k5*k6/k7)). "
+            "Lower the speed, change the gains (raise k2*k3/k4 and k5*k6/k7), or use normalised=true."
+        )
+
+
+def _feedback_coefficients(gains: ChainedGains, u_d1: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Coefficients (g1, c2, c3, c4, c5, c6, c7) so that e_u1 = g1 e1, e_u2 = c2e2 + c3e3 + c4e4, …"""
+    V = np.asarray(u_d1, dtype=float)
+    if gains.normalised:
+        return (gains.k1 * V, gains.k2 * V, gains.k3 * V, gains.k4 * V,
+                gains.k5 * V, gains.k6 * V, gains.k7 * V)
+    one = np.ones_like(V)
+    return (gains.k1 * one, gains.k2 * one, gains.k3 * V, gains.k4 * V**2,
+            gains.k5 * one, gains.k6 * V, gains.k7 * V**2)
+
+
+def closed_loop_matrix(gains: ChainedGains, u_d1: float, xi_d: np.ndarray | None = None) -> np.ndarray:
+    """A_cl (7, 7) of the linearised error dynamics ė = A_cl e at e = 0 (EQUATIONS §5).
+
+    ė1 = −g1 e1, ė2 = −(c2e2 + c3e3 + c4e4), ė3 = u_d1 e2 − g1 ξ_d2 e1, ė4 = u_d1 e3 − g1 ξ_d3 e1,
+    and the same for (5, 6, 7) with ξ_d5, ξ_d6; (g1, c_i) are the gains times the powers of u_d1 of
+    the chosen law. The ξ_d coupling sits below the diagonal blocks, so it does not move the poles.
+    ``xi_d`` (7,) defaults to zeros (straight reference along x).
+    """
+    xi_d = np.zeros(CHAINED_DIM) if xi_d is None else np.asarray(xi_d, dtype=float)
+    g1, c2, c3, c4, c5, c6, c7 = (float(c) for c in _feedback_coefficients(gains, np.asarray(u_d1)))
+    V = float(u_d1)
+    A = np.zeros((CHAINED_DIM, CHAINED_DIM))
+    A[0, 0] = -g1
+    A[1, 1:4] = [-c2, -c3, -c4]
+    A[2, 1] = V
+    A[2, 0] = -g1 * xi_d[1]
+    A[3, 2] = V
+    A[3, 0] = -g1 * xi_d[2]
+    A[4, 4:7] = [-c5, -c6, -c7]
+    A[5, 4] = V
+    A[5, 0] = -g1 * xi_d[4]
+    A[6, 5] = V
+    A[6, 0] = -g1 * xi_d[5]
+    return A
+
+
+def _cubic_roots(a: float, b: float, c: float) -> np.ndarray:
+    """Roots of λ³ + aλ² + bλ + c by Cardano/trigonometric form, sorted by real part then imag."""
+    # depressed cubic λ = t − a/3: t³ + p t + r = 0
+    p = b - a * a / 3.0
+    r = 2.0 * a**3 / 27.0 - a * b / 3.0 + c
+    shift = -a / 3.0
+    disc = (r / 2.0) ** 2 + (p / 3.0) ** 3
+    if disc > 0.0:  # one real root, a complex pair
+        sq = math.sqrt(disc)
+        A = math.copysign(abs(-r / 2.0 + sq) ** (1.0 / 3.0), -r / 2.0 + sq)
+        B = math.copysign(abs(-r / 2.0 - sq) ** (1.0 / 3.0), -r / 2.0 - sq)
+        re = -(A + B) / 2.0 + shift
+        im = math.sqrt(3.0) / 2.0 * (A - B)
+        roots = [complex(A + B + shift, 0.0), complex(re, -abs(im)), complex(re, abs(im))]
+    elif p == 0.0:  # triple root
+        roots = [complex(shift, 0.0)] * 3
+    else:  # three real roots
+        m = 2.0 * math.sqrt(-p / 3.0)
+        arg = max(-1.0, min(1.0, 3.0 * r / (p * m)))
+        phi = math.acos(arg) / 3.0
+        roots = [complex(m * math.cos(phi - 2.0 * math.pi * j / 3.0) + shift, 0.0) for j in range(3)]
+    return np.array(sorted(roots, key=lambda z: (z.real, z.imag)))
+
+
+def closed_loop_poles(gains: ChainedGains, V: float) -> np.ndarray:
+    """The 7 closed-loop poles (rad/s, complex) at constant u_d1 = V, analytic (EQUATIONS §5).
+
+    Standard law: roots of (λ + k1)(λ³ + k2λ² + k3V²λ + k4V⁴)(λ³ + k5λ² + k6V²λ + k7V⁴).
+    Normalised law: V·μ with μ the roots of (μ + k1)(μ³ + k2μ² + k3μ + k4)(μ³ + k5μ² + k6μ + k7).
+    Returned sorted by (real, imag).
+    """
+    g = gains
+    if g.normalised:
+        mu = np.concatenate([[complex(-g.k1)], _cubic_roots(g.k2, g.k3, g.k4), _cubic_roots(g.k5, g.k6, g.k7)])
+        lam = V * mu
+    else:
+        V2 = V * V
+        lam = np.concatenate(
+            [[complex(-g.k1)], _cubic_roots(g.k2, g.k3 * V2, g.k4 * V2 * V2),
+             _cubic_roots(g.k5, g.k6 * V2, g.k7 * V2 * V2)]
+        )
+    return np.array(sorted(lam, key=lambda z: (z.real, z.imag)))
+
+
+# --- the tracking law ---------------------------------------------------------------------------------
+
+
+def error_input(e: np.ndarray, u_d1: np.ndarray, gains: ChainedGains) -> np.ndarray:
+    """Compensating input e_u (..., 3) from the chained error e = ξ_d − ξ (..., 7) and u_d1 (mm/s)."""
+    e = np.asarray(e, dtype=float)
+    g1, c2, c3, c4, c5, c6, c7 = _feedback_coefficients(gains, u_d1)
+    return np.stack(
+        [
+            g1 * e[..., 0],
+            c2 * e[..., 1] + c3 * e[..., 2] + c4 * e[..., 3],
+            c5 * e[..., 4] + c6 * e[..., 5] + c7 * e[..., 6],
+        ],
+        axis=-1,
+    )
+
+
+def feedback(xi: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray, gains: ChainedGains) -> np.ndarray:
+    """Chained input u = u_d + e_u(ξ_d − ξ) (..., 3) (EQUATIONS §5)."""
+    xi = np.asarray(xi, dtype=float)
+    xi_d = np.asarray(xi_d, dtype=float)
+    u_d = np.asarray(u_d, dtype=float)
+    return u_d + error_input(xi_d - xi, u_d[..., 0], gains)
+
+
+def control(q: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray, gains: ChainedGains, k: float) -> np.ndarray:
+    """High-level law: kinematic input v = N(q)·(u_d + e_u) = [v_x, ω_y, ω_z] (mm/s) (..., 3)."""
+    u = feedback(chained_state(q, k), xi_d, u_d, gains)
+    return np.einsum("...ij,...j->...i", input_map_N(q, k), u)
+
+
+def desired_from_derivatives(
+    p: np.ndarray, dp: np.ndarray, ddp: np.ndarray, dddp: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Feed-forward (ξ_d, u_d) from a reference point and its 1st-3rd time derivatives (EQUATIONS §4).
+
+    ``p`` (..., 3) in mm, ``dp`` mm/s, ``ddp`` mm/s², ``dddp`` mm/s³, all in W. Needs ẋ_d ≠ 0.
+
+        ξ_d = [x, (x'y'' − x''y')/x'³, y'/x', y, (x'z'' − x''z')/x'³, z'/x', z]
+        u_d = [x', (x'y''' − x'''y')/x'³ − 3x''(x'y'' − x''y')/x'⁴, same with z]
+
+    ξ_d is geometric (ξ_d2 = y_xx, ξ_d5 = z_xx), so derivatives with respect to any parameter give
+    the same ξ_d; u_d is then d/d(parameter), i.e. only time derivatives give u_d in /s.
+    """
+    p, dp, ddp, dddp = (np.asarray(a, dtype=float) for a in (p, dp, ddp, dddp))
+    x1, x2, x3 = dp[..., 0], ddp[..., 0], dddp[..., 0]
+
+    def chain(j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        w1, w2, w3 = dp[..., j], ddp[..., j], dddp[..., j]
+        curv = (x1 * w2 - x2 * w1) / x1**3
+        rate = (x1 * w3 - x3 * w1) / x1**3 - 3.0 * x2 * (x1 * w2 - x2 * w1) / x1**4
+        return curv, w1 / x1, rate
+
+    y_xx, y_x, u2 = chain(1)
+    z_xx, z_x, u3 = chain(2)
+    xi_d = np.stack([p[..., 0], y_xx, y_x, p[..., 1], z_xx, z_x, p[..., 2]], axis=-1)
+    u_d = np.stack([x1, u2, u3], axis=-1)
+    return xi_d, u_d
+
+
+# --- closed-loop simulation on the pure kinematics ----------------------------------------------------
+
+
+class TimedReference(Protocol):
+    """Anything with ``at_time(t, v_d, t0, sigma0, timing) -> (p, ṗ, p̈, p⃛)`` (time derivatives, W frame)."""
+
+    def at_time(
+        self, t: float | np.ndarray, v_d: float, t0: float = 0.0, sigma0: float = 0.0, timing: str = "arc"
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
+
+
+def simulate_kinematic(
+    q0: np.ndarray,
+    ref: TimedReference,
+    gains: ChainedGains,
+    k: float,
+    v_d: float,
+    t_end: float,
+    dt: float,
+    *,
+    sigma0: float = 0.0,
+    timing: str = "arc",
+    hold: bool = False,
+    check_stability: bool = True,
+    disturbance: Callable[[float, np.ndarray], np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closed loop of the pure tip kinematics q̇ = G(q)·N(q)(u_d + e_u) tracking ``ref`` at speed v_d.
+
+    Parameters
+    ----------
+    q0 : (7,) initial state (mm, rad).
+    ref : reference with ``at_time`` (e.g. :class:`controllers.reference.ArcReference`), started at
+        arc length ``sigma0`` at t = 0.
+    timing : ``"arc"`` — v_d is the speed along the reference, σ = sigma0 + v_d·t (u_d1 = v_d t_x);
+        ``"depth"`` — v_d is the depth rate ẋ_d, so u_d1 = v_d exactly (the constant-V loop of
+        EQUATIONS §5 and its simulation table).
+    gains, k : feedback gains; steering coefficient in mm⁻².
+    v_d : insertion speed along the reference (mm/s).
+    t_end, dt : horizon and step (s); n = round(t_end/dt) classical RK4 steps.
+    hold : False (default) evaluates the control law at every RK4 stage (continuous-time loop, as
+        in EQUATIONS §5); True holds v constant over each step (sampled-data controller, ZOH).
+    check_stability : call :func:`check_speed` first (refuse unstable speeds).
+    disturbance : optional ``f(t, q) -> q`` applied at the start of every step (e.g. a lateral kick);
+        the recorded q[i] is the state after it.
+
+    Returns
+    -------
+    t (n+1,) in s, q (n+1, 7), xi_d (n+1, 7) the desired chained state at each t.
+    """
+    if check_stability:
+        check_speed(gains, v_d)
+    if dt <= 0.0 or t_end <= 0.0:
+        raise ValueError(f"need dt > 0 and t_end > 0, got dt={dt!r}, t_end={t_end!r}")
+    n = int(round(t_end / dt))
+    t = np.arange(n + 1) * dt
+
+    def desired(ti: float) -> tuple[np.ndarray, np.ndarray]:
+        return desired_from_derivatives(*ref.at_time(ti, v_d, 0.0, sigma0, timing))
+
+    def rate(ti: float, qi: np.ndarray) -> np.ndarray:
+        xi_d, u_d = desired(ti)
+        return kin.tip_rates(qi, control(qi, xi_d, u_d, gains, k), k)
+
+    q = np.empty((n + 1, kin.STATE_DIM))
+    xi_ds = np.empty((n + 1, CHAINED_DIM))
+    q[0] = np.asarray(q0, dtype=float)
+    xi_ds[0] = desired(0.0)[0]
+    qi = q[0].copy()
+    for i in range(n):
+        ti = t[i]
+        if disturbance is not None:
+            qi = np.asarray(disturbance(ti, qi), dtype=float)
+            q[i] = qi
+        if hold:
+            xi_d, u_d = desired(ti)
+            qi = kin.rk4_step(qi, control(qi, xi_d, u_d, gains, k), k, dt)
+        else:
+            r1 = rate(ti, qi)
+            r2 = rate(ti + 0.5 * dt, qi + 0.5 * dt * r1)
+            r3 = rate(ti + 0.5 * dt, qi + 0.5 * dt * r2)
+            r4 = rate(ti + dt, qi + dt * r3)
+            qi = qi + (dt / 6.0) * (r1 + 2.0 * r2 + 2.0 * r3 + r4)
+        q[i + 1] = qi
+        xi_ds[i + 1] = desired(t[i + 1])[0]
+    return t, q, xi_ds

@@ -117,3 +117,25 @@ def problem_from_scenario(scenario: Scenario, target_index: int, obstacles_mm: n
     return Problem(start, goal, float(tgt.tolerance), centers, radii,
                    np.array(scenario.workspace.min, float), np.array(scenario.workspace.max, float),
                    nd.rho_min, nd.rho_max, nd.diameter / 2.0, nd.k)
+
+
+def random_problem(seed: int) -> Problem:
+    """A random forward-reachable scene for property tests and benchmarks.
+
+    Start near the origin with a tangent within ~8.5° of +x (odd seeds without a start plane,
+    even seeds with plane normal +y), goal 120-190 mm deep and within ±25 mm laterally, 0-5
+    spheres of radius 3-7 mm between them, none covering the start or the goal.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.array([1.0, *rng.uniform(-0.15, 0.15, 2)])
+    start = StartState.make(np.array([0.0, *rng.uniform(-5, 5, 2)]), t,
+                            None if seed % 2 else np.array([0.0, 1.0, 0.0]))
+    goal = np.array([rng.uniform(120, 190), *rng.uniform(-25, 25, 2)])
+    obs, rad = [], []
+    for _ in range(int(rng.integers(0, 6))):
+        c = np.array([rng.uniform(30, goal[0] - 20), *rng.uniform(-15, 15, 2)])
+        r = float(rng.uniform(3, 7))
+        if np.linalg.norm(c - goal) > r + 4 and np.linalg.norm(c - start.position) > r + 4:
+            obs.append(c)
+            rad.append(r)
+    return make_problem(start, goal, obstacles=np.array(obs).reshape(-1, 3), radii=np.array(rad))

@@ -37,11 +37,12 @@ def test_varseglen_returns_the_goal_itself_when_sampled():
         assert np.array_equal(t.segments[-1].end, goal)
         assert math.isclose(t.segments[0].curvature, 0.01, rel_tol=1e-9)
     # conventional: the goal sample is cut at s, more nodes, ends within tolerance
-    rc = plan_static(prob, P(goal_bias=1.0, step_mm=10.0), np.random.default_rng(0), "conventional", trees=3)
+    prm_c = P(goal_bias=1.0, step_mm=10.0, neighbor_radius_mm=5.0)  # no parent shortcut
+    rc = plan_static(prob, prm_c, np.random.default_rng(0), "conventional", trees=3)
     for t in rc.trajectories:
         assert t.valid and t.nodes > 2
         assert np.linalg.norm(t.segments[-1].end - goal) <= prob.goal_tolerance
-        assert check_trajectory(t, prob, P(step_mm=10.0)).ok
+        assert check_trajectory(t, prob, prm_c).ok
 
 
 def test_nearest_and_sampler_stay_in_region_and_use_generator_only():

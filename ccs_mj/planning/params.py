@@ -17,7 +17,7 @@ class PlannerParams:
     trees_intraop: int = 3  # ValidTreeNum, intraoperative
     thresnum: int = 3  # trees with index < thresnum use BestSelection (Algorithm 2)
     step_mm: float = 30.0  # arc length s at which NewNode cuts a segment
-    neighbor_radius_mm: float = 40.0  # FindNeighbor radius r
+    neighbor_radius_mm: float = 60.0  # FindNeighbor radius r (tuned: Fig. 6 nodes 3.8 vs paper 3.73)
     goal_tolerance_mm: float = 1.0  # d in Algorithm 1 line 6
     clearance_margin_mm: float = 1.0  # added to needle radius + obstacle radius
     max_angle_deg: float = 45.0  # bound on |β|, |γ| along every arc

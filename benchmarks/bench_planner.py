@@ -1,0 +1,90 @@
+"""Planner speed benchmarks (paper scenario): static 200-tree plan and intraoperative replans.
+
+Run ``python benchmarks/bench_planner.py [--quick]``; ``run(quick)`` returns rows
+{name, value, unit, target, holds} for ``ccs-mj bench``.
+Targets: static plan with 200 trees < 1 s; intraoperative replan (3 trees) median < 5 ms, p99 < 20 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from ccs_mj.planning.intraop import plan_intraop
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.problem import StartState, problem_from_scenario
+from ccs_mj.planning.rrtstar import plan_static
+from ccs_mj.scenario import load
+
+
+def run(quick: bool = False) -> list[dict]:
+    """Measure; ``quick`` uses fewer repetitions."""
+    sc = load("paper")
+    prm = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
+    rows = []
+    static_times, prop_nodes, conv_nodes = [], [], []
+    for ti in (1, 2, 3):
+        prob = problem_from_scenario(sc, ti)
+        for rep in range(1 if quick else 3):
+            r = plan_static(prob, prm, np.random.default_rng(rep), trees=200)
+            static_times.append(r.time_s)
+            prop_nodes += [t.nodes for t in r.trajectories if t.valid]
+        rc = plan_static(prob, prm, np.random.default_rng(0), variant="conventional", trees=100)
+        conv_nodes += [t.nodes for t in rc.trajectories if t.valid]
+    med = float(np.median(static_times))
+    rows.append({"name": "static plan, 200 trees (median over targets)", "value": med, "unit": "s",
+                 "target": "< 1 s", "holds": med < 1.0})
+    rows.append({"name": "static planning rate", "value": 200 / med, "unit": "trees/s", "target": "> 200",
+                 "holds": 200 / med > 200})
+    ratio = float(np.mean(prop_nodes) / np.mean(conv_nodes))
+    rows.append({"name": "nodes proposed / conventional", "value": ratio, "unit": "ratio", "target": "< 1",
+                 "holds": ratio < 1})
+    # intraoperative: walk along the best trajectory in 1 mm steps with moving obstacles/target
+    rng = np.random.default_rng(11)
+    times, fails = [], 0
+    n_runs = 1 if quick else 3
+    for ti in range(1, 1 + n_runs):
+        prob = problem_from_scenario(sc, ti)
+        prev = plan_static(prob, prm, np.random.default_rng(ti), trees=200).best_trajectory
+        depth = 0.0
+        while prev is not None and depth < 170:
+            seg = prev.segments[0]
+            st = StartState.from_segment(seg, min(1.0, seg.length))
+            depth = float(st.position[0])
+            ph = depth / 25.0
+            obs = prob.obstacle_centers + 2.0 * np.sin(ph) * np.array([0, 1.0, 0.5])
+            tgt = prob.goal + 1.0 * np.sin(depth / 300.0) * np.array([0, 1.0, 0])
+            p2 = prob.with_environment(obstacles_mm=obs, target_mm=tgt, start=st)
+            if np.linalg.norm(st.position - tgt) < 5.0:
+                break
+            r = plan_intraop(p2, prm, rng, prev)
+            times.append(r.time_s)
+            if r.best is None:
+                fails += 1
+                break
+            prev = r.best_trajectory
+    t = np.array(times) * 1e3
+    rows.append({"name": f"intraop replan median ({t.size} replans)", "value": float(np.median(t)), "unit": "ms",
+                 "target": "< 5 ms", "holds": float(np.median(t)) < 5})
+    rows.append({"name": "intraop replan p99", "value": float(np.percentile(t, 99)), "unit": "ms",
+                 "target": "< 20 ms", "holds": float(np.percentile(t, 99)) < 20})
+    rows.append({"name": "intraop replans without solution", "value": fails, "unit": "count", "target": "info",
+                 "holds": True})
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args()
+    t0 = time.perf_counter()
+    for r in run(a.quick):
+        print(f"{r['name']:<48} {r['value']:>10.3f} {r['unit']:<8} target {r['target']:<8} "
+              f"{'OK' if r['holds'] else 'MISS'}")
+    print(f"(benchmark wall time {time.perf_counter() - t0:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -66,6 +66,7 @@ __all__ = [
     "control",
     "desired_from_derivatives",
     "simulate_kinematic",
+    "lateral_error",
 ]
 
 
@@ -510,3 +511,15 @@ def simulate_kinematic(
         q[i + 1] = qi
         xi_ds[i + 1] = desired(t[i + 1])[0]
     return t, q, xi_ds
+
+
+def lateral_error(q: np.ndarray, xi_d: np.ndarray, k: float) -> np.ndarray:
+    """Lateral tracking error √(e4² + e7²) (mm) with e = ξ_d − M(q); ``q``, ``xi_d`` (..., 7).
+
+    This is the distance, in the plane x = const, between the tip and the reference point at the
+    same depth whenever e1 = x_d − x = 0 — which holds exactly for all time if e1(0) = 0 (ė1 = −k1e1).
+    It is the measure of the EQUATIONS §5 simulation table. It is larger than the distance to the
+    nearest point of the curve by about 1/cos of the reference's angle to x (≈ 12% at 0.5 rad).
+    """
+    e = np.asarray(xi_d, dtype=float) - chained_state(q, k)
+    return np.hypot(e[..., 3], e[..., 6])

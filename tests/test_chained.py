@@ -329,7 +329,8 @@ def test_case_a_lateral_error_matches_the_sheet(case_a_depth):
     ref, t, q, e = case_a_depth
     x = q[:, 0]
     assert np.abs(e[:, 0]).max() < 1e-9  # x is tracked exactly, so the same-x distance is |(e4, e7)|
-    lat = np.hypot(e[:, 3], e[:, 6])
+    lat = ch.lateral_error(q, e + ch.chained_state(q, K), K)
+    np.testing.assert_allclose(lat, np.hypot(e[:, 3], e[:, 6]), atol=1e-12)
     # same-x distance measured directly against the reference curve
     p_ref = ref.sample(ref.sigma_at_x(x))[0]
     np.testing.assert_allclose(np.linalg.norm(q[:, :3] - p_ref, axis=1), lat, atol=1e-9)
@@ -378,3 +379,22 @@ def test_simulate_refuses_unstable_speed_and_diverges_when_forced():
     assert abs(q[-1, 1]) > 10 * 1e-3
     _, q, _ = ch.simulate_kinematic(q0, ref, PAPER, K, 2.5, 100.0, 0.1)
     assert abs(q[-1, 1]) < 1e-3 * 0.1
+
+
+def test_case_b_junction_transient_matches_the_sheet():
+    """Case B: κ = 0.02 over 30 mm bending towards +y (same side as the +3 mm offset), then κ = 0.005 with
+    the plane rotated 180°. The junction comes while the initial-offset overshoot is still there, so the
+    peak depends on the first plane; +y reproduces the sheet (0.158 mm at x = 36 mm, final 5e-12 mm)."""
+    t0, p0, n0 = np.array([1.0, 0, 0]), np.zeros(3), np.array([0.0, 1.0, 0])
+    _, te, ne = arc_point(p0, t0, n0, 0.02, 30.0)
+    ref = ArcReference.from_arcs(p0, t0, [n0, rotate_normal(ne, te, np.pi)], [0.02, 0.005], [30.0, 180.0])
+    q0 = state_on_reference(ref, 0.0, K)
+    q0[1] += 3.0
+    _, q, xi_d = ch.simulate_kinematic(q0, ref, PAPER, K, 1.0, 185.0, 0.05, timing="depth")
+    x, e = q[:, 0], xi_d - ch.chained_state(q, K)
+    lat = np.hypot(e[:, 3], e[:, 6])
+    assert _first_below(x, lat, 1.0) == pytest.approx(11.5, rel=0.1)
+    assert _first_below(x, lat, 0.1) == pytest.approx(19.0, rel=0.1)
+    i = np.argmax(np.where((x > 28) & (x < 60), lat, 0))
+    assert (lat[i], x[i]) == (pytest.approx(0.158, rel=0.1), pytest.approx(36.0, abs=1.0))
+    assert lat[-1] < 1e-10

@@ -84,6 +84,8 @@ class TestPlan:
     sweep: bool = True
     replay: ReplayLog | None = None
 
+    __test__ = False  # not a pytest test class
+
 
 @dataclass(frozen=True)
 class Objective:
@@ -367,7 +369,8 @@ def plot_responses(path: Path, before: Sequence[JointReport], after: Sequence[Jo
         ax_f.set(ylabel="|q/q_ref| [dB]")
         for ax in axes[i]:
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=7)
     axes[-1][0].set_xlabel("t [ms]")
     axes[-1][1].set_xlabel("t [s]")
     axes[-1][2].set_xlabel("f [Hz]")

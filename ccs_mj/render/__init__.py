@@ -1,0 +1,30 @@
+"""Offscreen rendering of runs: videos (MP4/GIF/PNG), paper figures, HUD.
+
+``MUJOCO_GL`` defaults to ``egl`` here (set before ``mujoco`` is imported on this path);
+the GL backend itself is chosen per renderer by :mod:`ccs_mj.render.gl`, so rendering also
+works when ``mujoco`` was imported earlier without ``MUJOCO_GL``.
+
+Public API::
+
+    render_run(run_dir, out=None, camera="iso", width=640, height=480, fps=30,
+               duration_s=20.0, fmt="mp4", candidates=None, ...) -> Path
+    OffscreenRenderer, RunReplay, RunData, load_run, Style, CAMERAS
+    figure_fig8(plan_json, ...), figure_fig9(run_a, run_b, ...), figure_errors(run_a, run_b, ...)
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from ccs_mj.render.renderer import (  # noqa: E402
+    CAMERAS,
+    OffscreenRenderer,
+    RunData,
+    RunReplay,
+    Style,
+    load_run,
+)
+
+__all__ = ["CAMERAS", "OffscreenRenderer", "RunData", "RunReplay", "Style", "load_run"]

@@ -1,0 +1,79 @@
+"""Offscreen OpenGL contexts for rendering without a display.
+
+The backend is chosen *here*, explicitly, instead of through ``mujoco.Renderer``'s
+module-level choice: ``mujoco`` reads ``MUJOCO_GL`` once, when it is first imported, and
+in ``ccs-mj`` it is usually imported (by the simulation modules) before anything asks for a
+picture.  :func:`create_context` honours ``MUJOCO_GL`` (default ``egl``), falls back to
+OSMesa when EGL cannot start, and raises :class:`~ccs_mj.errors.UserError` naming the
+packages to install when no backend works.  It never waits on a display.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from typing import Any, Protocol
+
+from ccs_mj.errors import UserError
+
+DEFAULT_BACKEND = "egl"
+# MUJOCO_GL values -> module providing ``GLContext(max_width, max_height)``.
+_MODULES = {"egl": "mujoco.egl", "osmesa": "mujoco.osmesa", "glfw": "mujoco.glfw"}
+_ALIASES = {"": DEFAULT_BACKEND, "enable": "glfw", "enabled": "glfw", "on": "glfw", "true": "glfw", "1": "glfw"}
+
+INSTALL_HINT = (
+    "Offscreen rendering needs an OpenGL backend. On Debian/Ubuntu install Mesa's EGL "
+    "(software rendering works without a GPU): 'apt-get install libegl1 libgl1-mesa-dri', "
+    "then run with MUJOCO_GL=egl (the default of ccs-mj). Alternatively install OSMesa "
+    "('apt-get install libosmesa6') and set MUJOCO_GL=osmesa."
+)
+
+
+class GLContextLike(Protocol):
+    """What MuJoCo's backend contexts provide."""
+
+    def make_current(self) -> None: ...
+
+    def free(self) -> None: ...
+
+
+def requested_backend(env: dict[str, str] | None = None) -> str:
+    """The backend named by ``MUJOCO_GL`` (``egl`` when unset); UserError for unknown names."""
+    env = os.environ if env is None else env
+    raw = env.get("MUJOCO_GL", DEFAULT_BACKEND)
+    name = raw.lower().strip()
+    name = _ALIASES.get(name, name)
+    if name in ("disable", "disabled", "off", "false", "0"):
+        raise UserError(f"MUJOCO_GL={raw!r} disables OpenGL, so nothing can be rendered. {INSTALL_HINT}")
+    if name not in _MODULES:
+        raise UserError(
+            f"MUJOCO_GL={raw!r} is not an OpenGL backend MuJoCo knows (use egl, osmesa or glfw). {INSTALL_HINT}"
+        )
+    return name
+
+
+def backend_candidates(env: dict[str, str] | None = None) -> list[str]:
+    """Backends to try, in order: the requested one, then OSMesa as a fallback for EGL."""
+    first = requested_backend(env)
+    return [first, "osmesa"] if first == "egl" else [first]
+
+
+def _open(backend: str, width: int, height: int) -> Any:
+    module = importlib.import_module(_MODULES[backend])
+    ctx = module.GLContext(width, height)
+    ctx.make_current()
+    return ctx
+
+
+def create_context(width: int, height: int) -> tuple[Any, str]:
+    """Create and make current an offscreen GL context; returns ``(context, backend)``.
+
+    Raises :class:`UserError` listing every backend tried and why it failed.
+    """
+    errors = []
+    for backend in backend_candidates():
+        try:
+            return _open(backend, width, height), backend
+        except Exception as exc:  # ImportError, OSError, RuntimeError, GLError, ...
+            errors.append(f"{backend}: {type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc) else ''}")
+    raise UserError("could not create an OpenGL context (" + "; ".join(errors) + "). " + INSTALL_HINT)

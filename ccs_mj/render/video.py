@@ -1,0 +1,241 @@
+"""Videos of runs: MP4 (H.264 through imageio's ffmpeg plugin), GIF, or a folder of PNG frames.
+
+Every output is written under a temporary name in the destination directory and renamed
+into place (``os.replace``) when complete, so a reader never sees a partial video and an
+interrupted render leaves the previous file untouched.
+
+Timing: a video of ``duration_s`` seconds at ``fps`` has ``round(duration_s * fps)`` frames,
+evenly spaced in simulated time from the first to the last log sample (the default turns the
+paper's 185 s insertion into 20 s of video, ≈ 9.25× real time).  ``speed`` (simulated seconds
+per video second) overrides ``duration_s``.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccs_mj.errors import UserError
+from ccs_mj.render.hud import draw_hud, hud_lines, run_title
+from ccs_mj.render.renderer import (
+    RunData,
+    RunReplay,
+    Style,
+    check_camera,
+    frame_times,
+    load_run,
+    load_trajectories,
+    n_frames_for,
+)
+
+FORMATS = ("mp4", "gif", "png")
+_DEFAULT_NAMES = {"mp4": "video.mp4", "gif": "video.gif", "png": "frames"}
+
+
+class Progress:
+    """A one-line progress bar on stderr (``[#####.....]  50%  300/600 frames  4.2 s``)."""
+
+    def __init__(self, total: int, label: str = "render", enabled: bool = True, width: int = 30) -> None:
+        self.total, self.label, self.enabled, self.width = max(1, total), label, enabled, width
+        self._t0 = time.perf_counter()
+        self._last = -1.0
+        self._last_frac = 0.0
+
+    def update(self, done: int) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        frac = done / self.total
+        tty = sys.stderr.isatty()
+        if done < self.total:
+            if tty and now - self._last < 0.25:
+                return
+            if not tty and int(10 * frac) == int(10 * self._last_frac):  # logs: one line per 10 %
+                return
+        self._last, self._last_frac = now, frac
+        bar = "#" * int(round(frac * self.width))
+        line = (f"{self.label} [{bar:.<{self.width}}] {100 * frac:3.0f}%  {done}/{self.total} frames"
+                f"  {now - self._t0:5.1f} s")
+        sys.stderr.write(("\r" + line) if tty else (line + "\n"))
+        if tty and done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _tmp_sibling(out: Path) -> Path:
+    return out.parent / f".{out.name}.tmp-{os.getpid()}{out.suffix}"
+
+
+class FrameSink:
+    """Writes frames to ``out`` in ``fmt`` atomically; use as a context manager.
+
+    ``append(frame)`` takes H×W×3 uint8 frames of one size.  On a clean exit the temporary
+    output is renamed to ``out``; on an exception it is deleted.
+    """
+
+    def __init__(self, out: Path, fmt: str, fps: float, quality: float = 7.0, preset: str = "veryfast") -> None:
+        if fmt not in FORMATS:
+            raise UserError(f"unknown video format {fmt!r}; choose one of {', '.join(FORMATS)}")
+        self.out, self.fmt, self.fps = Path(out), fmt, float(fps)
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.count = 0
+        self._writer: Any = None
+        self._gif: list[Any] = []
+        if fmt == "png":
+            self._tmp = Path(tempfile.mkdtemp(dir=self.out.parent, prefix=f".{self.out.name}.tmp-"))
+        else:
+            self._tmp = _tmp_sibling(self.out)
+        if fmt == "mp4":
+            try:
+                import imageio.v2 as iio
+                import imageio_ffmpeg  # noqa: F401
+            except ImportError as exc:
+                raise UserError("MP4 output needs imageio-ffmpeg: pip install 'ccs-mj[video]' "
+                                f"(or use --format gif/png) ({exc})") from exc
+            self._writer = iio.get_writer(
+                str(self._tmp), format="FFMPEG", mode="I", fps=self.fps, codec="libx264", quality=quality,
+                macro_block_size=1, pixelformat="yuv420p", ffmpeg_log_level="error",
+                ffmpeg_params=["-preset", preset],
+            )
+
+    def __enter__(self) -> FrameSink:
+        return self
+
+    def append(self, frame: np.ndarray) -> None:
+        """Add one H×W×3 uint8 frame."""
+        if self.fmt == "mp4":
+            h, w = frame.shape[:2]
+            if h % 2 or w % 2:  # yuv420p needs even sizes: repeat the last row/column
+                frame = np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+            self._writer.append_data(frame)
+        elif self.fmt == "gif":
+            from PIL import Image
+
+            self._gif.append(Image.fromarray(frame).quantize(colors=255, method=Image.Quantize.MEDIANCUT))
+        else:
+            from PIL import Image
+
+            Image.fromarray(frame).save(self._tmp / f"frame_{self.count:05d}.png", compress_level=1)
+        self.count += 1
+
+    def _finish(self) -> None:
+        if self.fmt == "mp4":
+            self._writer.close()
+        elif self.fmt == "gif":
+            if not self._gif:
+                raise UserError("no frames to write")
+            self._gif[0].save(self._tmp, format="GIF", save_all=True, append_images=self._gif[1:],
+                              duration=max(20, int(round(1000.0 / self.fps))), loop=0, optimize=False)
+            self._gif.clear()
+        if self.fmt == "png":
+            old = None
+            if self.out.exists():
+                old = self.out.parent / f".{self.out.name}.old-{os.getpid()}"
+                os.replace(self.out, old)
+            os.replace(self._tmp, self.out)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True) if old.is_dir() else old.unlink()
+        else:
+            os.replace(self._tmp, self.out)
+
+    def _discard(self) -> None:
+        try:
+            if self._writer is not None:
+                self._writer.close()
+        except Exception:
+            pass
+        if self._tmp.is_dir():
+            shutil.rmtree(self._tmp, ignore_errors=True)
+        elif self._tmp.exists():
+            self._tmp.unlink()
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if exc_type is None:
+            try:
+                self._finish()
+            except BaseException:
+                self._discard()
+                raise
+        else:
+            self._discard()
+
+
+def iter_frames(replay: RunReplay, times_s: np.ndarray, hud: bool = True) -> Iterator[np.ndarray]:
+    """Rendered frames (H×W×3 uint8) of ``replay`` at the given simulated times [s]."""
+    title = run_title(replay.run) if hud else None
+    for i in np.atleast_1d(replay.run.index_at(times_s)):
+        frame = replay.frame(int(i))
+        if hud:
+            draw_hud(frame, hud_lines(replay.run, int(i), title))
+        yield frame
+
+
+def default_output(run_dir: Path | str, fmt: str) -> Path:
+    """Where :func:`render_run` writes when ``out`` is None: ``RUN_DIR/video.mp4`` etc."""
+    if fmt not in FORMATS:
+        raise UserError(f"unknown video format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    return Path(run_dir) / _DEFAULT_NAMES[fmt]
+
+
+def render_run(
+    run_dir: Path | str,
+    out: Path | str | None = None,
+    camera: str = "iso",
+    width: int = 640,
+    height: int = 480,
+    fps: float = 30,
+    duration_s: float = 20.0,
+    fmt: str = "mp4",
+    candidates: np.ndarray | None = None,
+    *,
+    trajectory: np.ndarray | None = None,
+    speed: float | None = None,
+    hud: bool = True,
+    progress: bool | None = None,
+    msaa: int = 0,
+    style: Style | None = None,
+    run: RunData | None = None,
+) -> Path:
+    """Render the run in ``run_dir`` to a video; returns the path written.
+
+    ``out`` defaults to ``RUN_DIR/video.mp4`` (``video.gif``, ``frames/`` for the other
+    formats).  ``camera``: ``iso``/``side``/``top`` (scene cameras) or ``follow`` (tracks the
+    tip).  ``width``×``height`` [px], ``fps`` [1/s], ``duration_s`` [s of video] or ``speed``
+    [simulated s per video s].  ``trajectory`` (P×3 mm) is the tracked trajectory and
+    ``candidates`` (K×P×3 mm, NaN-padded) candidate trajectories drawn as thin lines; when not
+    given they are read from ``RUN_DIR/trajectories.npz`` if it exists (keys ``trajectory`` and
+    ``candidates``).  ``progress`` (default: when stderr is a terminal or the video has more
+    than 300 frames) prints a progress bar on stderr.  ``run`` passes an already loaded log.
+    """
+    check_camera(camera)
+    if fmt not in FORMATS:
+        raise UserError(f"unknown video format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    run = load_run(run_dir) if run is None else run
+    if speed is not None:
+        if not speed > 0:
+            raise UserError(f"playback speed must be > 0, got {speed!r}")
+        duration_s = max(run.duration_s / float(speed), 1.0 / float(fps))
+    n = n_frames_for(duration_s, float(fps))
+    out_path = default_output(run_dir, fmt) if out is None else Path(out)
+    if trajectory is None or candidates is None:
+        file_traj, file_cand = load_trajectories(run_dir)
+        trajectory = file_traj if trajectory is None else trajectory
+        candidates = file_cand if candidates is None else candidates
+    if progress is None:
+        progress = sys.stderr.isatty() or n > 300
+    bar = Progress(n, label=f"render {out_path.name}", enabled=bool(progress))
+    times = frame_times(float(run.t[0]), float(run.t[-1]), n)
+    with RunReplay(run, (width, height), camera, trajectory=trajectory, candidates=candidates,
+                   style=style, msaa=msaa) as replay, FrameSink(out_path, fmt, fps) as sink:
+        for k, frame in enumerate(iter_frames(replay, times, hud=hud)):
+            sink.append(frame)
+            bar.update(k + 1)
+    return out_path

@@ -29,7 +29,7 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
                "make the paper's figures (fig8, fig9, errors)"),
     "tune-pd": ("controllers.tuning", "add_tune_arguments", "cmd_tune",
                 "test and tune the joint PD gains in the MuJoCo model"),
-    "bench": ("benchmarks.harness", "add_bench_arguments", "cmd_bench",
+    "bench": ("ccs_mj.bench", "add_bench_arguments", "cmd_bench",
               "measure the speed of every stage and print a table"),
 }
 

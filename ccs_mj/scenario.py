@@ -376,7 +376,7 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     from ccs_mj.planning.params import PlannerParams
 
     planner = _delegated(ctx, "planner", raw.get("planner", {}), PlannerParams.from_dict)
-    controller = _load_optional(ctx, "controller", raw, "controllers.chained", "ChainedGains")
+    controller = _load_optional(ctx, "controller", raw, "ccs_mj.closed_loop", "ControllerParams")
     joints = _load_optional(ctx, "joints", raw, "controllers.pd", "PDGains")
     tissue = _load_optional(ctx, "tissue", raw, "ccs_mj.tissue", "TissueParams")
 

@@ -156,6 +156,7 @@ def run_cosim(
     out_dir: Path | None = None,
     checkpoint_every_s: float = 30.0,
     extra_summary: Callable[[dict[str, np.ndarray]], dict[str, Any]] | None = None,
+    extra_log: Callable[[], dict[str, np.ndarray]] | None = None,
     on_tick: Callable[[Tick, Command], None] | None = None,
 ) -> RunResult:
     """Run one co-simulation and (if ``out_dir``) write ``log.npz`` and ``summary.json``.
@@ -163,6 +164,8 @@ def run_cosim(
     ``commander`` is a :class:`Commander` or a factory ``f(environment, sim_model)`` that
     builds one (closed-loop commanders need the environment). ``static`` freezes
     obstacles and target; ``disturbances=False`` disables the tip offsets.
+    ``extra_summary(log)`` and ``extra_log()`` add fields to every summary/log written
+    (checkpoints included), so an interrupted closed-loop run keeps them too.
     """
     wall0 = time.perf_counter()
     sim_p = sc.sim
@@ -225,6 +228,8 @@ def run_cosim(
         if out_dir is not None:
             log = rec.arrays()
             log["obstacle_radius"] = radius.copy()
+            if extra_log is not None:
+                log.update(extra_log())
             atomic_write_npz(Path(out_dir) / "log.npz", log)
             atomic_write_json(Path(out_dir) / "summary.json", s)
         return s
@@ -273,4 +278,8 @@ def run_cosim(
         complete = True
     finally:
         s = write(complete, t)
-    return RunResult(s, rec.arrays(), out_dir)
+    log = rec.arrays()
+    log["obstacle_radius"] = radius.copy()
+    if extra_log is not None:
+        log.update(extra_log())
+    return RunResult(s, log, out_dir)

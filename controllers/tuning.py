@@ -92,13 +92,16 @@ class Objective:
     """Weights and constraints of the tuning objective (see the module docstring).
 
     weight: ``w`` of the tracking term [-]; max_overshoot: ``OS_max`` [-];
-    max_saturation_run_s: ``T_sat_max`` [s]; penalty: ``P`` [-].
+    max_saturation_run_s: ``T_sat_max`` [s]; penalty: ``P`` [-];
+    kp_range / kd_range: search box as factors of the starting Kp / Kd [-].
     """
 
     weight: float = 1.0
     max_overshoot: float = 0.05
     max_saturation_run_s: float = 0.02
     penalty: float = 10.0
+    kp_range: tuple[float, float] = KP_RANGE
+    kd_range: tuple[float, float] = KD_RANGE
 
 
 @dataclass(frozen=True)
@@ -223,8 +226,11 @@ def tune_joint(rig: Rig, joint: int, plan: TestPlan | None = None, objective: Ob
                         "these tests; start from stable gains (e.g. the defaults)")
     best = [e0]
     evals: dict[tuple[float, float], float] = {}
-    lo = np.log10([KP_RANGE[0], KD_RANGE[0]])
-    hi = np.log10([KP_RANGE[1], KD_RANGE[1]])
+    lo = np.log10([objective.kp_range[0], objective.kd_range[0]])
+    hi = np.log10([objective.kp_range[1], objective.kd_range[1]])
+    if not np.all(lo <= 0.0) or not np.all(hi >= 0.0):
+        raise UserError(f"the search box {objective.kp_range} x Kp, {objective.kd_range} x Kd must contain 1 "
+                        "(the starting gains)")
 
     def f(x: np.ndarray) -> float:
         x = np.clip(x, lo, hi)
@@ -413,6 +419,10 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-time", type=float, default=120.0, metavar="S", help="time budget per joint [s]")
     p.add_argument("--weight", type=float, default=1.0, help="weight w of the tracking RMS term (default 1)")
     p.add_argument("--max-overshoot", type=float, default=5.0, metavar="PCT", help="overshoot limit [%%] (5)")
+    p.add_argument("--kp-max", type=float, default=KP_RANGE[1], metavar="FACTOR",
+                   help=f"upper search bound of Kp, factor of the starting Kp (default {KP_RANGE[1]:g})")
+    p.add_argument("--kd-max", type=float, default=KD_RANGE[1], metavar="FACTOR",
+                   help=f"upper search bound of Kd, factor of the starting Kd (default {KD_RANGE[1]:g})")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help=f"output directory ({DEFAULT_OUT})")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
     p.add_argument("--dpi", type=int, default=80, help="PNG resolution (default 80)")
@@ -453,7 +463,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if any(s == 0 for s in plan.step):
         raise UserError(f"--step sizes must be nonzero, got {args.step}")
     cond = Conditions(depth_mm=args.depth, tissue=tissue, physics_dt=dt)
-    objective = Objective(weight=args.weight, max_overshoot=args.max_overshoot / 100.0)
+    objective = Objective(weight=args.weight, max_overshoot=args.max_overshoot / 100.0,
+                          kp_range=(KP_RANGE[0], args.kp_max), kd_range=(KD_RANGE[0], args.kd_max))
     rig = Rig(gains, cond)
     before = [report_joint(rig, j, plan, gains) for j in joints]
     result, after = None, None
@@ -474,6 +485,14 @@ def cmd_tune(args: argparse.Namespace) -> int:
         "tuning": None if result is None else [jt.to_dict() for jt in result.joints],
     }
     final = result.after if result is not None else gains
+    if result is not None:
+        at_bound = [jt.joint for jt in result.joints
+                    if jt.after.kp >= 0.999 * jt.before.kp * objective.kp_range[1]
+                    or jt.after.kd >= 0.999 * jt.before.kd * objective.kd_range[1]]
+        if at_bound:
+            print(f"\nnote: {', '.join(at_bound)} ended on the upper search bound (--kp-max {args.kp_max:g}, "
+                  f"--kd-max {args.kd_max:g}): the objective is limited only by saturation and the box; "
+                  "cap the gains to what the real drive/sensor noise allows")
     if result is not None:
         print("\nobjective J (before -> after):  " + ",  ".join(
             f"{jt.joint} {jt.eval_before.cost:.3f} -> {jt.eval_after.cost:.3f} ({jt.evaluations} evals, {jt.stopped})"

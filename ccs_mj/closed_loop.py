@@ -41,7 +41,7 @@ from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.runlog import atomic_write_json
 from ccs_mj.scenario import Scenario
 from ccs_mj.sim import STYLET_RANGE_MM, Command, RunResult, Tick, run_cosim
-from controllers import chained
+from controllers import chained, fast
 from controllers.chained import ChainedGains
 from controllers.reference import ArcReference
 
@@ -141,13 +141,14 @@ class ChainedTracker:
         self.dt = sc.sim.control_dt
         self.trajectory: Trajectory = plan.best_trajectory
         self.reference = reference_from_trajectory(self.trajectory)
+        self.sampler = fast.ArcSampler(self.reference)
         self.t0 = 0.0
         self.trajectories: list[tuple[float, Trajectory]] = [(0.0, self.trajectory)]
         self.pending: tuple[int, Trajectory, ArcReference] | None = None
         self.stats = ReplanStats()
         self.next_replan_mm = params.replan_interval_mm
         self.s_ref = 0.0
-        self.d_cmd = np.zeros(2)
+        self.d_cmd: tuple[float, float] = (0.0, 0.0)
         self.theta_ref = 0.0
         self.v_last = np.array([self.v_d, 0.0, 0.0])
 
@@ -178,6 +179,7 @@ class ChainedTracker:
         q = tick.tip
         if self.pending is not None and tick.index >= self.pending[0]:
             _, self.trajectory, self.reference = self.pending
+            self.sampler = fast.ArcSampler(self.reference)
             self.t0 = tick.t
             self.pending = None
             self.stats.replan_t.append(tick.t)
@@ -191,30 +193,29 @@ class ChainedTracker:
                 and tick.target[0] - q[0] > self.ctrl.stop_replan_mm):
             self.next_replan_mm += self.params.replan_interval_mm
             self._replan(tick)
-        p, dp, ddp, dddp = self.reference.at_time(tick.t, self.v_d, self.t0)
-        xi_d, u_d = chained.desired_from_derivatives(p, dp, ddp, dddp)
-        v = chained.control(q, xi_d, u_d, self.ctrl.gains, self.k)
-        if not np.all(np.isfinite(v)):
+        # v = N(q)(u_d + e_u): the scalar fast path of chained.control (tests/test_fast.py)
+        (vx, wy, wz), p = fast.track(q.tolist(), self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
+        if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
             return self._hold(tick, "controller_singular")
-        v[0] = max(v[0], 0.0)  # the needle only moves forward
-        self.v_last = v
+        vx = max(vx, 0.0)  # the needle only moves forward
+        self.v_last = np.array([vx, wy, wz])
         # commanded offsets for the next tick, capped at delta_cap
-        d_next = self.d_cmd + v[1:] * self.dt
-        mag = math.hypot(d_next[0], d_next[1])
+        d_next = (self.d_cmd[0] + wy * self.dt, self.d_cmd[1] + wz * self.dt)
+        mag = math.hypot(*d_next)
         if mag > self.ctrl.delta_cap_mm:
-            d_next *= self.ctrl.delta_cap_mm / mag
-        q_ref, qd_ref = self._joint_reference(self.s_ref, self.d_cmd, self.s_ref + v[0] * self.dt, d_next)
-        self.s_ref += v[0] * self.dt
+            d_next = (d_next[0] * self.ctrl.delta_cap_mm / mag, d_next[1] * self.ctrl.delta_cap_mm / mag)
+        q_ref, qd_ref = self._joint_reference(self.s_ref, self.d_cmd, self.s_ref + vx * self.dt, d_next)
+        self.s_ref += vx * self.dt
         self.d_cmd = d_next
-        return Command(q_ref, qd_ref, p)
+        return Command(q_ref, qd_ref, np.array(p))
 
-    def _theta_of(self, d: np.ndarray, theta_prev: float) -> float:
+    def _theta_of(self, d: tuple[float, float], theta_prev: float) -> float:
         if math.hypot(d[0], d[1]) < self.ctrl.theta_hold_mm:
             return theta_prev
         th = math.atan2(d[1], d[0])
         return th + 2.0 * math.pi * round((theta_prev - th) / (2.0 * math.pi))  # continuous
 
-    def _joint_reference(self, s0: float, d0: np.ndarray, s1: float, d1: np.ndarray) -> tuple:
+    def _joint_reference(self, s0: float, d0: tuple[float, float], s1: float, d1: tuple[float, float]) -> tuple:
         th0 = self.theta_ref
         th1 = self._theta_of(d1, th0)
         self.theta_ref = th1
@@ -225,7 +226,7 @@ class ChainedTracker:
 
     def _hold(self, tick: Tick, reason: str) -> Command:
         q_ref = np.array([self.s_ref, math.hypot(*self.d_cmd), self.theta_ref])
-        p = self.reference.at_time(tick.t, self.v_d, self.t0)[0]
+        p = np.array(self.sampler.sample(self.v_d * (tick.t - self.t0))[0])
         return Command(q_ref, np.zeros(3), p, stop=reason)
 
 

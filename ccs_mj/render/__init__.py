@@ -18,6 +18,11 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from ccs_mj.render import gl as _gl  # noqa: E402  (no mujoco import)
+
+# ``import mujoco`` itself fails on an unknown MUJOCO_GL; say what to set instead.
+_gl.requested_backend()
+
 from ccs_mj.render.renderer import (  # noqa: E402
     CAMERAS,
     OffscreenRenderer,

@@ -29,6 +29,14 @@ INSTALL_HINT = (
 )
 
 
+class GLUnavailable(UserError, ImportError):
+    """No usable OpenGL backend; the message names the packages to install or the setting to fix.
+
+    Also an ImportError, so that the CLI reports ``ccs-mj render`` as unavailable (with this
+    message) instead of failing when ``MUJOCO_GL`` is invalid at import time.
+    """
+
+
 class GLContextLike(Protocol):
     """What MuJoCo's backend contexts provide."""
 
@@ -38,15 +46,15 @@ class GLContextLike(Protocol):
 
 
 def requested_backend(env: dict[str, str] | None = None) -> str:
-    """The backend named by ``MUJOCO_GL`` (``egl`` when unset); UserError for unknown names."""
+    """The backend named by ``MUJOCO_GL`` (``egl`` when unset); :class:`GLUnavailable` for unknown names."""
     env = os.environ if env is None else env
     raw = env.get("MUJOCO_GL", DEFAULT_BACKEND)
     name = raw.lower().strip()
     name = _ALIASES.get(name, name)
     if name in ("disable", "disabled", "off", "false", "0"):
-        raise UserError(f"MUJOCO_GL={raw!r} disables OpenGL, so nothing can be rendered. {INSTALL_HINT}")
+        raise GLUnavailable(f"MUJOCO_GL={raw!r} disables OpenGL, so nothing can be rendered. {INSTALL_HINT}")
     if name not in _MODULES:
-        raise UserError(
+        raise GLUnavailable(
             f"MUJOCO_GL={raw!r} is not an OpenGL backend MuJoCo knows (use egl, osmesa or glfw). {INSTALL_HINT}"
         )
     return name
@@ -76,4 +84,4 @@ def create_context(width: int, height: int) -> tuple[Any, str]:
             return _open(backend, width, height), backend
         except Exception as exc:  # ImportError, OSError, RuntimeError, GLError, ...
             errors.append(f"{backend}: {type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc) else ''}")
-    raise UserError("could not create an OpenGL context (" + "; ".join(errors) + "). " + INSTALL_HINT)
+    raise GLUnavailable("could not create an OpenGL context (" + "; ".join(errors) + "). " + INSTALL_HINT)

@@ -35,7 +35,7 @@ from ccs_mj import model as ccs_model  # noqa: E402
 from ccs_mj.errors import UserError  # noqa: E402
 from ccs_mj.render import gl  # noqa: E402
 
-CAMERAS = ("iso", "side", "top", "follow")
+CAMERAS = ("iso", "side", "top", "follow", "workspace")
 # Geom group the replay moves geoms it replaces into (not shown by the default MjvOption).
 HIDDEN_GROUP = 5
 # Largest framebuffer we ask for (every GL implementation we target supports 8192).
@@ -410,6 +410,11 @@ class FollowCamera:
         return cam
 
 
+# Free camera framing the 200 mm tissue workspace (x in [0, 200] mm), for figures and videos.
+WORKSPACE_LOOKAT_M = np.array([0.1, 0.0, 0.0])
+WORKSPACE_VIEW = FollowCamera(distance_m=0.38, azimuth_deg=112.0, elevation_deg=-20.0)
+
+
 def check_camera(camera: str) -> str:
     """Validate a camera preset name (UserError listing the choices)."""
     if camera not in CAMERAS:
@@ -497,7 +502,7 @@ class RunReplay:
         m.vis.quality.numstacks = 8
         w, h = renderer_size
         self.renderer = OffscreenRenderer(m, w, h)
-        self._fixed = None if camera == "follow" else _fixed_camera(m, camera)
+        self._fixed = None if camera in ("follow", "workspace") else _fixed_camera(m, camera)
         # Precomputed decimations (indices into the log).
         self._shaft_keep = _arc_keep(run.tip, self.style.max_shaft_segments)
         self._desired_keep = (None if run.desired is None
@@ -544,6 +549,8 @@ class RunReplay:
         """The MjvCamera of sample ``i`` (fixed preset, or the free follow camera)."""
         if self._fixed is not None:
             return self._fixed
+        if self.camera_name == "workspace":
+            return WORKSPACE_VIEW.camera(WORKSPACE_LOOKAT_M)
         return self.follow.camera(self.run.tip[i] * _M_PER_MM)
 
     def _pixel_m(self) -> float:
@@ -555,7 +562,9 @@ class RunReplay:
         if self._px_m is not None and self.camera_name != "follow":
             return self._px_m
         m, d = self.sim.model, self.sim.data
-        if self._fixed is None:
+        if self.camera_name == "workspace":
+            dist, fovy = WORKSPACE_VIEW.distance_m, float(m.vis.global_.fovy)
+        elif self._fixed is None:
             dist, fovy = self.follow.distance_m, float(m.vis.global_.fovy)
         else:
             cid = self._fixed.fixedcamid

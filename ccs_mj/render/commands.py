@@ -1,0 +1,90 @@
+"""``ccs-mj render`` and ``ccs-mj figure`` (argument parsing only; the work is in video/figures)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ccs_mj.errors import UserError
+from ccs_mj.render.renderer import CAMERAS
+from ccs_mj.render.video import FORMATS
+
+FIGURES = ("fig8", "fig9", "errors")
+
+
+def add_render_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``ccs-mj render RUN_DIR``."""
+    p.add_argument("run_dir", type=Path, help="run directory written by 'ccs-mj run' (log.npz, summary.json)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output file (PNG: a folder); default RUN_DIR/video.mp4, video.gif or frames/")
+    p.add_argument("--camera", choices=CAMERAS, default="iso",
+                   help="scene camera (iso, side, top), 'follow' (tracks the tip) or 'workspace' (default: iso)")
+    p.add_argument("--width", type=int, default=640, help="image width [px] (default 640)")
+    p.add_argument("--height", type=int, default=480, help="image height [px] (default 480)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second of video (default 30)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--duration", type=float, default=20.0, help="video length [s] (default 20: the whole run)")
+    g.add_argument("--speed", type=float, default=None, help="playback speed: simulated s per video s")
+    p.add_argument("--format", dest="fmt", choices=FORMATS, default="mp4", help="mp4 (H.264), gif, or png frames")
+    p.add_argument("--no-hud", dest="hud", action="store_false", help="no heads-up text")
+    p.add_argument("--msaa", type=int, default=0, help="multisampling (0 = off, fastest; 4 = smoother edges)")
+    p.add_argument("--candidates", type=Path, default=None,
+                   help="npz with a 'candidates' array (K x P x 3 mm, NaN-padded) to draw as thin lines")
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    """Render a run directory to a video."""
+    from ccs_mj.render.video import render_run
+
+    cand = None
+    if args.candidates is not None:
+        import numpy as np
+
+        if not args.candidates.is_file():
+            raise UserError(f"{args.candidates} not found")
+        with np.load(args.candidates) as z:
+            if "candidates" not in z.files:
+                raise UserError(f"{args.candidates} has no 'candidates' array (has: {', '.join(z.files)})")
+            cand = z["candidates"]
+    out = render_run(args.run_dir, out=args.out, camera=args.camera, width=args.width, height=args.height,
+                     fps=args.fps, duration_s=args.duration, fmt=args.fmt, candidates=cand, speed=args.speed,
+                     hud=args.hud, msaa=args.msaa)
+    print(out)
+    return 0
+
+
+def add_figure_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``ccs-mj figure fig8|fig9|errors``."""
+    p.add_argument("which", choices=FIGURES,
+                   help="fig8: planned trajectories (needs --plan); fig9: Case I vs II (needs --runs A B); "
+                        "errors: tracking error vs depth (needs --runs A B, matplotlib)")
+    p.add_argument("--plan", type=Path, default=None, help="plan.json written by 'ccs-mj plan' (fig8)")
+    p.add_argument("--runs", type=Path, nargs=2, metavar=("CASE_I", "CASE_II"), default=None,
+                   help="two run directories: Case I then Case II (fig9, errors)")
+    p.add_argument("--scenario", default=None, help="scenario of the plan (fig8; default: the plan's, else paper)")
+    p.add_argument("--target", type=int, default=None, help="1-based target index of the plan (fig8)")
+    p.add_argument("--out", type=Path, default=None, help="output file (default renders/figures/<which>.png)")
+    p.add_argument("--camera", choices=CAMERAS, default="workspace", help="camera of fig8/fig9 (default workspace)")
+    p.add_argument("--width", type=int, default=None, help="image width [px] (fig8 1280, fig9 960 per panel)")
+    p.add_argument("--height", type=int, default=None, help="image height [px] (fig8 960, fig9 720)")
+
+
+def cmd_figure(args: argparse.Namespace) -> int:
+    """Make one of the paper's figures."""
+    from ccs_mj.render import figures
+
+    size = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
+    if args.which == "fig8":
+        if args.plan is None:
+            raise UserError("fig8 needs --plan PLAN.json (write one with 'ccs-mj plan')")
+        out = figures.figure_fig8(args.plan, args.out, scenario=args.scenario, target_index=args.target,
+                                  camera=args.camera, **size)
+    else:
+        if not args.runs:
+            raise UserError(f"{args.which} needs --runs CASE_I_DIR CASE_II_DIR (two 'ccs-mj run' outputs)")
+        if args.which == "fig9":
+            out = figures.figure_fig9(args.runs[0], args.runs[1], args.out, camera=args.camera, **size)
+        else:
+            out = figures.figure_errors(args.runs[0], args.runs[1], args.out)
+    print(out)
+    return 0

@@ -1,0 +1,239 @@
+"""The paper's figures: Fig. 8 (planned trajectories), Fig. 9 (Case I vs II), tracking-error plots.
+
+* :func:`figure_fig8` — the preoperative planner's feasible trajectories (thin lines) and
+  the chosen one (a tube) rendered in the scene, from a ``plan.json``.
+* :func:`figure_fig9` — two runs side by side, (a) Case I and (b) Case II: insertion point
+  (red), initial target (green), final target (blue), the needle path and the tracked path.
+* :func:`figure_errors` — matplotlib plot of tracking error [mm] against insertion depth
+  [mm] for both cases (matplotlib is the optional ``plots`` extra).
+
+Every output is written atomically; PNG unless the ``out`` suffix says otherwise
+(``errors`` also writes ``.pdf``/``.svg``).  Units: mm, world = needle frame.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from ccs_mj.errors import UserError
+from ccs_mj.render.hud import _font
+from ccs_mj.render.renderer import HIDDEN_GROUP, RunData, RunReplay, Style, check_camera, load_run
+from ccs_mj.runlog import atomic_write_bytes
+
+DEFAULT_DIR = Path("renders/figures")
+_M = 1.0e-3
+INSERTION_RGBA = (0.95, 0.1, 0.1, 1.0)
+INITIAL_TARGET_RGBA = (0.1, 0.85, 0.2, 1.0)
+FINAL_TARGET_RGBA = (0.15, 0.3, 1.0, 1.0)
+BEST_RGBA = (1.0, 0.55, 0.05, 1.0)
+FEASIBLE_RGBA = (0.2, 0.45, 0.95, 0.55)
+
+
+# --- plan.json --------------------------------------------------------------------------------
+
+
+def arc_points(start: Sequence[float], tangent: Sequence[float], end: Sequence[float], curvature: float,
+               length: float, step_mm: float = 1.0) -> np.ndarray:
+    """Points [mm] along one planned circular arc (K × 3, first = ``start``).
+
+    p(s) = p + (sin ρs / ρ) t + ((1 − cos ρs) / ρ) n, with n = (d − (t·d) t)/|d − (t·d) t| and
+    d = end − start; a straight line when ρ ≈ 0 or ``end`` lies on the tangent line.
+    """
+    p, t, e = (np.asarray(v, float).reshape(3) for v in (start, tangent, end))
+    t = t / np.linalg.norm(t)
+    rho, length = float(curvature), float(length)
+    if not (math.isfinite(length) and length > 0):
+        length = float(np.linalg.norm(e - p))
+    s = np.linspace(0.0, length, max(8, int(math.ceil(length / step_mm)) + 1))
+    d = e - p
+    perp = d - np.dot(t, d) * t
+    nrm = float(np.linalg.norm(perp))
+    if abs(rho) < 1e-9 or nrm < 1e-9:
+        return p + s[:, None] * t
+    n = perp / nrm
+    return p + (np.sin(rho * s) / rho)[:, None] * t + ((1.0 - np.cos(rho * s)) / rho)[:, None] * n
+
+
+def trajectory_points(traj: dict[str, Any], step_mm: float = 1.0) -> np.ndarray:
+    """Densified points [mm] of one ``plan.json`` trajectory (its segments joined)."""
+    pts = []
+    for k, seg in enumerate(traj.get("segments", [])):
+        try:
+            a = arc_points(seg["start"], seg["start_tangent"], seg["end"], seg.get("curvature", 0.0),
+                           seg.get("length", float("nan")), step_mm)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise UserError(f"plan.json: segment {k} is malformed ({exc}); expected keys start, start_tangent, "
+                            "end, end_tangent, curvature, plane_angle, length") from exc
+        pts.append(a if not pts else a[1:])
+    return np.vstack(pts) if pts else np.zeros((0, 3))
+
+
+def load_plan(path: Path | str) -> dict[str, Any]:
+    """Read and check a ``plan.json`` (``{"status", "best", "trajectories": [...]}``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path} not found: write one with 'ccs-mj plan' or pass --plan FILE")
+    try:
+        plan = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path} is not valid JSON: {exc}") from exc
+    if not isinstance(plan, dict) or not isinstance(plan.get("trajectories"), list):
+        raise UserError(f"{path}: expected an object with a 'trajectories' list (plan.json written by 'ccs-mj plan')")
+    return plan
+
+
+def _padded(polylines: list[np.ndarray]) -> np.ndarray:
+    """Stack polylines into K × P × 3, NaN-padded."""
+    if not polylines:
+        return np.zeros((0, 1, 3))
+    p = max(len(x) for x in polylines)
+    out = np.full((len(polylines), p, 3), np.nan)
+    for k, x in enumerate(polylines):
+        out[k, : len(x)] = x
+    return out
+
+
+def _scene_run(scenario: str, target_index: int) -> RunData:
+    """A one-sample RunData of a scenario's initial scene (robot home, tip at the entry)."""
+    from ccs_mj import scenario as sc
+
+    s = sc.load(scenario)
+    tgt = s.target(target_index)
+    obstacles = np.array([[o.center for o in s.obstacles]], float).reshape(1, -1, 3)
+    return RunData(t=np.zeros(1), tip=np.array([s.entry.position], float), joints=np.zeros((1, 3)),
+                   target=np.array([tgt.position], float), obstacles=obstacles,
+                   obstacle_radius=np.array([o.radius for o in s.obstacles], float),
+                   summary={"needle_diameter_mm": s.needle.diameter, "target_radius_mm": tgt.tolerance})
+
+
+def _save_image(img: np.ndarray | Image.Image, out: Path) -> Path:
+    im = Image.fromarray(img) if isinstance(img, np.ndarray) else img
+    buf = io.BytesIO()
+    im.save(buf, format=(out.suffix.lstrip(".") or "png").upper().replace("JPG", "JPEG"))
+    atomic_write_bytes(out, buf.getvalue())
+    return out
+
+
+def _marker_r(replay: RunReplay, px: float = 4.0, min_mm: float = 1.5) -> float:
+    return max(min_mm * _M, px * replay._pixel_m())
+
+
+def figure_fig8(plan_path: Path | str, out: Path | str | None = None, scenario: str | None = None,
+                target_index: int | None = None, camera: str = "workspace", width: int = 1280,
+                height: int = 960) -> Path:
+    """Fig. 8: feasible trajectories (thin blue) and the chosen one (orange tube) in the scene.
+
+    The scene (obstacles, target) comes from ``scenario``/``target_index``, else from the
+    plan's own ``scenario``/``target_index`` keys, else ``paper`` / 1.
+    """
+    check_camera(camera)
+    plan = load_plan(plan_path)
+    out = Path(out) if out else DEFAULT_DIR / "fig8.png"
+    trajs = plan["trajectories"]
+    valid = [trajectory_points(tr) for tr in trajs if tr.get("valid", True)]
+    best_i = plan.get("best")
+    best = trajectory_points(trajs[int(best_i)]) if isinstance(best_i, int) and 0 <= best_i < len(trajs) else None
+    run = _scene_run(scenario or plan.get("scenario") or "paper", int(target_index or plan.get("target_index") or 1))
+    style = Style(candidate_rgba=FEASIBLE_RGBA, candidate_px=1.0, max_candidates=max(1, len(valid)))
+    with RunReplay(run, (width, height), camera, candidates=_padded(valid), style=style) as rp:
+        rp.pose(0)
+        rp._grow_target()
+        rp.renderer.update(rp.sim.data, rp.camera(0))
+        rp.decorate(0)
+        if best is not None and len(best) > 1:
+            rp.renderer.add_tube(best * _M, 1.5 * rp.shaft_radius_m(), BEST_RGBA, 0.3)
+        rp.renderer.add_sphere(run.tip[0] * _M, _marker_r(rp), INSERTION_RGBA, 0.3)
+        img = rp.renderer.render()
+    title = f"Fig. 8  {len(valid)} feasible trajectories" + (", chosen one in orange" if best is not None else "")
+    return _save_image(_caption(img, title), out)
+
+
+def _caption(img: np.ndarray, text: str) -> np.ndarray:
+    im = Image.fromarray(img)
+    size = max(12, img.shape[0] // 32)
+    d = ImageDraw.Draw(im, "RGBA")
+    font = _font(size)
+    w = font.getbbox(text)[2]
+    d.rectangle([0, 0, w + size, int(size * 1.6)], fill=(0, 0, 0, 150))
+    d.text((size // 2, size // 4), text, fill=(255, 255, 255, 255), font=font)
+    return np.asarray(im)
+
+
+def _fig9_panel(run: RunData, label: str, camera: str, width: int, height: int) -> np.ndarray:
+    with RunReplay(run, (width, height), camera) as rp:
+        i = run.n - 1
+        tgt_geom = rp._target_geom
+        if tgt_geom >= 0:  # the blue/green markers replace the mocap target
+            rp.sim.model.geom_group[tgt_geom] = HIDDEN_GROUP
+        rp.pose(i)
+        rp.renderer.update(rp.sim.data, rp.camera(i))
+        rp.decorate(i)
+        r = _marker_r(rp)
+        rp.renderer.add_sphere(run.tip[0] * _M, r, INSERTION_RGBA, 0.3)
+        rp.renderer.add_sphere(run.target[0] * _M, r, INITIAL_TARGET_RGBA, 0.3)
+        rp.renderer.add_sphere(run.target[-1] * _M, r, FINAL_TARGET_RGBA, 0.3)
+        img = rp.renderer.render()
+    err = run.tracking_error()
+    final = float(np.linalg.norm(run.tip[-1] - run.target[-1]))
+    extra = f"   final target error {final:.2f} mm"
+    if err is not None and np.any(np.isfinite(err)):
+        extra += f"   mean tracking error {float(np.nanmean(err)):.2f} mm"
+    return _caption(img, label + extra)
+
+
+def figure_fig9(run_a: Path | str, run_b: Path | str, out: Path | str | None = None, camera: str = "workspace",
+                width: int = 960, height: int = 720) -> Path:
+    """Fig. 9: (a) Case I and (b) Case II side by side (insertion red, initial target green, final blue)."""
+    check_camera(camera)
+    out = Path(out) if out else DEFAULT_DIR / "fig9.png"
+    panels = []
+    for tag, rd in (("(a)", run_a), ("(b)", run_b)):
+        run = load_run(rd)
+        case = run.summary.get("case")
+        panels.append(_fig9_panel(run, f"{tag} Case {case}" if case else f"{tag} {Path(rd).name}", camera,
+                                  width, height))
+    return _save_image(np.concatenate(panels, axis=1), out)
+
+
+def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None = None) -> Path:
+    """Tracking error |tip − desired| [mm] against insertion depth s [mm] for two runs (matplotlib)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:
+        raise UserError("the 'errors' figure needs matplotlib: pip install 'ccs-mj[plots]'") from exc
+    out = Path(out) if out else DEFAULT_DIR / "errors.png"
+    fig, ax = plt.subplots(figsize=(7.0, 3.8), dpi=120)
+    try:
+        for rd in (run_a, run_b):
+            run = load_run(rd)
+            err = run.tracking_error()
+            if err is None:
+                raise UserError(f"{rd}: the log has no 'desired' array, so there is no tracking error to plot "
+                                "(open-loop run?)")
+            case = run.summary.get("case")
+            ax.plot(run.joints[:, 0], err, lw=1.2, label=f"Case {case}" if case else Path(rd).name)
+            for t in run.replan_t:
+                i = int(run.index_at(float(t)))
+                ax.axvline(run.joints[i, 0], color="0.7", lw=0.6, ls=":")
+        ax.set_xlabel("insertion depth s [mm]")
+        ax.set_ylabel("tracking error [mm]")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format=out.suffix.lstrip(".") or "png")
+    finally:
+        plt.close(fig)
+    atomic_write_bytes(out, buf.getvalue())
+    return out

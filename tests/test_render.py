@@ -1,0 +1,257 @@
+"""Rendering: frames, projection of the tip, videos, figures, clear errors (synthetic runs only).
+
+Tests that need an offscreen GL context are marked ``render`` (EGL here; deselect with
+``-m 'not render'``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from ccs_mj.errors import UserError  # noqa: E402
+from ccs_mj.render import gl  # noqa: E402
+from ccs_mj.render.figures import arc_points, figure_errors, figure_fig8, figure_fig9, trajectory_points  # noqa: E402
+from ccs_mj.render.renderer import OffscreenRenderer, RunData, RunReplay, Style  # noqa: E402
+from ccs_mj.render.synthetic import synthetic_log, write_synthetic_run  # noqa: E402
+from ccs_mj.render.video import render_run  # noqa: E402
+
+MAGENTA = (1.0, 0.0, 1.0, 1.0)
+W, H = 320, 240
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    return write_synthetic_run(tmp_path_factory.mktemp("run") / "r", duration_s=40.0, rate_hz=20.0)
+
+
+@pytest.fixture(scope="module")
+def run(run_dir) -> RunData:
+    from ccs_mj.render import load_run
+
+    return load_run(run_dir)
+
+
+def _tip_style() -> Style:
+    # Unlit (emission 1) magenta tip marker, 4 px: its pixels are exactly magenta-ish.
+    return Style(tip_rgba=MAGENTA, tip_emission=1.0, tip_px=4.0)
+
+
+def _project_fixed(model, data, cam_id: int, p_m: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Pinhole projection from the camera pose and fovy (independent of the renderer)."""
+    pos, xmat = data.cam_xpos[cam_id], data.cam_xmat[cam_id].reshape(3, 3)
+    xc, yc, zc = xmat.T @ (p_m - pos)  # camera frame: x right, y up, looking along -z
+    f = 0.5 * height / math.tan(math.radians(model.cam_fovy[cam_id]) / 2.0)
+    return np.array([0.5 * width + f * xc / -zc - 0.5, 0.5 * height - f * yc / -zc - 0.5])
+
+
+def _is_magenta(px: np.ndarray) -> np.ndarray:
+    px = px.astype(int)
+    return (px[..., 0] > 180) & (px[..., 2] > 180) & (px[..., 1] < 110)
+
+
+@pytest.mark.render
+@pytest.mark.parametrize("camera", ["side", "iso"])
+def test_frame_nonempty_and_tip_where_projected(run, camera):
+    i = run.n * 2 // 3
+    with RunReplay(run, (W, H), camera, style=_tip_style()) as rp:
+        frame = rp.frame(i)
+        assert frame.shape == (H, W, 3) and frame.dtype == np.uint8
+        assert frame.std() > 10, "frame looks blank"
+        cam_id = rp._fixed.fixedcamid
+        expect = _project_fixed(rp.sim.model, rp.sim.data, cam_id, run.tip[i] * 1e-3, W, H)
+        got = rp.project_mm(run.tip[i])
+        assert np.allclose(got, expect, atol=0.6), (got, expect)
+    c, r = np.round(expect).astype(int)
+    assert 0 <= c < W and 0 <= r < H
+    window = frame[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2]
+    assert _is_magenta(window).any(), window
+    # ...and the magenta blob is centred there (not somewhere else in the picture).
+    rows, cols = np.nonzero(_is_magenta(frame))
+    assert abs(cols.mean() - expect[0]) < 2.0 and abs(rows.mean() - expect[1]) < 2.0
+
+
+@pytest.mark.render
+def test_follow_camera_keeps_tip_centred(run):
+    with RunReplay(run, (W, H), "follow", style=_tip_style()) as rp:
+        for i in (run.n // 3, run.n - 1):
+            frame = rp.frame(i)
+            c, r = rp.project_mm(run.tip[i])
+            assert abs(c - (W - 1) / 2) < 1.0 and abs(r - (H - 1) / 2) < 1.0
+            assert _is_magenta(frame[int(r) - 1:int(r) + 3, int(c) - 1:int(c) + 3]).any()
+
+
+@pytest.mark.render
+def test_shaft_follows_the_path(run):
+    """A point on the tip path behind the tip is drawn in the shaft colour (follow-the-leader)."""
+    st = Style(shaft_rgba=(0.0, 1.0, 0.0, 1.0), shaft_px=2.0, tip_rgba=MAGENTA)
+    i = run.n - 1
+    with RunReplay(run, (W, H), "top", style=st) as rp:
+        frame = rp.frame(i)
+        j = run.n // 2
+        c, r = np.round(rp.project_mm(run.tip[j])).astype(int)
+    win = frame[r - 1:r + 2, c - 1:c + 2].astype(int)
+    assert ((win[..., 1] > 150) & (win[..., 0] < 120)).any(), win
+
+
+@pytest.mark.render
+def test_video_frame_count_and_size(run_dir, tmp_path):
+    import imageio.v3 as iio
+
+    out = render_run(run_dir, tmp_path / "v.mp4", width=W, height=H, fps=10, duration_s=2.0, progress=False)
+    assert out == tmp_path / "v.mp4" and out.is_file()
+    frames = list(iio.imiter(out, plugin="pyav")) if _has_pyav() else list(iio.imiter(out))
+    assert len(frames) == 20
+    assert frames[0].shape == (H, W, 3)
+    assert not list(tmp_path.glob(".*tmp*")), "temporary file left behind"
+    gif = render_run(run_dir, tmp_path / "v.gif", width=160, height=120, fps=5, duration_s=1.0, fmt="gif",
+                     progress=False)
+    g = iio.imread(gif, index=None)
+    assert g.shape[0] == 5 and g.shape[1:3] == (120, 160)
+    png = render_run(run_dir, tmp_path / "frames", width=160, height=120, fps=4, duration_s=1.0, fmt="png",
+                     hud=False, progress=False)
+    assert len(sorted(png.glob("frame_*.png"))) == 4
+
+
+def _has_pyav() -> bool:
+    try:
+        import av  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.render
+def test_default_output_and_cli(run_dir, capsys):
+    from ccs_mj.cli import main
+
+    rc = main(["render", str(run_dir), "--width", "160", "--height", "120", "--fps", "5", "--duration", "1",
+               "--camera", "follow"])
+    assert rc == 0
+    assert Path(capsys.readouterr().out.strip()) == run_dir / "video.mp4"
+    assert (run_dir / "video.mp4").stat().st_size > 0
+    rc = main(["render", str(run_dir), "--width", "161", "--height", "121", "--fps", "5", "--duration", "0.4",
+               "--out", str(run_dir / "odd.mp4")])
+    assert rc == 0  # odd sizes are padded for H.264
+
+
+@pytest.mark.render
+def test_candidates_and_trajectory_drawn(run, tmp_path):
+    """Candidate lines change the picture; NaN padding is accepted."""
+    cand = np.full((3, 50, 3), np.nan)
+    for k in range(3):
+        s = np.linspace(0, 150, 40)
+        cand[k, :40] = np.stack([s, (k - 1) * 0.2 * s, 0.1 * s], axis=1)
+    with RunReplay(run, (W, H), "top") as a, RunReplay(run, (W, H), "top", candidates=cand,
+                                                       trajectory=run.tip[::5]) as b:
+        fa, fb = a.frame(run.n - 1), b.frame(run.n - 1)
+    assert np.abs(fa.astype(int) - fb.astype(int)).sum() > 1000
+
+
+@pytest.mark.render
+def test_framebuffer_too_small_is_clear(run):
+    from ccs_mj import model as ccs_model
+
+    sim = ccs_model.build_model([], (50, 0, 0), 1.0, 0.4)
+    w0 = sim.model.vis.global_.offwidth
+    with pytest.raises(UserError, match="offwidth") as ei:
+        OffscreenRenderer(sim.model, w0 + 64, 100, grow_framebuffer=False)
+    assert "framebuffer" in str(ei.value)
+    with pytest.raises(UserError, match="smaller"):
+        OffscreenRenderer(sim.model, 100000, 100)
+    # Growing (the default) renders at the larger size.
+    with OffscreenRenderer(sim.model, w0 + 64, 64) as r:
+        cam = __import__("mujoco").MjvCamera()
+        r.update(sim.data, cam)
+        assert r.render().shape == (64, w0 + 64, 3)
+    assert sim.model.vis.global_.offwidth == w0 + 64
+
+
+def test_no_gl_error_names_packages(monkeypatch):
+    def boom(backend, w, h):
+        raise ImportError(f"no {backend} here")
+
+    monkeypatch.setattr(gl, "_open", boom)
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    with pytest.raises(UserError) as ei:
+        gl.create_context(64, 64)
+    msg = str(ei.value)
+    assert "libegl1" in msg and "libgl1-mesa-dri" in msg and "egl" in msg and "osmesa" in msg
+
+
+def test_bogus_mujoco_gl_is_clear_and_quick():
+    env = dict(os.environ, MUJOCO_GL="bogus")
+    p = subprocess.run([sys.executable, "-c", "import ccs_mj.render"], env=env, capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode != 0
+    assert "MUJOCO_GL='bogus'" in p.stderr and "libegl1" in p.stderr
+
+
+def test_run_data_errors():
+    log = synthetic_log(duration_s=2.0, rate_hz=10.0)
+    del log["obstacles"]
+    with pytest.raises(UserError, match="obstacles"):
+        RunData.from_log(log)
+    log = synthetic_log(duration_s=2.0, rate_hz=10.0)
+    log["target"] = log["target"][:-1]
+    with pytest.raises(UserError, match="target"):
+        RunData.from_log(log)
+
+
+def test_arc_points_constant_curvature():
+    rho, L = 0.01, 60.0
+    th = rho * L
+    end = np.array([math.sin(th) / rho, 0.0, (1 - math.cos(th)) / rho])
+    pts = arc_points([0, 0, 0], [1, 0, 0], end, rho, L, step_mm=0.5)
+    assert np.allclose(pts[0], 0) and np.allclose(pts[-1], end, atol=1e-9)
+    centre = np.array([0.0, 0.0, 1.0 / rho])
+    assert np.allclose(np.linalg.norm(pts - centre, axis=1), 1.0 / rho)
+    straight = arc_points([0, 0, 0], [1, 0, 0], [10, 0, 0], 0.0, 10.0)
+    assert np.allclose(straight[:, 1:], 0) and np.isclose(straight[-1, 0], 10.0)
+
+
+def _plan(path: Path) -> Path:
+    trajs = []
+    for k in range(6):
+        rho = 0.002 + 0.001 * k
+        L = 185.0
+        th = rho * L
+        phi = k * math.pi / 3
+        n = np.array([0.0, math.cos(phi), math.sin(phi)])
+        end = np.array([math.sin(th) / rho, 0, 0]) + (1 - math.cos(th)) / rho * n
+        seg = {"start": [0, 0, 0], "start_tangent": [1, 0, 0], "end": end.tolist(),
+               "end_tangent": [math.cos(th), *(math.sin(th) * n[1:])], "curvature": rho, "plane_angle": phi,
+               "length": L}
+        trajs.append({"valid": k != 5, "cost": float(k), "segments": [seg]})
+    path.write_text(json.dumps({"status": "ok", "best": 2, "trajectories": trajs}))
+    return path
+
+
+@pytest.mark.render
+def test_figures(tmp_path, run_dir):
+    from PIL import Image
+
+    plan = _plan(tmp_path / "plan.json")
+    assert len(trajectory_points(json.loads(plan.read_text())["trajectories"][0])) > 100
+    f8 = figure_fig8(plan, tmp_path / "fig8.png", width=320, height=240)
+    assert Image.open(f8).size == (320, 240)
+    other = write_synthetic_run(tmp_path / "caseI", duration_s=20.0, rate_hz=10.0, case="I", seed=3)
+    f9 = figure_fig9(other, run_dir, tmp_path / "fig9.png", width=240, height=180)
+    assert Image.open(f9).size == (480, 180)
+    fe = figure_errors(other, run_dir, tmp_path / "errors.png")
+    assert fe.stat().st_size > 1000
+
+
+def test_errors_figure_without_matplotlib(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    with pytest.raises(UserError, match=r"ccs-mj\[plots\]"):
+        figure_errors(tmp_path, tmp_path, tmp_path / "e.png")

@@ -1,0 +1,404 @@
+"""``ccs-mj bench``: measure the speed of every stage on this machine and print a table.
+
+Sections (``--only`` takes a comma-separated subset; default all):
+
+* ``openloop``   — open-loop co-simulation real-time factor (185 mm at 1 mm/s, 1 kHz physics);
+* ``closedloop`` — Case II real-time factor on the paper scenario (target 1), the share of wall
+  time spent in physics (``mj_step``), MuJoCo I/O, tip model, controller, planner, logging
+  (targeted timers installed by monkeypatching, in the benchmark only) and the intraoperative
+  replan latency (median, p95, p99, max) of those runs;
+* ``planner``    — ``benchmarks/bench_planner.py`` (static 200-tree plan, intraop replans);
+* ``render``     — ``benchmarks/bench_render.py`` (render + encode fps at 640×480), if present;
+* ``table2``     — a time estimate of ``ccs-mj experiment table2`` (18 runs, 2 workers),
+  extrapolated from measured single Case I and Case II runs.
+
+``--peer ompl`` adds the OMPL comparison (``benchmarks/bench_ompl.py``), run in a subprocess so
+that OMPL's nanobind shutdown messages and any crash stay out of this process.
+``--profile`` also prints the cProfile hot spots of one Case II run.
+
+Every row is ``{"name", "value", "unit", "target", "holds"}``; targets are printed, never asserted.
+``OUT/bench.json`` (default ``renders/bench/``) holds ``{"machine": {...}, "rows": [...]}``.
+Timings on a shared machine are noisy: the closed-loop numbers are medians over repeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import cProfile
+import dataclasses
+import importlib.util
+import io
+import json
+import math
+import os
+import platform
+import pstats
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+SECTIONS = ("openloop", "closedloop", "planner", "render", "table2")
+Row = dict[str, Any]
+BENCH_DIR = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def row(name: str, value: float | None, unit: str, target: str, holds: bool | None) -> Row:
+    """One result row; ``holds`` is None when there is no target (or it was not measured)."""
+    v = None if value is None or (isinstance(value, float) and not math.isfinite(value)) else float(value)
+    return {"name": name, "value": v, "unit": unit, "target": target, "holds": holds}
+
+
+# --- machine --------------------------------------------------------------------------------
+
+
+def machine_info() -> dict[str, Any]:
+    """platform, CPU model (/proc/cpuinfo), cores, python / mujoco / numpy versions."""
+    import mujoco
+
+    cpu = platform.processor() or "unknown"
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    info: dict[str, Any] = {
+        "platform": platform.platform(), "cpu": cpu, "cores": os.cpu_count(),
+        "python": platform.python_version(), "mujoco": mujoco.__version__, "numpy": np.__version__,
+    }
+    with contextlib.suppress(AttributeError, OSError):
+        info["cores_available"] = len(os.sched_getaffinity(0))
+    with contextlib.suppress(OSError):
+        info["loadavg_1min"] = os.getloadavg()[0]
+    return info
+
+
+# --- targeted timers (exclusive time, nested calls subtracted) --------------------------------
+
+
+class Timers:
+    """Exclusive wall time per category of wrapped functions; nested wrapped calls are subtracted."""
+
+    def __init__(self) -> None:
+        self.total: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        self._stack: list[float] = []  # child time accumulated per open frame
+
+    def wrap(self, category: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(*a: Any, **kw: Any) -> Any:
+            self._stack.append(0.0)
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **kw)
+            finally:
+                dt = time.perf_counter() - t0
+                child = self._stack.pop()
+                self.total[category] = self.total.get(category, 0.0) + dt - child
+                self.calls[category] = self.calls.get(category, 0) + 1
+                if self._stack:
+                    self._stack[-1] += dt
+
+        return wrapper
+
+
+# (category, module, attribute[, class]) patched while timing; modules look these up at call time.
+_TIMED: tuple[tuple[str, str, str, str | None], ...] = (
+    ("physics (mj_step)", "ccs_mj.model", "step", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "read_joints", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "set_joint_reference", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "set_mocap", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "joint_forces", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "apply_tissue_load", None),
+    ("tip model", "ccs_mj.sim", "advance_tip", None),
+    ("controller (chained tracker)", "ccs_mj.closed_loop", "command", "ChainedTracker"),
+    ("planner (intraop replans)", "ccs_mj.closed_loop", "plan_intraop", None),
+    ("planner (preop static plan)", "ccs_mj.closed_loop", "plan_static", None),
+    ("logging (recorder, summary)", "ccs_mj.runlog", "append", "Recorder"),
+    ("logging (recorder, summary)", "ccs_mj.closed_loop", "closed_loop_summary", None),
+)
+
+
+@contextlib.contextmanager
+def timed(timers: Timers) -> Iterator[Timers]:
+    """Install the wrappers of :data:`_TIMED`, restore the originals on exit."""
+    undo: list[tuple[Any, str, Any]] = []
+    try:
+        for cat, mod_name, attr, cls in _TIMED:
+            mod = importlib.import_module(mod_name)
+            owner = getattr(mod, cls) if cls else mod
+            orig = owner.__dict__[attr] if cls else getattr(owner, attr)
+            undo.append((owner, attr, orig))
+            setattr(owner, attr, timers.wrap(cat, orig))
+        yield timers
+    finally:
+        for owner, attr, orig in reversed(undo):
+            setattr(owner, attr, orig)
+
+
+# --- co-simulation benchmarks -----------------------------------------------------------------
+
+
+def _paper(quick: bool) -> Any:
+    from ccs_mj.planning.params import PlannerParams
+    from ccs_mj.scenario import load
+
+    sc = load("paper")
+    if quick:  # a few seconds of simulated insertion, 20 preoperative trees
+        prm = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
+        sc = dataclasses.replace(sc.with_sim(max_time=2.0), planner=dataclasses.replace(prm, trees_static=20))
+    return sc
+
+
+def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
+    """Open-loop insertion (δ = 2 mm, θ = 90°) of 185 mm at v_d = 1 mm/s, 1 kHz physics; median RTF."""
+    from ccs_mj.scenario import ProgramStep
+    from ccs_mj.sim import OpenLoopProgram, run_cosim
+
+    sc = _paper(False)
+    length = 5.0 if quick else 185.0
+    n = repeats or (1 if quick else 3)
+    rtf, sim_t = [], 0.0
+    for rep in range(n):
+        prog = OpenLoopProgram((ProgramStep(math.inf, 2.0, 90.0),), sc.needle.speed, length)
+        t0 = time.perf_counter()
+        r = run_cosim(sc, 1, prog, np.random.default_rng(rep), seed=rep)
+        wall = time.perf_counter() - t0
+        sim_t = r.summary["sim_time_s"]
+        rtf.append(sim_t / wall)
+    med = float(np.median(rtf))
+    hz = 1.0 / sc.sim.physics_dt
+    return [row(f"open-loop RTF ({length:.0f} mm @ {sc.needle.speed:g} mm/s, {hz:.0f} Hz physics, median of {n})",
+                med, "x", ">= 100x", med >= 100)]
+
+
+@dataclasses.dataclass
+class RunTiming:
+    case: str
+    target: int
+    seed: int
+    wall_s: float  # whole run incl. the preoperative plan
+    sim_s: float
+    rtf_loop: float  # the summary's realtime_factor (co-simulation loop only)
+    replan_ms: list[float]
+
+
+def closed_loop_run(sc: Any, case: str, target: int, seed: int) -> RunTiming:
+    """One closed-loop run (no output files); wall time includes the preoperative plan."""
+    from ccs_mj.closed_loop import run_closed_loop
+
+    t0 = time.perf_counter()
+    res = run_closed_loop(sc, target, seed, case, np.random.default_rng(seed))
+    wall = time.perf_counter() - t0
+    s = res.summary
+    return RunTiming(case, target, seed, wall, float(s["sim_time_s"]), float(s["realtime_factor"] or math.nan),
+                     list(res.extra["tracker"].stats.times_ms))
+
+
+def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False) -> tuple[list[Row], str]:
+    """Case II target 1: median RTF, time shares (one timed run), replan latency; ``runs`` gets the runs."""
+    sc = _paper(quick)
+    n = 1 if quick else 3
+    ii = [closed_loop_run(sc, "intraop", 1, seed) for seed in range(n)]
+    runs.extend(ii)
+    rtf = [r.sim_s / r.wall_s for r in ii]
+    rtf_loop = [r.rtf_loop for r in ii]
+    rows = [row(f"Case II RTF (paper, target 1, incl. preop plan, median of {n})",
+                float(np.median(rtf)), "x", ">= 50x", float(np.median(rtf)) >= 50),
+            row("Case II RTF (co-sim loop only = summary realtime_factor)",
+                float(np.median(rtf_loop)), "x", ">= 50x", float(np.median(rtf_loop)) >= 50)]
+    # time shares: one more run with the targeted timers installed
+    timers = Timers()
+    with timed(timers):
+        t0 = time.perf_counter()
+        closed_loop_run(sc, "intraop", 1, 0)
+        total = time.perf_counter() - t0
+    accounted = 0.0
+    for cat in dict.fromkeys(c for c, *_ in _TIMED):
+        tt = timers.total.get(cat, 0.0)
+        accounted += tt
+        rows.append(row(f"  share: {cat} ({timers.calls.get(cat, 0)} calls)", 100 * tt / total, "%",
+                        "info", None))
+    rows.append(row("  share: rest (loop, environment, disturbances, setup)",
+                    100 * (total - accounted) / total, "%", "info", None))
+    t = np.array([x for r in ii for x in r.replan_ms])
+    if t.size:
+        med, p95, p99, mx = (float(np.median(t)), float(np.percentile(t, 95)), float(np.percentile(t, 99)),
+                             float(t.max()))
+        rows += [row(f"Case II replan latency median ({t.size} replans)", med, "ms", "< 5 ms", med < 5),
+                 row("Case II replan latency p95", p95, "ms", "info", None),
+                 row("Case II replan latency p99", p99, "ms", "< 20 ms", p99 < 20),
+                 row("Case II replan latency max", mx, "ms", "info", None)]
+    report = ""
+    if profile:
+        pr = cProfile.Profile()
+        pr.enable()
+        closed_loop_run(sc, "intraop", 1, 0)
+        pr.disable()
+        buf = io.StringIO()
+        pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(18)
+        report = buf.getvalue()
+    return rows, report
+
+
+def bench_table2(quick: bool, runs: list[RunTiming], workers: int = 2) -> list[Row]:
+    """Extrapolate ``experiment table2`` (Case I and II × 3 targets × 3 repeats) from single runs."""
+    sc = _paper(quick)
+    targets = (1,) if quick else (1, 2, 3)
+    have = {(r.case, r.target) for r in runs}
+    for case in ("preop", "intraop"):
+        for tg in targets:
+            if (case, tg) not in have:
+                runs.append(closed_loop_run(sc, case, tg, 0))
+    per: dict[str, float] = {}
+    for case in ("preop", "intraop"):
+        per[case] = float(np.mean([r.wall_s for r in runs if r.case == case]))
+    serial = 9 * per["preop"] + 9 * per["intraop"]
+    est = serial / workers
+    note = "quick, not representative" if quick else f"from {len(runs)} runs"
+    return [row("Case I run wall time (mean, incl. preop plan)", per["preop"], "s", "info", None),
+            row("Case II run wall time (mean, incl. preop plan)", per["intraop"], "s", "info", None),
+            row(f"table2 estimate: 18 runs / {workers} workers (extrapolated, {note})", est, "s",
+                "< 120 s", est < 120)]
+
+
+# --- benchmarks/ scripts ------------------------------------------------------------------------
+
+
+def load_bench_module(name: str) -> ModuleType | None:
+    """``benchmarks/<name>.py`` as a module, or None when the file is missing."""
+    path = BENCH_DIR / f"{name}.py"
+    if not path.is_file():
+        return None
+    spec = importlib.util.spec_from_file_location(f"ccs_bench_{name}", path)
+    if spec is None or spec.loader is None:
+        return None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def bench_script(name: str, quick: bool, notes: list[str]) -> list[Row]:
+    """Rows of ``benchmarks/<name>.py``'s ``run(quick)``; a note (no rows) if it cannot run."""
+    try:
+        mod = load_bench_module(name)
+    except Exception as exc:  # an optional benchmark must not break the others
+        notes.append(f"{name}: skipped, import failed: {type(exc).__name__}: {exc}")
+        return []
+    if mod is None or not hasattr(mod, "run"):
+        notes.append(f"{name}: skipped, benchmarks/{name}.py with run(quick) not found")
+        return []
+    try:
+        return [dict(r) for r in mod.run(quick)]
+    except Exception as exc:
+        notes.append(f"{name}: skipped, failed: {type(exc).__name__}: {exc}")
+        return []
+
+
+def bench_peer_ompl(quick: bool, out: Path, notes: list[str]) -> list[Row]:
+    """Run ``benchmarks/bench_ompl.py`` in a subprocess; its rows come back through a JSON file."""
+    script = BENCH_DIR / "bench_ompl.py"
+    if not script.is_file():
+        notes.append("ompl: benchmarks/bench_ompl.py not found")
+        return []
+    if importlib.util.find_spec("ompl") is None:
+        notes.append("ompl: the OMPL peer needs the 'ompl' Python package: pip install -e '.[ompl]' "
+                     "(or pip install ompl); skipped")
+        return []
+    js = out / "ompl_rows.json"
+    cmd = [sys.executable, str(script), "--json", str(js)] + (["--quick"] if quick else [])
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0 or not js.is_file():
+        tail = "\n".join(ln for ln in p.stderr.splitlines() if "leaked" not in ln)[-800:]
+        notes.append(f"ompl: bench_ompl.py failed (exit {p.returncode}): {tail}")
+        return []
+    data = json.loads(js.read_text())
+    if data.get("table"):
+        notes.append("OMPL peer, per problem:\n" + data["table"])
+    return list(data["rows"])
+
+
+# --- output -----------------------------------------------------------------------------------
+
+
+def _fmt_value(v: float | None) -> str:
+    if v is None:
+        return "–"
+    a = abs(v)
+    return f"{v:.0f}" if a >= 1000 else f"{v:.1f}" if a >= 100 else f"{v:.3g}" if a >= 0.01 else f"{v:.2e}"
+
+
+def format_table(rows: list[Row]) -> str:
+    w = max([len(r["name"]) for r in rows] + [20])
+    lines = [f"{'benchmark':<{w}}  {'value':>9} {'unit':<8} {'target':<10} status", "-" * (w + 40)]
+    for r in rows:
+        st = "info" if r["holds"] is None else "OK" if r["holds"] else "MISS"
+        lines.append(f"{r['name']:<{w}}  {_fmt_value(r['value']):>9} {r['unit']:<8} {r['target']:<10} {st}")
+    return "\n".join(lines)
+
+
+def add_bench_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quick", action="store_true", help="tiny configuration (seconds; numbers not representative)")
+    p.add_argument("--out", type=Path, default=Path("renders/bench"), help="output directory (default renders/bench)")
+    p.add_argument("--only", default=None, metavar="NAMES",
+                   help=f"comma-separated sections to run: {','.join(SECTIONS)} (default: all)")
+    p.add_argument("--peer", choices=("ompl",), default=None, help="also compare with OMPL (needs the ompl extra)")
+    p.add_argument("--profile", action="store_true", help="print the cProfile hot spots of one Case II run")
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from ccs_mj.errors import UserError
+    from ccs_mj.runlog import atomic_write_json
+
+    only = SECTIONS if not args.only else tuple(s.strip() for s in args.only.split(",") if s.strip())
+    bad = [s for s in only if s not in SECTIONS]
+    if bad:
+        raise UserError(f"--only: unknown section '{bad[0]}' (choose from {', '.join(SECTIONS)})")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    machine = machine_info()
+    print("machine: " + ", ".join(f"{k}={v}" for k, v in machine.items()))
+    if args.quick:
+        print("quick mode: tiny configuration, the numbers are not representative")
+    rows: list[Row] = []
+    notes: list[str] = []
+    runs: list[RunTiming] = []
+    profile = ""
+    sections: dict[str, Callable[[], list[Row]]] = {
+        "openloop": lambda: bench_open_loop(args.quick),
+        "planner": lambda: bench_script("bench_planner", args.quick, notes),
+        "render": lambda: bench_script("bench_render", args.quick, notes),
+        "table2": lambda: bench_table2(args.quick, runs),
+    }
+    for name in SECTIONS:
+        if name not in only:
+            continue
+        t0 = time.perf_counter()
+        if name == "closedloop":
+            r, profile = bench_closed_loop(args.quick, runs, profile=getattr(args, "profile", False))
+        else:
+            r = sections[name]()
+        rows += r
+        print(f"[{name}: {time.perf_counter() - t0:.1f} s]", flush=True)
+    if args.peer == "ompl":
+        t0 = time.perf_counter()
+        rows += bench_peer_ompl(args.quick, out, notes)
+        print(f"[ompl peer: {time.perf_counter() - t0:.1f} s]", flush=True)
+    wall = time.perf_counter() - t_start
+    print()
+    print(format_table(rows))
+    for n in notes:
+        print("note: " + n)
+    if profile:
+        print("\ncProfile of one Case II run (sorted by own time):\n" + profile)
+    doc = {"machine": machine, "quick": bool(args.quick), "sections": list(only), "peer": args.peer,
+           "wall_time_s": wall, "notes": notes, "rows": rows}
+    atomic_write_json(out / "bench.json", doc)
+    print(f"wrote {out / 'bench.json'} (benchmark wall time {wall:.1f} s)")
+    return 0

@@ -132,18 +132,20 @@ class ReplanStats:
 class ChainedTracker:
     """Commander that tracks planned arcs with the chained-form law (and replans in Case II)."""
 
-    def __init__(self, sc: Scenario, env: Environment, problem: Problem, plan: PlanResult, case: str,
-                 ctrl: ControllerParams, params: PlannerParams, rng: np.random.Generator) -> None:
+    def __init__(self, sc: Scenario, env: Environment, problem: Problem | None, plan: PlanResult | None, case: str,
+                 ctrl: ControllerParams, params: PlannerParams, rng: np.random.Generator,
+                 reference: ArcReference | None = None) -> None:
+        """Track ``plan``'s best trajectory (or a given ``reference``, for tests: case ``preop``)."""
         self.sc, self.env, self.problem, self.case = sc, env, problem, case
         self.ctrl, self.params, self.rng = ctrl, params, rng
         self.k = sc.needle.k
         self.v_d = sc.needle.speed
         self.dt = sc.sim.control_dt
-        self.trajectory: Trajectory = plan.best_trajectory
-        self.reference = reference_from_trajectory(self.trajectory)
+        self.trajectory: Trajectory | None = plan.best_trajectory if plan is not None else None
+        self.reference = reference if reference is not None else reference_from_trajectory(self.trajectory)
         self.sampler = fast.ArcSampler(self.reference)
         self.t0 = 0.0
-        self.trajectories: list[tuple[float, Trajectory]] = [(0.0, self.trajectory)]
+        self.trajectories: list[tuple[float, Trajectory]] = [(0.0, self.trajectory)] if self.trajectory else []
         self.pending: tuple[int, Trajectory, ArcReference] | None = None
         self.stats = ReplanStats()
         self.next_replan_mm = params.replan_interval_mm

@@ -1,0 +1,164 @@
+"""``ccs-mj experiment table2``: the paper's Table 2 (Case I vs Case II, three targets).
+
+Case I (preoperative path tracking) and Case II (with intraoperative replanning) are run
+for each target of the scenario and each repeat; repeat r uses seed ``seed + r`` for both
+cases, so both see the same obstacle/target motion and disturbances. Writes
+``results.json`` (every run's summary) and ``results.md`` (a table laid out like Table 2,
+with the paper's numbers beside ours and the extra columns of our summaries).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
+
+# Table 2 of the paper: (mean, std, max, target) for Case I and Case II, per target and overall.
+PAPER_TABLE2 = {
+    "1": ((4.379, 1.470, 1.062, 4.864), (0.005, 0.015, 0.106, 0.106)),
+    "2": ((3.709, 1.281, 0.865, 3.998), (0.005, 0.014, 0.104, 0.104)),
+    "3": ((3.495, 1.215, 0.846, 4.131), (0.004, 0.009, 0.068, 0.068)),
+    "overall": ((3.861, 1.322, 0.924, 4.331), (0.005, 0.013, 0.093, 0.093)),
+}
+CASES = ("preop", "intraop")
+
+
+def _one(job: tuple[str, int, int, str, str | None]) -> dict[str, Any]:
+    scenario, target, seed, case, out = job
+    from ccs_mj import scenario as S
+    from ccs_mj.closed_loop import run_closed_loop
+
+    sc = S.load(scenario)
+    res = run_closed_loop(sc, target, seed, case, np.random.default_rng(seed),
+                          out_dir=Path(out) if out else None)
+    keep = ("case", "target_index", "seed", "stop_reason", "tracking_error_mm", "target_error_mm", "replans",
+            "replan_failures", "replan_ms", "stylet_rotation_total_deg", "stylet_translation_travel_mm",
+            "joint_tracking_rms", "min_clearance_mm", "collided", "sim_time_s", "wall_time_s", "realtime_factor")
+    return {k: res.summary[k] for k in keep}
+
+
+def run_table2(scenario: str = "paper", repeats: int = 3, seed: int = 0, workers: int = 1,
+               out_dir: Path | None = None, save_runs: bool = False) -> dict[str, Any]:
+    """Run the 2 cases × targets × repeats; returns {"runs": [...], "rows": {...}, "time_s": ...}."""
+    from ccs_mj import scenario as S
+
+    n_targets = len(S.load(scenario).targets)
+    jobs = []
+    for target in range(1, n_targets + 1):
+        for r in range(repeats):
+            for case in CASES:
+                run_out = None
+                if save_runs and out_dir is not None:
+                    run_out = str(out_dir / f"{case}-t{target}-s{seed + r}")
+                jobs.append((scenario, target, seed + r, case, run_out))
+    t0 = time.perf_counter()
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            runs = list(ex.map(_one, jobs))
+    else:
+        runs = [_one(j) for j in jobs]
+    elapsed = time.perf_counter() - t0
+    return {"scenario": scenario, "repeats": repeats, "seed": seed, "workers": workers, "time_s": elapsed,
+            "runs": runs, "rows": aggregate(runs, n_targets)}
+
+
+def aggregate(runs: list[dict[str, Any]], n_targets: int) -> dict[str, dict[str, dict[str, float]]]:
+    """Per target and overall, per case: means over repeats of each run's statistics."""
+    rows: dict[str, dict[str, dict[str, float]]] = {}
+    groups = [(str(t), [r for r in runs if r["target_index"] == t]) for t in range(1, n_targets + 1)]
+    groups.append(("overall", runs))
+    for name, sel in groups:
+        rows[name] = {}
+        for case in CASES:
+            rs = [r for r in sel if r["case"] == case]
+            if not rs:
+                continue
+
+            def mean(f) -> float:
+                vals = [f(r) for r in rs]
+                vals = [v for v in vals if v is not None and math.isfinite(v)]
+                return float(np.mean(vals)) if vals else math.nan
+
+            rows[name][case] = {
+                "mean": mean(lambda r: r["tracking_error_mm"]["mean"]),
+                "std": mean(lambda r: r["tracking_error_mm"]["std"]),
+                "max": mean(lambda r: r["tracking_error_mm"]["max"]),
+                "target": mean(lambda r: r["target_error_mm"]),
+                "replans": mean(lambda r: r["replans"]),
+                "replan_failures": mean(lambda r: r["replan_failures"]),
+                "replan_ms_median": mean(lambda r: (r["replan_ms"] or {}).get("median")),
+                "rotation_deg": mean(lambda r: r["stylet_rotation_total_deg"]),
+                "translation_mm": mean(lambda r: r["stylet_translation_travel_mm"]),
+                "min_clearance_mm": float(min(r["min_clearance_mm"] for r in rs)),
+                "collisions": float(sum(bool(r["collided"]) for r in rs)),
+                "n": float(len(rs)),
+            }
+    return rows
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """Table 2 layout: ours beside the paper's, then the extra columns."""
+    rows = result["rows"]
+    out = [f"# Table 2 — scenario `{result['scenario']}`, {result['repeats']} repeat(s) from seed {result['seed']}",
+           "",
+           "Tracking error P_error (mm): tip to the desired point of the trajectory being tracked; "
+           "target = final tip to final target. Values are means over repeats; the paper's in brackets.",
+           "",
+           "| target | I mean | I std | I max | I target | II mean | II std | II max | II target |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for name, r in rows.items():
+        cells = []
+        for ci, case in enumerate(CASES):
+            paper = PAPER_TABLE2.get(name, (None, None))[ci]
+            for j, key in enumerate(("mean", "std", "max", "target")):
+                v = r.get(case, {}).get(key, math.nan)
+                cells.append(f"{v:.3f}" + (f" ({paper[j]:.3f})" if paper else ""))
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
+    out += ["", "Extra columns (ours): needle manipulation and replanning.", "",
+            "| target | case | replans | failures | replan median ms | stylet rotation deg | stylet travel mm | "
+            "min clearance mm | collisions |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for name, r in rows.items():
+        for case in CASES:
+            c = r.get(case)
+            if c is None:
+                continue
+            out.append(f"| {name} | {case} | {c['replans']:.1f} | {c['replan_failures']:.1f} | "
+                       f"{c['replan_ms_median']:.2f} | {c['rotation_deg']:.0f} | {c['translation_mm']:.1f} | "
+                       f"{c['min_clearance_mm']:.2f} | {c['collisions']:.0f}/{c['n']:.0f} |")
+    out += ["", f"Wall time: {result['time_s']:.1f} s with {result['workers']} worker(s)."]
+    return "\n".join(out) + "\n"
+
+
+def add_table2_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--out", type=Path, default=Path("renders/experiment-table2"))
+    p.add_argument("--save-runs", action="store_true", help="also write every run's log under OUT")
+
+
+def cmd_table2(args: argparse.Namespace) -> int:
+    """Reproduce Table 2: Case I vs Case II for every target (paper §5.3)."""
+    from ccs_mj.errors import UserError
+
+    if args.repeats < 1 or args.workers < 1:
+        raise UserError("--repeats and --workers must be >= 1")
+    res = run_table2(args.scenario, args.repeats, args.seed, args.workers, args.out, args.save_runs)
+    md = markdown(res)
+    atomic_write_json(args.out / "results.json", res)
+    atomic_write_bytes(args.out / "results.md", md.encode())
+    print(md)
+    print(f"wrote {args.out / 'results.json'} and {args.out / 'results.md'}")
+    return 0
+
+
+EXPERIMENTS = {"table2": (add_table2_arguments, cmd_table2)}

@@ -1,0 +1,135 @@
+"""Closed loop through the co-simulation: planner + chained-form tracker + PD joints."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ccs_mj import kinematics as kin
+from ccs_mj import scenario as S
+from ccs_mj.closed_loop import ChainedTracker, ControllerParams, run_closed_loop, start_state_of
+from ccs_mj.errors import UserError
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.sim import run_cosim
+from controllers import fast
+from controllers.chained import ChainedGains
+from controllers.reference import ArcReference
+
+K = 3e-3
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return S.load("paper")
+
+
+def test_static_environment_reaches_the_target_within_tolerance(paper):
+    res = run_closed_loop(paper, 1, 0, "preop", np.random.default_rng(0), static=True, disturbances=False)
+    s = res.summary
+    assert s["stop_reason"] == "target_depth"
+    assert s["target_error_mm"] < paper.targets[0].tolerance
+    assert s["tracking_error_mm"]["max"] < 0.5
+    assert not s["collided"] and s["mujoco_warnings"] == {}
+
+
+def _kinematic_loop(ref, cap, t_end, dt=0.01):
+    """The tracker's law without physics: ZOH at the control tick, offsets capped at ``cap``."""
+    q, d, out = np.zeros(7), (0.0, 0.0), []
+    sampler = fast.ArcSampler(ref)
+    for i in range(int(round(t_end / dt))):
+        out.append(q.copy())
+        (vx, wy, wz), _ = fast.track(q.tolist(), sampler, i * dt, 0.0, 1.0, ChainedGains(), K)
+        dn = (d[0] + wy * dt, d[1] + wz * dt)
+        m = math.hypot(*dn)
+        if m > cap:
+            dn = (dn[0] * cap / m, dn[1] * cap / m)
+        q = kin.rk4_step(q, np.array([vx, (dn[0] - d[0]) / dt, (dn[1] - d[1]) / dt]), K, dt)
+        d = dn
+    return np.array(out)
+
+
+def test_cosim_from_3mm_offset_follows_the_kinematic_closed_loop():
+    """EQUATIONS §5 from a 3 mm lateral offset: the pure kinematics give < 1 mm at x ≈ 11.5 mm and
+    < 0.1 mm at ≈ 19 mm. The co-simulation caps the stylet at its 7.8 mm command limit (the sheet:
+    removing the offset asks for 16.8 mm), which slows the first 20 mm; against the kinematic loop
+    with the same cap, the PD joints and tissue load add < 0.05 mm (measured 0.014 mm)."""
+    sc = S.from_dict({"targets": [{"position": [150.0, 0.0, 0.0]}]}, name="arc")
+    ref = ArcReference.from_arcs([0.0, 3.0, 0.0], [1.0, 0, 0], [[0.0, 0.0, -1.0]], [0.005], [200.0])
+
+    def factory(env, _sim):
+        return ChainedTracker(sc, env, None, None, "preop", ControllerParams(), PlannerParams(),
+                              np.random.default_rng(0), reference=ref)
+
+    res = run_cosim(sc, 1, factory, np.random.default_rng(0), case="preop")
+    tip = res.log["tip"]
+
+    def lateral(ps):
+        return np.linalg.norm(ps[:, 1:3] - ref.sample(ref.sigma_at_x(ps[:, 0]))[0][:, 1:3], axis=1)
+
+    def first_below(q, lim):
+        e = lateral(q[:, :3])
+        return q[np.argmax(e < lim), 0]
+
+    free = _kinematic_loop(ref, math.inf, 60.0)
+    assert first_below(free, 1.0) == pytest.approx(11.5, rel=0.1)
+    assert first_below(free, 0.1) == pytest.approx(19.0, rel=0.1)
+    capped = _kinematic_loop(ref, ControllerParams().delta_cap_mm, 150.0)
+    lat_co, lat_cap = lateral(tip[:, :3]), lateral(capped[:, :3])
+    assert np.abs(lat_co - np.interp(tip[:, 0], capped[:, 0], lat_cap)).max() < 0.05
+    assert first_below(tip, 0.1) < 25.0
+    assert lat_co[tip[:, 0] > 60].max() < 0.01
+    assert res.log["joints"][:, 1].max() < 8.0  # within the stylet joint range
+
+
+def test_case2_reaches_the_moving_target(paper):
+    res = run_closed_loop(paper, 2, 1, "intraop", np.random.default_rng(1))
+    s = res.summary
+    assert s["stop_reason"] == "target_depth"
+    assert s["target_error_mm"] < 0.5
+    assert s["replans"] > 100
+    assert s["replan_failures"] < s["replans"]
+    assert len(res.log["replan_t"]) == s["replans"]
+    for key in ("tracking_error_mm", "replan_ms", "stylet_rotation_total_deg", "stylet_translation_travel_mm",
+                "joint_tracking_rms"):
+        assert key in s
+
+
+def test_case1_shows_the_moving_target_error(paper):
+    """Case I tracks the preoperative plan: it ends near the initial target, not the moved one."""
+    res = run_closed_loop(paper, 1, 0, "preop", np.random.default_rng(0))
+    s = res.summary
+    moved = np.linalg.norm(res.log["target"][-1] - np.array(paper.targets[0].position))
+    assert moved > 2.0
+    assert s["target_error_mm"] > 1.0
+    assert s["replans"] == 0
+
+
+def test_unstable_speed_is_refused_with_the_bound():
+    sc = S.from_dict({"needle": {"speed": 3.0}, "targets": [{"position": [150.0, 0.0, 0.0]}]})
+    with pytest.raises(UserError, match="2.76"):
+        run_closed_loop(sc, 1, 0, "preop", np.random.default_rng(0))
+
+
+def test_controller_section_is_validated():
+    with pytest.raises(S.ScenarioError, match=r"\[controller\].*k9"):
+        S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "controller": {"k9": 1.0}}, source="x.toml")
+    with pytest.raises(S.ScenarioError, match=r"delta_cap_mm"):
+        S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "controller": {"delta_cap_mm": 12.0}})
+    sc = S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "controller": {"k2": 1.0, "normalised": True}})
+    assert sc.controller.gains.k2 == 1.0 and sc.controller.gains.normalised
+
+
+def test_start_state_carries_the_bending_plane():
+    q = np.array([10.0, 1.0, 2.0, 0.1, 0.2, 0.0, 3.0])  # pure off-plane offset: bends toward +y_t
+    st = start_state_of(q, K)
+    y_t = np.array([-math.sin(0.2), math.cos(0.2), 0.0])
+    # binormal = t x n with n along y_t
+    np.testing.assert_allclose(np.cross(st.binormal, st.tangent), y_t, atol=1e-12)
+
+
+def test_infeasible_preoperative_plan_is_a_clear_error():
+    wall = [{"center": [60.0, y, z], "radius": 7.0} for y in range(-98, 99, 12) for z in range(-98, 99, 12)]
+    sc = S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "obstacles": wall,
+                      "planner": {"trees_static": 5}})
+    with pytest.raises(UserError, match="no feasible trajectory"):
+        run_closed_loop(sc, 1, 0, "preop", np.random.default_rng(0))

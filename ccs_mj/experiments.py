@@ -81,7 +81,7 @@ def aggregate(runs: list[dict[str, Any]], n_targets: int) -> dict[str, dict[str,
             if not rs:
                 continue
 
-            def mean(f) -> float:
+            def mean(f, rs=rs) -> float:
                 vals = [f(r) for r in rs]
                 vals = [v for v in vals if v is not None and math.isfinite(v)]
                 return float(np.mean(vals)) if vals else math.nan

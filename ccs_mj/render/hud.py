@@ -48,23 +48,51 @@ def run_title(run: RunData) -> str:
     return "  ".join(parts)
 
 
+class _Glyphs:
+    """Per-character coverage masks of one font size, rendered once (FreeType is the slow part)."""
+
+    def __init__(self, size_px: int) -> None:
+        self.font = _font(size_px)
+        self.height = size_px + (size_px + 2) // 3  # room for descenders
+        self._cache: dict[str, np.ndarray] = {}
+
+    def glyph(self, ch: str) -> np.ndarray:
+        g = self._cache.get(ch)
+        if g is None:
+            w = max(1, int(round(self.font.getlength(ch))))
+            im = Image.new("L", (w, self.height), 0)
+            ImageDraw.Draw(im).text((0, 0), ch, fill=255, font=self.font)
+            g = self._cache[ch] = np.asarray(im, dtype=np.uint16)
+        return g
+
+    def line(self, text: str) -> np.ndarray:
+        """Coverage mask (height × width, 0-255) of one line of text."""
+        return np.concatenate([self.glyph(c) for c in text], axis=1) if text else np.zeros((self.height, 1),
+                                                                                            np.uint16)
+
+
+@lru_cache(maxsize=8)
+def _glyphs(size_px: int) -> _Glyphs:
+    return _Glyphs(size_px)
+
+
 def draw_hud(frame: np.ndarray, lines: list[str], scale: float = 1.0) -> np.ndarray:
     """Blend ``lines`` (white on translucent black) into the top-left of ``frame`` (H×W×3 uint8), in place."""
     if not lines:
         return frame
     h, w = frame.shape[:2]
-    size = max(10, int(round(14 * scale * h / 480)))
-    font = _font(size)
-    pad, gap = max(3, size // 3), max(2, size // 4)
-    widths = [font.getbbox(line)[2] for line in lines]
-    pw = min(w, max(widths) + 2 * pad)
-    ph = min(h, len(lines) * (size + gap) + 2 * pad - gap)
-    patch = Image.new("RGBA", (pw, ph), (0, 0, 0, 140))
-    draw = ImageDraw.Draw(patch)
-    for k, line in enumerate(lines):
-        draw.text((pad, pad + k * (size + gap)), line, fill=(255, 255, 255, 255), font=font)
-    rgba = np.asarray(patch, dtype=np.float32)
-    alpha = rgba[..., 3:4] / 255.0
-    region = frame[:ph, :pw].astype(np.float32)
-    frame[:ph, :pw] = (rgba[..., :3] * alpha + region * (1.0 - alpha) + 0.5).astype(np.uint8)
+    glyphs = _glyphs(max(10, int(round(14 * scale * h / 480))))
+    masks = [glyphs.line(line) for line in lines]
+    pad, gap = max(3, glyphs.height // 4), 0
+    pw = min(w, max(m.shape[1] for m in masks) + 2 * pad)
+    ph = min(h, len(masks) * (glyphs.height + gap) + 2 * pad)
+    a = np.zeros((ph, pw), dtype=np.uint16)
+    for k, m in enumerate(masks):
+        r0 = pad + k * (glyphs.height + gap)
+        hh, ww = min(m.shape[0], ph - r0), min(m.shape[1], pw - pad)
+        if hh > 0 and ww > 0:
+            a[r0:r0 + hh, pad:pad + ww] = m[:hh, :ww]
+    a = a[..., None]
+    region = frame[:ph, :pw].astype(np.uint16) * 115 // 255  # translucent black box (alpha 0.55)
+    frame[:ph, :pw] = ((region * (255 - a) + 255 * a) // 255).astype(np.uint8)
     return frame

@@ -24,6 +24,7 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -314,7 +315,11 @@ class RunData:
         return np.clip(i, 0, self.n - 1)
 
     def tracking_error(self) -> np.ndarray | None:
-        """|tip − desired| per sample [mm] (NaN where no desired point), or None."""
+        """|tip − desired| per sample [mm] (NaN where no desired point), or None (computed once)."""
+        return self._tracking_error
+
+    @cached_property
+    def _tracking_error(self) -> np.ndarray | None:
         if self.desired is None:
             return None
         return np.linalg.norm(self.tip - self.desired, axis=1)
@@ -376,10 +381,14 @@ class Style:
     line_px: float = 2.0
     candidate_px: float = 1.0
     target_min_px: float = 4.0
-    max_shaft_segments: int = 240
-    max_line_segments: int = 200
+    max_shaft_segments: int = 80
+    max_line_segments: int = 100
     max_candidate_segments: int = 60
     max_candidates: int = 200
+    # "plain" draws the scene's floor untextured: the checker texture costs software GL about
+    # as much as the rest of the frame.  "textured" keeps it, "none" hides the floor.
+    floor: str = "plain"
+    floor_rgba: tuple[float, float, float, float] = (0.17, 0.19, 0.22, 1.0)
 
 
 def _fixed_camera(model: mujoco.MjModel, name: str) -> mujoco.MjvCamera:
@@ -495,6 +504,14 @@ class RunReplay:
             if gid >= 0:
                 m.geom_group[gid] = HIDDEN_GROUP
         self._target_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "target_geom")
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        if self.style.floor not in ("plain", "textured", "none"):
+            raise UserError(f"Style.floor must be 'plain', 'textured' or 'none', got {self.style.floor!r}")
+        if floor >= 0 and self.style.floor == "plain":
+            m.geom_matid[floor] = -1
+            m.geom_rgba[floor] = self.style.floor_rgba
+        elif floor >= 0 and self.style.floor == "none":
+            m.geom_group[floor] = HIDDEN_GROUP
         # Render-speed settings of this (private) model copy: software GL pays per triangle
         # and per sample; a 16x8 capsule mesh and no MSAA keep a frame at a few ms.
         m.vis.quality.offsamples = int(msaa)

@@ -13,9 +13,11 @@ per video second) overrides ``duration_s``.
 from __future__ import annotations
 
 import os
+import queue
 import shutil
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -89,6 +91,11 @@ class FrameSink:
         self.count = 0
         self._writer: Any = None
         self._gif: list[Any] = []
+        # MP4 frames go to a small queue drained by an encoder thread (the ffmpeg pipe write
+        # then overlaps the rendering of the next frame).
+        self._queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=8)
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
         if fmt == "png":
             self._tmp = Path(tempfile.mkdtemp(dir=self.out.parent, prefix=f".{self.out.name}.tmp-"))
         else:
@@ -109,13 +116,32 @@ class FrameSink:
     def __enter__(self) -> FrameSink:
         return self
 
+    def _encode_loop(self) -> None:
+        while True:
+            frame = self._queue.get()
+            if frame is None:
+                return
+            try:
+                self._writer.append_data(frame)
+            except BaseException as exc:  # reported by the next append() or close
+                self._error = exc
+                return
+
+    def _check_encoder(self) -> None:
+        if self._error is not None:
+            raise UserError(f"the video encoder failed: {self._error}") from self._error
+
     def append(self, frame: np.ndarray) -> None:
-        """Add one H×W×3 uint8 frame."""
+        """Add one H×W×3 uint8 frame (MP4: handed to an encoder thread; the array must not be reused)."""
         if self.fmt == "mp4":
             h, w = frame.shape[:2]
             if h % 2 or w % 2:  # yuv420p needs even sizes: repeat the last row/column
                 frame = np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
-            self._writer.append_data(frame)
+            self._check_encoder()
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._encode_loop, name="ccs-mj-encode", daemon=True)
+                self._thread.start()
+            self._queue.put(frame)
         elif self.fmt == "gif":
             from PIL import Image
 
@@ -126,8 +152,16 @@ class FrameSink:
             Image.fromarray(frame).save(self._tmp / f"frame_{self.count:05d}.png", compress_level=1)
         self.count += 1
 
+    def _join(self) -> None:
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
+            self._thread = None
+
     def _finish(self) -> None:
         if self.fmt == "mp4":
+            self._join()
+            self._check_encoder()
             self._writer.close()
         elif self.fmt == "gif":
             if not self._gif:
@@ -148,6 +182,7 @@ class FrameSink:
 
     def _discard(self) -> None:
         try:
+            self._join()
             if self._writer is not None:
                 self._writer.close()
         except Exception:

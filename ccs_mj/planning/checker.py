@@ -10,6 +10,12 @@ or validator): it densely resamples every segment from its public fields alone
 * forward motion (tangent x > 0, x strictly increasing);
 * |β|, |γ| ≤ max_angle; points inside the workspace;
 * obstacle clearance ≥ r + needle radius + margin at samples every ``spacing`` mm;
+  with a motion model (``problem.motion``) the clearance is time-aware and brute force: a
+  sample at cumulative path arc length S is reached at τ = t_now + S/speed (exact arc-length
+  timing, no depth bound); the obstacle states are evaluated at times every ≤ 0.25 s over
+  [max(t_now, τ − slack), τ + slack] (plus the window ends and the zero crossing): before the
+  obstacle's next zero crossing at P0 + A sin(2πτ/T)·direction, after it as a sphere of
+  radius r + |A sin(2πτ/T)| about P0, beyond the horizon where it is now;
 * the last point within the goal tolerance.
 
 Units: mm, 1/mm, rad; world frame W.
@@ -49,6 +55,39 @@ def _resample(start: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, lengt
     return pts, tans
 
 
+def _moving_gap(pts: np.ndarray, arclen: np.ndarray, problem: Problem, required: np.ndarray) -> float:
+    """Smallest gap [mm] of samples ``pts`` (n,3) at path arc lengths ``arclen`` (n,) to the
+    moving obstacles of ``problem.motion``, worst case over each sample's timing window."""
+    mo = problem.motion
+    assert mo is not None
+    t_now = mo.t_now
+    half = mo.period / 2.0
+    t_c = (np.floor(t_now / half) + 1.0) * half  # next zero crossing per obstacle (K,)
+    w = 2.0 * math.pi / mo.period
+    tau = t_now + arclen / mo.speed
+    lo = np.maximum(tau - mo.slack_s, t_now)
+    hi = tau + mo.slack_s
+    nt = max(2, int(math.ceil(2.0 * mo.slack_s / 0.25)) + 1)
+    frac = np.linspace(0.0, 1.0, nt)
+    times = lo[:, None] + (hi - lo)[:, None] * frac[None, :]  # (n, nt)
+    # (n, nt, K): add each obstacle's zero crossing as a time when inside the window
+    times = np.broadcast_to(times[:, :, None], (*times.shape, len(t_c)))
+    tcw = np.clip(np.broadcast_to(t_c, (len(pts), 1, len(t_c))), lo[:, None, None], hi[:, None, None])
+    times = np.concatenate((times, tcw), axis=1)
+    s = mo.amplitude * np.sin(w * times)  # signed offset along the direction (n, nt+1, K)
+    before = times <= t_c
+    centre = mo.p0 + np.where(before[..., None], s[..., None] * mo.direction, 0.0)
+    extra = np.where(before, 0.0, np.abs(s))
+    dist = np.linalg.norm(pts[:, None, None, :] - centre, axis=3)
+    gap = dist - required - extra
+    h_end = t_now + mo.horizon_s
+    if math.isfinite(h_end):
+        cur = mo.p0 + (mo.amplitude * np.sin(w * t_now))[:, None] * mo.direction
+        dcur = np.linalg.norm(pts[:, None, :] - cur[None], axis=2) - required
+        gap = np.where(times > h_end, dcur[:, None, :], gap)
+    return float(gap.min())
+
+
 def check_trajectory(traj: Trajectory, problem: Problem, params: PlannerParams,
                      spacing: float = 0.1, check_start: bool = True) -> CheckReport:
     """Check ``traj`` against ``problem`` and the limits in ``params``; never raises on bad input."""
@@ -59,6 +98,7 @@ def check_trajectory(traj: Trajectory, problem: Problem, params: PlannerParams,
     max_ang = math.radians(params.max_angle_deg)
     required = problem.obstacle_radii + problem.needle_radius + params.clearance_margin_mm
     min_gap = math.inf
+    s_cum = 0.0  # path arc length at the start of the current segment
     if check_start:
         if np.linalg.norm(segs[0].start - problem.start.position) > JUNCTION_TOL:
             v.append("first segment does not start at the start position")
@@ -99,11 +139,15 @@ def check_trajectory(traj: Trajectory, problem: Problem, params: PlannerParams,
         if np.any(pts < problem.workspace_min - 1e-9) or np.any(pts > problem.workspace_max + 1e-9):
             v.append(f"{tag}: leaves the workspace")
         if problem.obstacle_centers.size:
-            dist = np.linalg.norm(pts[:, None, :] - problem.obstacle_centers[None, :, :], axis=2)
-            gap = float((dist - required[None, :]).min())
+            if problem.motion is None:
+                dist = np.linalg.norm(pts[:, None, :] - problem.obstacle_centers[None, :, :], axis=2)
+                gap = float((dist - required[None, :]).min())
+            else:
+                gap = _moving_gap(pts, s_cum + np.linspace(0.0, L, len(pts)), problem, required)
             min_gap = min(min_gap, gap)
             if gap < -1e-9:
                 v.append(f"{tag}: obstacle clearance violated by {-gap:.3g} mm")
+        s_cum += L
     err = float(np.linalg.norm(segs[-1].end - problem.goal))
     if err > problem.goal_tolerance + 1e-9:
         v.append(f"end is {err:.3f} mm from the goal (tolerance {problem.goal_tolerance} mm)")

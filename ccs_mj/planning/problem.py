@@ -1,7 +1,9 @@
 """Planning problem: start state, goal, obstacles, workspace, needle limits (OMPL ProblemDefinition).
 
 Units: mm, 1/mm; vectors in the world frame W. Obstacles are spheres. Positions of the
-obstacles and the target can be overridden (moving environments, Algorithm 2).
+obstacles and the target can be overridden (moving environments, Algorithm 2), and an optional
+obstacle motion model (:class:`~ccs_mj.planning.motion.ObstacleMotion`) makes the motion
+checks time-aware: an arc must clear every obstacle where it can be when the tip gets there.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ccs_mj import kinematics as kin
+from ccs_mj.planning.motion import ObstacleMotion
 from ccs_mj.scenario import Scenario, ScenarioError
 
 
@@ -51,6 +54,10 @@ class Problem:
 
     ``obstacle_centers`` (K,3) and ``obstacle_radii`` (K,) [mm]; ``needle_radius`` [mm];
     ``rho_min``/``rho_max`` [1/mm] nominal (k·δ_min, k·δ_max); ``goal_tolerance`` [mm].
+    ``motion``: optional obstacle motion model for the same K obstacles, as known at the time
+    of ``start`` (None: obstacles are static at ``obstacle_centers``). With it, per-motion
+    clearance uses the predicted/worst-case obstacle states (see :mod:`~ccs_mj.planning.motion`);
+    state validity of the start and goal, and the f_C cost, use ``obstacle_centers`` (now).
     """
 
     start: StartState
@@ -64,17 +71,27 @@ class Problem:
     rho_max: float
     needle_radius: float
     k: float = 3.0e-3
+    motion: ObstacleMotion | None = None
+
+    def __post_init__(self) -> None:
+        if self.motion is not None and self.motion.p0.shape != np.shape(self.obstacle_centers):
+            raise ValueError(f"motion model has {self.motion.p0.shape[0]} obstacles, "
+                             f"the problem {np.shape(self.obstacle_centers)[0]}")
 
     def with_environment(self, obstacles_mm: np.ndarray | None = None, target_mm: np.ndarray | None = None,
-                         start: StartState | None = None) -> Problem:
-        """A copy with moved obstacles (K,3), target (3,) and/or a new start state."""
+                         start: StartState | None = None, motion: ObstacleMotion | None = None) -> Problem:
+        """A copy with moved obstacles (K,3), target (3,), a new start state and/or a motion model.
+
+        ``motion`` is not inherited (it is tied to the time of the start state): the copy has
+        the given model, or none (static obstacles) when omitted.
+        """
         obs = self.obstacle_centers if obstacles_mm is None else np.asarray(obstacles_mm, float).reshape(-1, 3)
         if obs.shape != self.obstacle_centers.shape:
             raise ValueError(f"obstacles_mm must have shape {self.obstacle_centers.shape}, got {obs.shape}")
         goal = self.goal if target_mm is None else np.asarray(target_mm, float).reshape(3)
         return Problem(start or self.start, goal, self.goal_tolerance, obs, self.obstacle_radii,
                        self.workspace_min, self.workspace_max, self.rho_min, self.rho_max,
-                       self.needle_radius, self.k)
+                       self.needle_radius, self.k, motion)
 
 
 def make_problem(start: StartState, goal: np.ndarray, *, obstacles: np.ndarray | None = None,

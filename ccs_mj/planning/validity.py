@@ -20,6 +20,14 @@ Constraints on an arc (all exact except obstacle clearance, which is sampled):
   Vectorised over samples × obstacles; obstacles whose centre is farther than
   |d|/2 + max(r_req, proximity) from the chord midpoint are skipped (a minor arc lies inside
   the ball on its chord).
+* time-aware clearance (``problem.motion`` set): the same samples, each with the timing
+  window of :meth:`~ccs_mj.planning.motion.ObstacleMotion.windows` (depth of the arc's first
+  node + arc length along it), must clear every obstacle state admissible in that window:
+  the exact future positions before the obstacle's next zero crossing, the envelope sphere
+  r + |A sin ωτ| about P0 after it (:meth:`~ccs_mj.planning.motion.ObstacleMotion.gaps`),
+  with the same h²/(4 r_req) padding. Fast path: samples farther than r_req + A from every
+  P0 are clear at any time. The returned distance (for f_C) is still to the centres *now*.
+  :meth:`Validator.state` (start, goal, BestNode junctions) always uses the centres now.
 """
 
 from __future__ import annotations
@@ -61,6 +69,13 @@ class Validator:
         tm = self.tan_max
         self._U = np.array([[0, 0, 1.0], [0, 0, -1.0], [-tm, 1.0, 0], [-tm, -1.0, 0], [-1.0, 0, 0]])
         self._Ubound = np.array([self.sin_max, self.sin_max, 0.0, 0.0, -1e-9])
+        self.mot = problem.motion
+        if self.mot is not None:
+            self.pad_req = np.sqrt(self.required_sq)  # required + padding (K,)
+            self.p0 = self.mot.p0
+            self.reach_m = self.pad_req + self.mot.amplitude  # any obstacle state lies within A of P0
+            self.reach_m_sq = self.reach_m ** 2
+            self.x0 = float(problem.start.position[0])
 
     # --- states -------------------------------------------------------------------
     def state(self, p: np.ndarray, t: np.ndarray | None = None) -> bool:
@@ -110,6 +125,11 @@ class Validator:
         half = 0.5 * math.sqrt(float((end - p) @ (end - p)))
         dc = np.sqrt(np.sum((self.centers - mid) ** 2, axis=1))
         near = dc < half + self.reach
+        if self.mot is not None:
+            near_m = np.sqrt(np.sum((self.p0 - mid) ** 2, axis=1)) < half + self.reach_m
+            if not (near.any() or near_m.any()):
+                return math.inf
+            return self._clearance_moving(p, t, n, rho, length, a_end, near, near_m)
         if not near.any():
             return math.inf
         m = max(2, int(math.ceil(length / self.spacing)) + 1)
@@ -121,6 +141,27 @@ class Validator:
         if np.any(d2 < self.required_sq[near]):
             return None
         return float(math.sqrt(d2.min()))
+
+    def _clearance_moving(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float,
+                          a_end: float, near: np.ndarray, near_m: np.ndarray) -> float | None:
+        """Time-aware clearance against ``self.mot``; distance to the centres now for f_C."""
+        m = max(2, int(math.ceil(length / self.spacing)) + 1)
+        a = np.linspace(0.0, a_end, m)
+        pts = p + (np.sin(a) / rho)[:, None] * t + ((1.0 - np.cos(a)) / rho)[:, None] * n
+        if near_m.any():
+            idx = np.flatnonzero(near_m)
+            rel = pts[:, None, :] - self.p0[idx][None, :, :]
+            close = np.einsum("mki,mki->mk", rel, rel) < self.reach_m_sq[idx]
+            if close.any():  # some sample within reach of a state the obstacle may take
+                rows = np.flatnonzero(close.any(axis=1))
+                cols = idx[close.any(axis=0)]
+                lo, hi = self.mot.windows(float(p[0]) - self.x0, a[rows] / rho)
+                if np.any(self.mot.gaps(pts[rows], lo, hi, self.pad_req[cols], cols) < 0.0):
+                    return None
+        if not near.any():
+            return math.inf
+        diff = pts[:, None, :] - self.centers[near][None, :, :]
+        return float(math.sqrt(np.einsum("mki,mki->mk", diff, diff).min()))
 
     def min_center_distance(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float,
                             length: float) -> float:

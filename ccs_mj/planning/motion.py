@@ -1,0 +1,196 @@
+"""Obstacle motion model for time-aware clearance (paper eq. 23 as the planner may know it).
+
+Units: mm, s; world frame W. An obstacle k moves as
+
+    P_k(τ) = p0_k + A_k sin(2π τ / T_k) · d_h,
+
+where the direction d_h is redrawn at random at every zero crossing (every T_k/2, see
+:mod:`ccs_mj.environment`). The planner knows only the direction in force now
+(``direction``: a real system estimates it from the observed velocity), so:
+
+* **known part** — until the next zero crossing t_c = (⌊t_now/(T/2)⌋ + 1)·T/2 the position is
+  exact: p0 + A sin(ωτ)·direction;
+* **envelope** — after t_c the direction is unknown: the centre can be anywhere within
+  |A sin(ωτ)| of p0, i.e. the obstacle is a sphere of radius r + |A sin(ωτ)| centred at p0
+  (this holds for every later half period too, so no direction is ever guessed).
+
+**Timing** (when the tip reaches a point). The tip advances along its path at ``speed``
+(arc-length timing of the tracker), so a point at path arc length S from the start state is
+reached at t_now + S/speed. The planner's per-motion check knows the arc length s along the
+arc being checked but not the path length S_p from the start to the arc's first node p, so it
+bounds it by the depth: (p_x − x0) ≤ S_p ≤ ``stretch``·(p_x − x0) (depth-as-time, paths are
+forward in x with |β|, |γ| ≤ max_angle). Each sample therefore gets the window
+
+    [t_now + ((p_x − x0) + s)/speed − slack,  t_now + (stretch·(p_x − x0) + s)/speed + slack],
+
+clipped below at t_now (the tip is never earlier than now), and the clearance must hold for
+*every* time in it (worst case). ``slack_s`` covers tracking lead/lag of the controller and the
+time between two samples. The default ``stretch`` = 1/cos 45° = √2 (a straight line at 45°);
+with both |β| and |γ| at 45° the true bound is 2, which no realistic plan approaches —
+the independent checker (exact cumulative arc length) would flag such a plan.
+On the first arc from the start (p = start) the window is exact up to the slack.
+
+**Horizon.** Samples whose window starts later than t_now + ``horizon_s`` are checked against
+the obstacles where they are now (the motion-unaware model); windows that end beyond the
+horizon are checked against both. Default ``inf``: the whole plan is robust.
+
+The worst case over a window is exact, not sampled: before t_c the centre sweeps a segment of
+the line p0 + a·direction with a ∈ [min, max] of A sin(ωτ) over the window (distance to a
+capsule); after t_c the envelope radius is A·max|sin(ωτ)| over the window.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from ccs_mj.environment import Environment
+
+_HALF_PI = 0.5 * math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True, eq=False)
+class ObstacleMotion:
+    """Motion of K obstacles as known at ``t_now`` [s]; ``speed`` = insertion speed [mm/s].
+
+    ``p0`` (K,3) [mm] centres of oscillation, ``amplitude`` (K,) [mm], ``period`` (K,) [s],
+    ``direction`` (K,3) unit directions in force at ``t_now``. Timing window parameters
+    ``stretch`` (≥ 1), ``slack_s`` [s] and ``horizon_s`` [s]: see the module docstring.
+    Build with :meth:`make` (validates and normalises) or :func:`motion_from_environment`.
+    """
+
+    p0: np.ndarray
+    amplitude: np.ndarray
+    period: np.ndarray
+    direction: np.ndarray
+    t_now: float
+    speed: float
+    stretch: float = math.sqrt(2.0)
+    slack_s: float = 2.0
+    horizon_s: float = math.inf
+
+    @staticmethod
+    def make(p0: np.ndarray, amplitude: np.ndarray, period: np.ndarray, direction: np.ndarray, t_now: float,
+             speed: float, *, stretch: float = math.sqrt(2.0), slack_s: float = 2.0,
+             horizon_s: float = math.inf) -> ObstacleMotion:
+        """Validate shapes/values (ValueError) and normalise the directions."""
+        p = np.asarray(p0, float).reshape(-1, 3)
+        k = p.shape[0]
+        a = np.asarray(amplitude, float).reshape(-1)
+        per = np.asarray(period, float).reshape(-1)
+        d = np.asarray(direction, float).reshape(-1, 3)
+        if a.shape != (k,) or per.shape != (k,) or d.shape != (k, 3):
+            raise ValueError(f"p0 (K,3), amplitude (K,), period (K,), direction (K,3) disagree: "
+                             f"{p.shape}, {a.shape}, {per.shape}, {d.shape}")
+        if np.any(a < 0) or np.any(per <= 0) or not np.all(np.isfinite(a)) or not np.all(np.isfinite(per)):
+            raise ValueError("amplitudes must be finite and >= 0, periods finite and > 0")
+        nd = np.linalg.norm(d, axis=1)
+        if np.any((nd < 1e-12) & (a > 0)):
+            raise ValueError("a moving obstacle needs a non-zero direction")
+        d = np.where(nd[:, None] > 1e-12, d / np.maximum(nd, 1e-12)[:, None], 0.0)
+        if not (math.isfinite(t_now) and t_now >= 0):
+            raise ValueError(f"t_now must be finite and >= 0, got {t_now}")
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be finite and > 0, got {speed}")
+        if not (stretch >= 1.0 and math.isfinite(stretch)) or not slack_s >= 0 or not horizon_s > 0:
+            raise ValueError("need stretch >= 1, slack_s >= 0, horizon_s > 0")
+        return ObstacleMotion(p, a, per, d, float(t_now), float(speed), float(stretch), float(slack_s),
+                              float(horizon_s))
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Angular frequencies 2π/T (K,) [rad/s]."""
+        return _TWO_PI / self.period
+
+    @property
+    def t_cross(self) -> np.ndarray:
+        """Next zero crossing of each obstacle (K,) [s], strictly after ``t_now``."""
+        half = 0.5 * self.period
+        return (np.floor(self.t_now / half) + 1.0) * half
+
+    def at(self, t: float) -> np.ndarray:
+        """Centres (K,3) at ``t`` ≤ every t_cross with the current directions (the known part)."""
+        return self.p0 + (self.amplitude * np.sin(self.omega * t))[:, None] * self.direction
+
+    def current_centers(self) -> np.ndarray:
+        """Centres (K,3) at ``t_now``."""
+        return self.at(self.t_now)
+
+    def windows(self, depth0: float, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Planner timing windows (n,) for samples at arc length ``s`` (n,) along an arc whose
+        first node lies ``depth0`` = p_x − x0 [mm] deeper than the start (module docstring)."""
+        v = self.speed
+        dep = max(depth0, 0.0)
+        lo = np.maximum(self.t_now + (dep + s) / v - self.slack_s, self.t_now)
+        hi = self.t_now + (self.stretch * dep + s) / v + self.slack_s
+        return lo, hi
+
+    def gaps(self, pts: np.ndarray, t_lo: np.ndarray, t_hi: np.ndarray, required: np.ndarray,
+             idx: np.ndarray | None = None) -> np.ndarray:
+        """Worst-case signed gaps (n,K') [mm] = distance − ``required`` over the windows.
+
+        ``pts`` (n,3) samples reached during [t_lo, t_hi] (n,); ``required`` (K',) = obstacle
+        radius + needle radius + margin (+ padding) of obstacles ``idx`` (default: all).
+        Negative = some admissible obstacle state within the window is too close.
+        """
+        sl = slice(None) if idx is None else idx
+        p0, a, w = self.p0[sl], self.amplitude[sl], self.omega[sl]
+        d, tc = self.direction[sl], self.t_cross[sl]
+        rel = pts[:, None, :] - p0[None, :, :]  # (n,K,3)
+        r2 = np.einsum("nki,nki->nk", rel, rel)
+        lo = t_lo[:, None]
+        hi = t_hi[:, None]
+        # known part: window ∩ [.., t_c] → capsule along the current direction
+        k_hi = np.minimum(hi, tc)
+        known = lo < tc
+        amin, amax = _sin_range(w * lo, w * np.maximum(k_hi, lo))
+        u = np.einsum("nki,ki->nk", rel, d)
+        ast = np.clip(u, a * amin, a * amax)
+        dk = np.sqrt(np.maximum(r2 - 2.0 * ast * u + ast * ast, 0.0))
+        g = np.where(known, dk - required, np.inf)
+        # envelope: window ∩ [t_c, ..] → sphere at p0 of radius required + A max|sin|
+        env = hi > tc
+        if env.any():
+            e = a * _abs_sin_max(w * np.maximum(lo, tc), w * np.maximum(hi, tc))
+            g = np.minimum(g, np.where(env, np.sqrt(r2) - required - e, np.inf))
+        # beyond the horizon: where the obstacles are now
+        h_end = self.t_now + self.horizon_s
+        if math.isfinite(h_end) and np.any(hi > h_end):
+            cur = self.current_centers()[sl]
+            dc = np.sqrt(np.sum((pts[:, None, :] - cur[None, :, :]) ** 2, axis=2)) - required
+            g = np.where(lo > h_end, dc, np.where(hi > h_end, np.minimum(g, dc), g))
+        return g
+
+
+def _sin_range(x1: np.ndarray, x2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of sin over [x1, x2] (x1 ≤ x2), elementwise."""
+    s1, s2 = np.sin(x1), np.sin(x2)
+    lo, hi = np.minimum(s1, s2), np.maximum(s1, s2)
+    peak = _HALF_PI + _TWO_PI * np.ceil((x1 - _HALF_PI) / _TWO_PI)
+    trough = 3.0 * _HALF_PI + _TWO_PI * np.ceil((x1 - 3.0 * _HALF_PI) / _TWO_PI)
+    return np.where(trough <= x2, -1.0, lo), np.where(peak <= x2, 1.0, hi)
+
+
+def _abs_sin_max(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """max |sin| over [x1, x2] (x1 ≤ x2), elementwise."""
+    peak = _HALF_PI + math.pi * np.ceil((x1 - _HALF_PI) / math.pi)
+    return np.where(peak <= x2, 1.0, np.maximum(np.abs(np.sin(x1)), np.abs(np.sin(x2))))
+
+
+def motion_from_environment(env: Environment, t_now: float, speed: float, **timing: float) -> ObstacleMotion:
+    """The obstacle motion of ``env`` as known at ``t_now``: amplitudes, periods, centres of
+    oscillation and the direction in force now, ``env.obstacles.directions[i, ⌊2 t_now/T_i⌋]``
+    (never a later one). ``timing``: ``stretch``, ``slack_s``, ``horizon_s`` (see module)."""
+    mp = env.obstacles
+    k = len(mp.p0)
+    if k:
+        h = np.minimum((2.0 * t_now / mp.period).astype(int), mp.directions.shape[1] - 1)
+        d = mp.directions[np.arange(k), h]
+    else:
+        d = np.zeros((0, 3))
+    return ObstacleMotion.make(mp.p0, mp.amplitude, mp.period, d, t_now, speed, **timing)

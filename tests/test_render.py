@@ -255,3 +255,46 @@ def test_errors_figure_without_matplotlib(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     with pytest.raises(UserError, match=r"ccs-mj\[plots\]"):
         figure_errors(tmp_path, tmp_path, tmp_path / "e.png")
+
+
+def _segment(rho: float, L: float, phi: float) -> dict:
+    th = rho * L
+    n = np.array([0.0, math.cos(phi), math.sin(phi)])
+    end = np.array([math.sin(th) / rho, 0, 0]) + (1 - math.cos(th)) / rho * n
+    return {"start": [0, 0, 0], "start_tangent": [1, 0, 0], "end": end.tolist(),
+            "end_tangent": [math.cos(th), *(math.sin(th) * n[1:])], "normal": n.tolist(), "curvature": rho,
+            "plane_angle": phi, "length": L}
+
+
+def test_trajectories_json_loaded(tmp_path):
+    """The closed loop's trajectories.json: tracked list (by switch time) and preop candidates."""
+    from ccs_mj.render.renderer import load_trajectories
+
+    d = {"tracked": [{"t_switch": 5.0, "segments": [_segment(0.004, 100.0, 1.0)]},
+                     {"t_switch": 0.0, "segments": [_segment(0.002, 100.0, 0.0)]}],
+         "preop_candidates": [{"valid": True, "segments": [_segment(0.003, 90.0, k)]} for k in range(4)]}
+    (tmp_path / "trajectories.json").write_text(json.dumps(d))
+    tracked, cand = load_trajectories(tmp_path)
+    assert [t for t, _ in tracked] == [0.0, 5.0]
+    assert cand.shape[0] == 4 and cand.shape[2] == 3
+    assert load_trajectories(tmp_path / "nowhere") == (None, None)
+
+
+@pytest.mark.render
+def test_tracked_trajectory_switches(run):
+    """The tracked line drawn at a frame is the one switched to last before that time."""
+    a = np.stack([np.linspace(0, 150, 50), np.zeros(50), np.full(50, 25.0)], axis=1)
+    b = a + np.array([0.0, 0.0, -50.0])
+    green = Style(trajectory_rgba=(0.0, 1.0, 0.0, 1.0), line_px=3.0)
+    with RunReplay(run, (W, H), "side", trajectory=[(0.0, a), (20.0, b)], style=green) as rp:
+        early = rp.frame(int(rp.run.index_at(10.0)))
+        pa = np.round(rp.project_mm(a[25])).astype(int)
+        late = rp.frame(int(rp.run.index_at(30.0)))
+        pb = np.round(rp.project_mm(b[25])).astype(int)
+
+    def greenish(img, c):
+        w = img[c[1] - 1:c[1] + 2, c[0] - 1:c[0] + 2].astype(int)
+        return bool(((w[..., 1] > 150) & (w[..., 0] < 120) & (w[..., 2] < 120)).any())
+
+    assert greenish(early, pa) and not greenish(early, pb)
+    assert greenish(late, pb) and not greenish(late, pa)

@@ -28,21 +28,23 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", dest="fmt", choices=FORMATS, default="mp4", help="mp4 (H.264), gif, or png frames")
     p.add_argument("--no-hud", dest="hud", action="store_false", help="no heads-up text")
     p.add_argument("--msaa", type=int, default=0, help="multisampling (0 = off, fastest; 4 = smoother edges)")
-    p.add_argument("--candidates", type=Path, default=None,
-                   help="npz with a 'candidates' array (K x P x 3 mm, NaN-padded) to draw as thin lines")
+    p.add_argument("--candidates", nargs="?", const=True, default=None, metavar="NPZ",
+                   help="draw candidate trajectories as thin lines: the run's preoperative candidates "
+                        "(trajectories.json), or a 'candidates' array (K x P x 3 mm, NaN-padded) from NPZ")
 
 
 def cmd_render(args: argparse.Namespace) -> int:
     """Render a run directory to a video."""
     from ccs_mj.render.video import render_run
 
-    cand = None
-    if args.candidates is not None:
+    cand = args.candidates
+    if isinstance(cand, str):
         import numpy as np
 
-        if not args.candidates.is_file():
-            raise UserError(f"{args.candidates} not found")
-        with np.load(args.candidates) as z:
+        cand_path = Path(cand)
+        if not cand_path.is_file():
+            raise UserError(f"{cand_path} not found")
+        with np.load(cand_path) as z:
             if "candidates" not in z.files:
                 raise UserError(f"{args.candidates} has no 'candidates' array (has: {', '.join(z.files)})")
             cand = z["candidates"]

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +22,8 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from ccs_mj.errors import UserError
-from ccs_mj.render.hud import _font
+from ccs_mj.render.hud import _font, case_label
+from ccs_mj.render.paths import arc_points, padded, trajectory_points  # noqa: F401  (re-exported)
 from ccs_mj.render.renderer import HIDDEN_GROUP, RunData, RunReplay, Style, check_camera, load_run
 from ccs_mj.runlog import atomic_write_bytes
 
@@ -40,42 +39,6 @@ FEASIBLE_RGBA = (0.2, 0.45, 0.95, 0.55)
 # --- plan.json --------------------------------------------------------------------------------
 
 
-def arc_points(start: Sequence[float], tangent: Sequence[float], end: Sequence[float], curvature: float,
-               length: float, step_mm: float = 1.0) -> np.ndarray:
-    """Points [mm] along one planned circular arc (K × 3, first = ``start``).
-
-    p(s) = p + (sin ρs / ρ) t + ((1 − cos ρs) / ρ) n, with n = (d − (t·d) t)/|d − (t·d) t| and
-    d = end − start; a straight line when ρ ≈ 0 or ``end`` lies on the tangent line.
-    """
-    p, t, e = (np.asarray(v, float).reshape(3) for v in (start, tangent, end))
-    t = t / np.linalg.norm(t)
-    rho, length = float(curvature), float(length)
-    if not (math.isfinite(length) and length > 0):
-        length = float(np.linalg.norm(e - p))
-    s = np.linspace(0.0, length, max(8, int(math.ceil(length / step_mm)) + 1))
-    d = e - p
-    perp = d - np.dot(t, d) * t
-    nrm = float(np.linalg.norm(perp))
-    if abs(rho) < 1e-9 or nrm < 1e-9:
-        return p + s[:, None] * t
-    n = perp / nrm
-    return p + (np.sin(rho * s) / rho)[:, None] * t + ((1.0 - np.cos(rho * s)) / rho)[:, None] * n
-
-
-def trajectory_points(traj: dict[str, Any], step_mm: float = 1.0) -> np.ndarray:
-    """Densified points [mm] of one ``plan.json`` trajectory (its segments joined)."""
-    pts = []
-    for k, seg in enumerate(traj.get("segments", [])):
-        try:
-            a = arc_points(seg["start"], seg["start_tangent"], seg["end"], seg.get("curvature", 0.0),
-                           seg.get("length", float("nan")), step_mm)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise UserError(f"plan.json: segment {k} is malformed ({exc}); expected keys start, start_tangent, "
-                            "end, end_tangent, curvature, plane_angle, length") from exc
-        pts.append(a if not pts else a[1:])
-    return np.vstack(pts) if pts else np.zeros((0, 3))
-
-
 def load_plan(path: Path | str) -> dict[str, Any]:
     """Read and check a ``plan.json`` (``{"status", "best", "trajectories": [...]}``)."""
     path = Path(path)
@@ -88,17 +51,6 @@ def load_plan(path: Path | str) -> dict[str, Any]:
     if not isinstance(plan, dict) or not isinstance(plan.get("trajectories"), list):
         raise UserError(f"{path}: expected an object with a 'trajectories' list (plan.json written by 'ccs-mj plan')")
     return plan
-
-
-def _padded(polylines: list[np.ndarray]) -> np.ndarray:
-    """Stack polylines into K × P × 3, NaN-padded."""
-    if not polylines:
-        return np.zeros((0, 1, 3))
-    p = max(len(x) for x in polylines)
-    out = np.full((len(polylines), p, 3), np.nan)
-    for k, x in enumerate(polylines):
-        out[k, : len(x)] = x
-    return out
 
 
 def _scene_run(scenario: str, target_index: int) -> RunData:
@@ -122,7 +74,7 @@ def _save_image(img: np.ndarray | Image.Image, out: Path) -> Path:
     return out
 
 
-def _marker_r(replay: RunReplay, px: float = 4.0, min_mm: float = 1.5) -> float:
+def _marker_r(replay: RunReplay, px: float = 6.0, min_mm: float = 1.5) -> float:
     return max(min_mm * _M, px * replay._pixel_m())
 
 
@@ -132,7 +84,7 @@ def figure_fig8(plan_path: Path | str, out: Path | str | None = None, scenario: 
     """Fig. 8: feasible trajectories (thin blue) and the chosen one (orange tube) in the scene.
 
     The scene (obstacles, target) comes from ``scenario``/``target_index``, else from the
-    plan's own ``scenario``/``target_index`` keys, else ``paper`` / 1.
+    plan's own ``scenario`` and ``target`` (or ``target_index``) keys, else ``paper`` / 1.
     """
     check_camera(camera)
     plan = load_plan(plan_path)
@@ -141,15 +93,16 @@ def figure_fig8(plan_path: Path | str, out: Path | str | None = None, scenario: 
     valid = [trajectory_points(tr) for tr in trajs if tr.get("valid", True)]
     best_i = plan.get("best")
     best = trajectory_points(trajs[int(best_i)]) if isinstance(best_i, int) and 0 <= best_i < len(trajs) else None
-    run = _scene_run(scenario or plan.get("scenario") or "paper", int(target_index or plan.get("target_index") or 1))
+    tgt = int(target_index or plan.get("target_index") or plan.get("target") or 1)
+    run = _scene_run(scenario or plan.get("scenario") or "paper", tgt)
     style = Style(candidate_rgba=FEASIBLE_RGBA, candidate_px=1.0, max_candidates=max(1, len(valid)))
-    with RunReplay(run, (width, height), camera, candidates=_padded(valid), style=style) as rp:
+    with RunReplay(run, (width, height), camera, candidates=padded(valid), style=style) as rp:
         rp.pose(0)
         rp._grow_target()
         rp.renderer.update(rp.sim.data, rp.camera(0))
         rp.decorate(0)
         if best is not None and len(best) > 1:
-            rp.renderer.add_tube(best * _M, 1.5 * rp.shaft_radius_m(), BEST_RGBA, 0.3)
+            rp.renderer.add_tube(best * _M, max(rp.shaft_radius_m(), 1.6 * rp._pixel_m()), BEST_RGBA, 0.3)
         rp.renderer.add_sphere(run.tip[0] * _M, _marker_r(rp), INSERTION_RGBA, 0.3)
         img = rp.renderer.render()
     title = f"Fig. 8  {len(valid)} feasible trajectories" + (", chosen one in orange" if best is not None else "")
@@ -198,7 +151,7 @@ def figure_fig9(run_a: Path | str, run_b: Path | str, out: Path | str | None = N
     for tag, rd in (("(a)", run_a), ("(b)", run_b)):
         run = load_run(rd)
         case = run.summary.get("case")
-        panels.append(_fig9_panel(run, f"{tag} Case {case}" if case else f"{tag} {Path(rd).name}", camera,
+        panels.append(_fig9_panel(run, f"{tag} {case_label(case)}" if case else f"{tag} {Path(rd).name}", camera,
                                   width, height))
     return _save_image(np.concatenate(panels, axis=1), out)
 
@@ -222,7 +175,7 @@ def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None =
                 raise UserError(f"{rd}: the log has no 'desired' array, so there is no tracking error to plot "
                                 "(open-loop run?)")
             case = run.summary.get("case")
-            ax.plot(run.joints[:, 0], err, lw=1.2, label=f"Case {case}" if case else Path(rd).name)
+            ax.plot(run.joints[:, 0], err, lw=1.2, label=case_label(case) if case else Path(rd).name)
             for t in run.replan_t:
                 i = int(run.index_at(float(t)))
                 ax.axvline(run.joints[i, 0], color="0.7", lw=0.6, ls=":")

@@ -37,12 +37,21 @@ def hud_lines(run: RunData, i: int, title: str | None = None) -> list[str]:
     return lines
 
 
+CASE_LABELS = {"preop": "Case I (preoperative plan)", "intraop": "Case II (intraoperative replanning)",
+               "open-loop": "open loop", "I": "Case I", "II": "Case II"}
+
+
+def case_label(case: object) -> str:
+    """Display name of a ``summary.json`` ``case`` (``preop`` → Case I, ``intraop`` → Case II)."""
+    return CASE_LABELS.get(str(case), f"case {case}")
+
+
 def run_title(run: RunData) -> str:
     """One-line description from ``summary.json`` (scenario, case, target)."""
     s = run.summary
     parts = [str(s["scenario"])] if s.get("scenario") else []
     if s.get("case"):
-        parts.append(f"Case {s['case']}")
+        parts.append(case_label(s["case"]))
     if s.get("target_index"):
         parts.append(f"target {s['target_index']}")
     return "  ".join(parts)

@@ -337,22 +337,42 @@ def load_run(run_dir: os.PathLike | str) -> RunData:
     return RunData.from_log(log, summary)
 
 
-def load_trajectories(run_dir: os.PathLike | str) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Optional ``trajectories.npz`` of a run dir: ``(trajectory P×3, candidates K×P×3)`` [mm].
+Tracked = list[tuple[float, np.ndarray]]  # (switch time [s], points P×3 [mm]) in time order
 
-    Keys read: ``trajectory`` (or ``tracked`` / ``desired_path``) and ``candidates``
-    (NaN-padded).  Missing file or keys give None.
+
+def load_trajectories(run_dir: os.PathLike | str) -> tuple[Tracked | None, np.ndarray | None]:
+    """Optional trajectories of a closed-loop run dir: ``(tracked, candidates K×P×3 mm)``.
+
+    ``trajectories.json`` (written by the closed loop): ``tracked`` — a list of trajectories
+    with ``t_switch`` [s] and arc ``segments`` (each tracked from its switch time on) — and
+    ``preop_candidates`` (segments).  ``trajectories.npz``: ``trajectory`` (or ``tracked`` /
+    ``desired_path``, P×3 mm, tracked for the whole run) and ``candidates`` (K×P×3, NaN-padded).
+    Missing files or keys give None; a malformed file raises UserError.
     """
     from pathlib import Path
 
-    path = Path(run_dir) / "trajectories.npz"
-    if not path.is_file():
-        return None, None
-    with np.load(path) as z:
-        traj = next((np.asarray(z[k], float) for k in ("trajectory", "tracked", "desired_path") if k in z.files),
-                    None)
-        cand = np.asarray(z["candidates"], float) if "candidates" in z.files else None
-    return traj, cand
+    from ccs_mj.render.paths import padded, trajectory_points
+
+    run_dir = Path(run_dir)
+    js, nz = run_dir / "trajectories.json", run_dir / "trajectories.npz"
+    if js.is_file():
+        import json
+
+        try:
+            d = json.loads(js.read_text())
+            tracked = [(float(tr.get("t_switch", 0.0)), trajectory_points(tr)) for tr in d.get("tracked", [])]
+            cands = [trajectory_points(tr) for tr in d.get("preop_candidates", []) if tr.get("valid", True)]
+        except (ValueError, AttributeError, TypeError) as exc:
+            raise UserError(f"{js} is malformed ({exc})") from exc
+        tracked = sorted((t, p) for t, p in tracked if len(p) > 1) if tracked else None
+        return tracked or None, padded(cands) if cands else None
+    if nz.is_file():
+        with np.load(nz) as z:
+            traj = next((np.asarray(z[k], float) for k in ("trajectory", "tracked", "desired_path") if k in z.files),
+                        None)
+            cand = np.asarray(z["candidates"], float) if "candidates" in z.files else None
+        return ([(-math.inf, traj.reshape(-1, 3))] if traj is not None else None), cand
+    return None, None
 
 
 # --- drawing style, cameras --------------------------------------------------------------------
@@ -383,8 +403,8 @@ class Style:
     target_min_px: float = 4.0
     max_shaft_segments: int = 80
     max_line_segments: int = 100
-    max_candidate_segments: int = 60
-    max_candidates: int = 200
+    max_candidate_segments: int = 40
+    max_candidates: int = 60
     # "plain" draws the scene's floor untextured: the checker texture costs software GL about
     # as much as the rest of the frame.  "textured" keeps it, "none" hides the floor.
     floor: str = "plain"
@@ -420,8 +440,8 @@ class FollowCamera:
 
 
 # Free camera framing the 200 mm tissue workspace (x in [0, 200] mm), for figures and videos.
-WORKSPACE_LOOKAT_M = np.array([0.1, 0.0, 0.0])
-WORKSPACE_VIEW = FollowCamera(distance_m=0.38, azimuth_deg=112.0, elevation_deg=-20.0)
+WORKSPACE_LOOKAT_M = np.array([0.095, 0.0, 0.0])
+WORKSPACE_VIEW = FollowCamera(distance_m=0.30, azimuth_deg=105.0, elevation_deg=-38.0)
 
 
 def check_camera(camera: str) -> str:
@@ -464,7 +484,8 @@ def _polyline_ok(points: np.ndarray, max_segments: int) -> np.ndarray:
 class RunReplay:
     """A run log replayed through the MuJoCo scene, frame by frame.
 
-    ``trajectory`` (P×3 mm) is drawn whole as a thin line (the trajectory being tracked);
+    ``trajectory`` (P×3 mm, or a time-ordered list of ``(t_switch s, P×3 mm)``: the one
+    switched to last before the frame time) is drawn whole as a thin line (being tracked);
     the logged ``desired`` history up to the frame time as a brighter line; ``candidates``
     (K×P×3 mm, NaN-padded) as faint thin lines.  ``camera`` is one of :data:`CAMERAS`;
     ``msaa`` is the offscreen multisampling (0 = off, fastest on software GL; 4 = smoother).
@@ -476,7 +497,7 @@ class RunReplay:
         renderer_size: tuple[int, int] = (640, 480),
         camera: str = "iso",
         *,
-        trajectory: np.ndarray | None = None,
+        trajectory: np.ndarray | Tracked | None = None,
         candidates: np.ndarray | None = None,
         style: Style | None = None,
         follow: FollowCamera | None = None,
@@ -524,7 +545,13 @@ class RunReplay:
         self._shaft_keep = _arc_keep(run.tip, self.style.max_shaft_segments)
         self._desired_keep = (None if run.desired is None
                               else _subsample_idx(run.n, 4 * self.style.max_line_segments))
-        self.trajectory = None if trajectory is None else _polyline_ok(trajectory, self.style.max_line_segments)
+        if trajectory is None:
+            self.tracked: Tracked = []
+        elif isinstance(trajectory, np.ndarray):
+            self.tracked = [(-math.inf, _polyline_ok(trajectory, self.style.max_line_segments))]
+        else:
+            self.tracked = sorted((float(t), _polyline_ok(p, self.style.max_line_segments)) for t, p in trajectory)
+        self._tracked_t = np.array([t for t, _ in self.tracked])
         self.candidates = self._prep_candidates(candidates)
         self._px_m: float | None = None
 
@@ -624,8 +651,10 @@ class RunReplay:
         # Candidate and tracked trajectories.
         for c in self.candidates:
             r.add_polyline(c * _M_PER_MM, st.candidate_px, st.candidate_rgba)
-        if self.trajectory is not None:
-            r.add_polyline(self.trajectory * _M_PER_MM, st.line_px, st.trajectory_rgba)
+        if self.tracked:
+            k = int(np.searchsorted(self._tracked_t, run.t[i], side="right")) - 1
+            if k >= 0:
+                r.add_polyline(self.tracked[k][1] * _M_PER_MM, st.line_px, st.trajectory_rgba)
         if run.desired is not None and self._desired_keep is not None:
             k = self._desired_keep[: np.searchsorted(self._desired_keep, i, side="right")]
             hist = np.vstack([run.desired[k], run.desired[i:i + 1]])

@@ -31,6 +31,7 @@ from ccs_mj.render.renderer import (
     RunData,
     RunReplay,
     Style,
+    Tracked,
     check_camera,
     frame_times,
     load_run,
@@ -229,9 +230,9 @@ def render_run(
     fps: float = 30,
     duration_s: float = 20.0,
     fmt: str = "mp4",
-    candidates: np.ndarray | None = None,
+    candidates: np.ndarray | bool | None = None,
     *,
-    trajectory: np.ndarray | None = None,
+    trajectory: np.ndarray | Tracked | None = None,
     speed: float | None = None,
     hud: bool = True,
     progress: bool | None = None,
@@ -244,10 +245,11 @@ def render_run(
     ``out`` defaults to ``RUN_DIR/video.mp4`` (``video.gif``, ``frames/`` for the other
     formats).  ``camera``: ``iso``/``side``/``top`` (scene cameras) or ``follow`` (tracks the
     tip).  ``width``×``height`` [px], ``fps`` [1/s], ``duration_s`` [s of video] or ``speed``
-    [simulated s per video s].  ``trajectory`` (P×3 mm) is the tracked trajectory and
-    ``candidates`` (K×P×3 mm, NaN-padded) candidate trajectories drawn as thin lines; when not
-    given they are read from ``RUN_DIR/trajectories.npz`` if it exists (keys ``trajectory`` and
-    ``candidates``).  ``progress`` (default: when stderr is a terminal or the video has more
+    [simulated s per video s].  ``trajectory`` is the tracked trajectory (P×3 mm, or a list of
+    ``(t_switch s, P×3 mm)``); when None it is read from ``RUN_DIR/trajectories.json`` /
+    ``trajectories.npz`` if present.  ``candidates`` (K×P×3 mm, NaN-padded) are drawn as thin
+    faint lines; ``True`` reads them from the same file (the preoperative candidates), None or
+    False draws none.  ``progress`` (default: when stderr is a terminal or the video has more
     than 300 frames) prints a progress bar on stderr.  ``run`` passes an already loaded log.
     """
     check_camera(camera)
@@ -260,10 +262,13 @@ def render_run(
         duration_s = max(run.duration_s / float(speed), 1.0 / float(fps))
     n = n_frames_for(duration_s, float(fps))
     out_path = default_output(run_dir, fmt) if out is None else Path(out)
-    if trajectory is None or candidates is None:
+    if trajectory is None or candidates is True:
         file_traj, file_cand = load_trajectories(run_dir)
         trajectory = file_traj if trajectory is None else trajectory
-        candidates = file_cand if candidates is None else candidates
+        if candidates is True:
+            candidates = file_cand
+    elif candidates is False:
+        candidates = None
     if progress is None:
         progress = sys.stderr.isatty() or n > 300
     bar = Progress(n, label=f"render {out_path.name}", enabled=bool(progress))

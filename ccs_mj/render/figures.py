@@ -167,6 +167,7 @@ def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None =
         raise UserError("the 'errors' figure needs matplotlib: pip install 'ccs-mj[plots]'") from exc
     out = Path(out) if out else DEFAULT_DIR / "errors.png"
     fig, ax = plt.subplots(figsize=(7.0, 3.8), dpi=120)
+    disturb_depths: set[float] = set()
     try:
         for rd in (run_a, run_b):
             run = load_run(rd)
@@ -175,10 +176,17 @@ def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None =
                 raise UserError(f"{rd}: the log has no 'desired' array, so there is no tracking error to plot "
                                 "(open-loop run?)")
             case = run.summary.get("case")
-            ax.plot(run.joints[:, 0], err, lw=1.2, label=case_label(case) if case else Path(rd).name)
-            for t in run.replan_t:
-                i = int(run.index_at(float(t)))
-                ax.axvline(run.joints[i, 0], color="0.7", lw=0.6, ls=":")
+            name = case_label(case) if case else Path(rd).name
+            (line,) = ax.plot(run.joints[:, 0], err, lw=1.2, label=name)
+            if run.replan_t.size:  # replans as a rug of ticks under the curve
+                depth = run.joints[np.atleast_1d(run.index_at(run.replan_t)), 0]
+                ax.plot(depth, np.zeros_like(depth), "|", ms=7, color=line.get_color(), alpha=0.5,
+                        label=f"replans ({run.replan_t.size})")
+            for dist in run.summary.get("disturbances_applied") or []:
+                if isinstance(dist, dict) and dist.get("depth_mm") is not None:
+                    disturb_depths.add(round(float(dist["depth_mm"]), 3))
+        for k, dpt in enumerate(sorted(disturb_depths)):
+            ax.axvline(dpt, color="0.5", lw=0.8, ls="--", label="disturbance" if k == 0 else None)
         ax.set_xlabel("insertion depth s [mm]")
         ax.set_ylabel("tracking error [mm]")
         ax.grid(True, alpha=0.3)

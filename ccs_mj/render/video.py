@@ -40,6 +40,7 @@ from ccs_mj.render.renderer import (
 )
 
 FORMATS = ("mp4", "gif", "png")
+GIF_MAX_BYTES = 1 << 30  # GIF frames are kept (RGB) until the palette is built
 _DEFAULT_NAMES = {"mp4": "video.mp4", "gif": "video.gif", "png": "frames"}
 
 
@@ -91,7 +92,8 @@ class FrameSink:
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.count = 0
         self._writer: Any = None
-        self._gif: list[Any] = []
+        self._gif: list[np.ndarray] = []
+        self._gif_bytes = 0
         # MP4 frames go to a small queue drained by an encoder thread (the ffmpeg pipe write
         # then overlaps the rendering of the next frame).
         self._queue: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=8)
@@ -144,9 +146,11 @@ class FrameSink:
                 self._thread.start()
             self._queue.put(frame)
         elif self.fmt == "gif":
-            from PIL import Image
-
-            self._gif.append(Image.fromarray(frame).quantize(colors=255, method=Image.Quantize.MEDIANCUT))
+            self._gif_bytes += frame.nbytes
+            if self._gif_bytes > GIF_MAX_BYTES:
+                raise UserError(f"GIF output keeps frames in memory and this one exceeds {GIF_MAX_BYTES >> 20} MB: "
+                                "use --format mp4, or a smaller --width/--height, --fps or --duration")
+            self._gif.append(frame.copy())
         else:
             from PIL import Image
 
@@ -165,11 +169,18 @@ class FrameSink:
             self._check_encoder()
             self._writer.close()
         elif self.fmt == "gif":
+            from PIL import Image
+
             if not self._gif:
                 raise UserError("no frames to write")
-            self._gif[0].save(self._tmp, format="GIF", save_all=True, append_images=self._gif[1:],
-                              duration=max(20, int(round(1000.0 / self.fps))), loop=0, optimize=False)
+            # One palette for the whole GIF, from up to 12 frames spread over the video.
+            sample = [self._gif[k] for k in np.unique(np.linspace(0, len(self._gif) - 1, 12).astype(int))]
+            palette = Image.fromarray(np.concatenate(sample, axis=0)).quantize(
+                colors=255, method=Image.Quantize.MEDIANCUT)
+            ims = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in self._gif]
             self._gif.clear()
+            ims[0].save(self._tmp, format="GIF", save_all=True, append_images=ims[1:],
+                        duration=max(20, int(round(1000.0 / self.fps))), loop=0, optimize=False)
         if self.fmt == "png":
             old = None
             if self.out.exists():

@@ -330,6 +330,8 @@ def _fmt_value(v: float | None) -> str:
     if v is None:
         return "–"
     a = abs(v)
+    if a == 0:
+        return "0"
     return f"{v:.0f}" if a >= 1000 else f"{v:.1f}" if a >= 100 else f"{v:.3g}" if a >= 0.01 else f"{v:.2e}"
 
 

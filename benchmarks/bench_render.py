@@ -28,21 +28,27 @@ FPS_TARGET = 60.0
 VIDEO_TARGET_S = 15.0
 
 
-def _fps(run_dir: Path, tmp: Path, n_frames: int, camera: str = "iso") -> float:
-    """Frames/s of replay + HUD + MP4 encode at 640×480 (after one warm-up frame)."""
+def _fps(run_dir: Path, tmp: Path, n_frames: int, camera: str = "iso", encode: bool = True) -> float:
+    """Frames/s of replay + HUD (+ MP4 encode) at 640×480 (after one warm-up frame)."""
     run = load_run(run_dir)
     times = frame_times(float(run.t[0]), float(run.t[-1]), n_frames)
     idx = np.atleast_1d(run.index_at(times))
     title = run_title(run)
-    with RunReplay(run, (640, 480), camera) as rp, FrameSink(tmp / f"fps_{camera}.mp4", "mp4", 30) as sink:
+    with RunReplay(run, (640, 480), camera) as rp:
         rp.frame(int(idx[0]))
-        t0 = time.perf_counter()
-        for i in idx:
-            f = rp.frame(int(i))
-            draw_hud(f, hud_lines(run, int(i), title))
-            sink.append(f)
-        # the encoder drains when the sink closes; include it
-    return n_frames / (time.perf_counter() - t0)
+        if not encode:
+            t0 = time.perf_counter()
+            for i in idx:
+                draw_hud(rp.frame(int(i)), hud_lines(run, int(i), title))
+            return n_frames / (time.perf_counter() - t0)
+        with FrameSink(tmp / f"fps_{camera}.mp4", "mp4", 30) as sink:
+            t0 = time.perf_counter()
+            for i in idx:
+                f = rp.frame(int(i))
+                draw_hud(f, hud_lines(run, int(i), title))
+                sink.append(f)
+            # the encoder drains when the sink closes; that is included
+        return n_frames / (time.perf_counter() - t0)
 
 
 def run(quick: bool = False, run_dir: Path | str | None = None) -> list[dict]:
@@ -55,6 +61,9 @@ def run(quick: bool = False, run_dir: Path | str | None = None) -> list[dict]:
             fps = _fps(rd, tmp, 120 if quick else 300, cam)
             rows.append({"name": f"render+encode 640x480 ({cam} camera)", "value": fps, "unit": "frames/s",
                          "target": f">= {FPS_TARGET:.0f}", "holds": fps >= FPS_TARGET})
+        fps = _fps(rd, tmp, 120 if quick else 300, "iso", encode=False)
+        rows.append({"name": "render only (no encode), 640x480 iso", "value": fps, "unit": "frames/s",
+                     "target": "(info)", "holds": True})
         if not quick:
             t0 = time.perf_counter()
             render_run(rd, tmp / "video.mp4", progress=False)

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ccs_mj.errors import UserError
-from ccs_mj.render.renderer import CAMERAS
+from ccs_mj.render.renderer import CAMERAS, Style
 from ccs_mj.render.video import FORMATS
 
 FIGURES = ("fig8", "fig9", "errors")
@@ -28,6 +28,8 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", dest="fmt", choices=FORMATS, default="mp4", help="mp4 (H.264), gif, or png frames")
     p.add_argument("--no-hud", dest="hud", action="store_false", help="no heads-up text")
     p.add_argument("--msaa", type=int, default=0, help="multisampling (0 = off, fastest; 4 = smoother edges)")
+    p.add_argument("--floor", choices=("plain", "textured", "none"), default="plain",
+                   help="scene floor: plain (default), textured (the scene's checker, slower on software GL), none")
     p.add_argument("--candidates", nargs="?", const=True, default=None, metavar="NPZ",
                    help="draw candidate trajectories as thin lines: the run's preoperative candidates "
                         "(trajectories.json), or a 'candidates' array (K x P x 3 mm, NaN-padded) from NPZ")
@@ -50,7 +52,7 @@ def cmd_render(args: argparse.Namespace) -> int:
             cand = z["candidates"]
     out = render_run(args.run_dir, out=args.out, camera=args.camera, width=args.width, height=args.height,
                      fps=args.fps, duration_s=args.duration, fmt=args.fmt, candidates=cand, speed=args.speed,
-                     hud=args.hud, msaa=args.msaa)
+                     hud=args.hud, msaa=args.msaa, style=Style(floor=args.floor))
     print(out)
     return 0
 

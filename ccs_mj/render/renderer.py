@@ -581,9 +581,10 @@ class RunReplay:
         """Put the robot, obstacles, target and tip marker where they were at sample ``i``."""
         run, sim = self.run, self.sim
         d = sim.data
-        d.qpos[sim.qpos_adr] = ccs_model.to_si(run.joints[i])
+        q = run.joints[i]
+        d.qpos[sim.qpos_adr] = ccs_model.to_si(np.where(np.isfinite(q), q, 0.0))  # NaN (partial log) -> home
         obs = run.obstacles[i]
-        ccs_model.set_mocap(sim, tip_mm=run.tip[i],
+        ccs_model.set_mocap(sim, tip_mm=run.tip[i] if np.all(np.isfinite(run.tip[i])) else None,
                             obstacles_mm=obs if obs.size and np.all(np.isfinite(obs)) else None,
                             target_mm=run.target[i] if np.all(np.isfinite(run.target[i])) else None)
         mujoco.mj_kinematics(sim.model, d)

@@ -102,16 +102,26 @@ class ObstacleMotion:
         return ObstacleMotion(p, a, per, d, float(t_now), float(speed), float(stretch), float(slack_s),
                               float(horizon_s))
 
+    def __post_init__(self) -> None:
+        # derived per-obstacle constants of the hot path (K,)
+        w = _TWO_PI / np.asarray(self.period, float)
+        half = 0.5 * np.asarray(self.period, float)
+        h = np.floor(self.t_now / half)
+        sign = np.where(h % 2 == 0, 1.0, -1.0)  # sign of sin(ωτ) in the current half period
+        object.__setattr__(self, "_w", w)
+        object.__setattr__(self, "_tc", (h + 1.0) * half)
+        object.__setattr__(self, "_xc", (h + 1.0) * math.pi)  # phase ω t_c
+        object.__setattr__(self, "_dsig", sign[:, None] * np.asarray(self.direction, float))
+
     @property
     def omega(self) -> np.ndarray:
         """Angular frequencies 2π/T (K,) [rad/s]."""
-        return _TWO_PI / self.period
+        return self._w  # type: ignore[attr-defined]
 
     @property
     def t_cross(self) -> np.ndarray:
         """Next zero crossing of each obstacle (K,) [s], strictly after ``t_now``."""
-        half = 0.5 * self.period
-        return (np.floor(self.t_now / half) + 1.0) * half
+        return self._tc  # type: ignore[attr-defined]
 
     def at(self, t: float) -> np.ndarray:
         """Centres (K,3) at ``t`` ≤ every t_cross with the current directions (the known part)."""
@@ -126,43 +136,55 @@ class ObstacleMotion:
         first node lies ``depth0`` = p_x − x0 [mm] deeper than the start (module docstring)."""
         v = self.speed
         dep = max(depth0, 0.0)
-        lo = np.maximum(self.t_now + (dep + s) / v - self.slack_s, self.t_now)
-        hi = self.t_now + (self.stretch * dep + s) / v + self.slack_s
+        base = self.t_now + s / v
+        lo = np.maximum(base + (dep / v - self.slack_s), self.t_now)
+        hi = base + (self.stretch * dep / v + self.slack_s)
         return lo, hi
 
     def gaps(self, pts: np.ndarray, t_lo: np.ndarray, t_hi: np.ndarray, required: np.ndarray,
              idx: np.ndarray | None = None) -> np.ndarray:
         """Worst-case signed gaps (n,K') [mm] = distance − ``required`` over the windows.
 
-        ``pts`` (n,3) samples reached during [t_lo, t_hi] (n,); ``required`` (K',) = obstacle
-        radius + needle radius + margin (+ padding) of obstacles ``idx`` (default: all).
-        Negative = some admissible obstacle state within the window is too close.
+        ``pts`` (n,3) samples reached during [t_lo, t_hi] (n,), t_now ≤ t_lo ≤ t_hi;
+        ``required`` (K',) = obstacle radius + needle radius + margin (+ padding) of obstacles
+        ``idx`` (default: all). Negative = some admissible obstacle state in the window is too close.
         """
         sl = slice(None) if idx is None else idx
-        p0, a, w = self.p0[sl], self.amplitude[sl], self.omega[sl]
-        d, tc = self.direction[sl], self.t_cross[sl]
-        rel = pts[:, None, :] - p0[None, :, :]  # (n,K,3)
-        r2 = np.einsum("nki,nki->nk", rel, rel)
-        lo = t_lo[:, None]
-        hi = t_hi[:, None]
-        # known part: window ∩ [.., t_c] → capsule along the current direction
-        k_hi = np.minimum(hi, tc)
-        known = lo < tc
-        amin, amax = _sin_range(w * lo, w * np.maximum(k_hi, lo))
-        u = np.einsum("nki,ki->nk", rel, d)
-        ast = np.clip(u, a * amin, a * amax)
-        dk = np.sqrt(np.maximum(r2 - 2.0 * ast * u + ast * ast, 0.0))
-        g = np.where(known, dk - required, np.inf)
-        # envelope: window ∩ [t_c, ..] → sphere at p0 of radius required + A max|sin|
-        env = hi > tc
+        rel = pts[:, None, :] - self.p0[sl][None, :, :]  # (n,K,3)
+        return self._gaps(rel, np.einsum("nki,nki->nk", rel, rel), t_lo, t_hi, required, sl)
+
+    def _gaps(self, rel: np.ndarray, r2: np.ndarray, t_lo: np.ndarray, t_hi: np.ndarray, required: np.ndarray,
+              sl: slice | np.ndarray) -> np.ndarray:
+        a, w, xc = self.amplitude[sl], self._w[sl], self._xc[sl]  # type: ignore[attr-defined]
+        x1 = t_lo[:, None] * w  # phases (n,K)
+        x2 = t_hi[:, None] * w
+        # known part [x1, min(x2, xc)] lies in the current half period, where sin(ωτ) has one
+        # sign and |sin| is unimodal (peak at xc − π/2): the centre sweeps p0 + b·(±direction)
+        # with b ∈ [A min|sin|, A max|sin|] → distance to that segment (a capsule's axis)
+        xk = np.minimum(x2, xc)
+        s1 = np.abs(np.sin(x1))
+        s2 = np.abs(np.sin(xk))
+        pk = xc - _HALF_PI
+        smax = np.where((x1 <= pk) & (pk <= xk), 1.0, np.maximum(s1, s2))
+        u = np.einsum("nki,ki->nk", rel, self._dsig[sl])  # type: ignore[attr-defined]
+        b = np.minimum(np.maximum(u, a * np.minimum(s1, s2)), a * smax)
+        g = np.sqrt(np.maximum(r2 - b * (2.0 * u - b), 0.0))
+        g = np.where(x1 < xc, g, np.inf)
+        # envelope [max(x1, xc), x2] after the zero crossing: sphere r + A max|sin| about p0
+        env = x2 > xc
         if env.any():
-            e = a * _abs_sin_max(w * np.maximum(lo, tc), w * np.maximum(hi, tc))
-            g = np.minimum(g, np.where(env, np.sqrt(r2) - required - e, np.inf))
+            y1 = np.maximum(x1, xc)
+            peak = _HALF_PI + math.pi * np.ceil((y1 - _HALF_PI) / math.pi)
+            e = a * np.where(peak <= x2, 1.0, np.maximum(np.abs(np.sin(y1)), np.abs(np.sin(x2))))
+            g = np.where(env, np.minimum(g, np.sqrt(r2) - e), g)
+        g = g - required
         # beyond the horizon: where the obstacles are now
         h_end = self.t_now + self.horizon_s
-        if math.isfinite(h_end) and np.any(hi > h_end):
+        if math.isfinite(h_end) and np.any(t_hi > h_end):
             cur = self.current_centers()[sl]
-            dc = np.sqrt(np.sum((pts[:, None, :] - cur[None, :, :]) ** 2, axis=2)) - required
+            rc = rel + (self.p0[sl] - cur)[None]
+            dc = np.sqrt(np.einsum("nki,nki->nk", rc, rc)) - required
+            lo, hi = t_lo[:, None], t_hi[:, None]
             g = np.where(lo > h_end, dc, np.where(hi > h_end, np.minimum(g, dc), g))
         return g
 

@@ -146,17 +146,20 @@ class Validator:
                           a_end: float, near: np.ndarray, near_m: np.ndarray) -> float | None:
         """Time-aware clearance against ``self.mot``; distance to the centres now for f_C."""
         m = max(2, int(math.ceil(length / self.spacing)) + 1)
-        a = np.linspace(0.0, a_end, m)
+        a = np.arange(m) * (a_end / (m - 1))
         pts = p + (np.sin(a) / rho)[:, None] * t + ((1.0 - np.cos(a)) / rho)[:, None] * n
         if near_m.any():
             idx = np.flatnonzero(near_m)
             rel = pts[:, None, :] - self.p0[idx][None, :, :]
-            close = np.einsum("mki,mki->mk", rel, rel) < self.reach_m_sq[idx]
+            r2 = np.einsum("mki,mki->mk", rel, rel)
+            close = r2 < self.reach_m_sq[idx]
             if close.any():  # some sample within reach of a state the obstacle may take
-                rows = np.flatnonzero(close.any(axis=1))
-                cols = idx[close.any(axis=0)]
+                rows = close.any(axis=1)
+                cols = close.any(axis=0)
+                if not cols.all():
+                    idx, rel, r2 = idx[cols], rel[:, cols], r2[:, cols]
                 lo, hi = self.mot.windows(float(p[0]) - self.x0, a[rows] / rho)
-                if np.any(self.mot.gaps(pts[rows], lo, hi, self.pad_req[cols], cols) < 0.0):
+                if np.any(self.mot._gaps(rel[rows], r2[rows], lo, hi, self.pad_req[idx], idx) < 0.0):
                     return None
         if not near.any():
             return math.inf

@@ -298,3 +298,15 @@ def test_tracked_trajectory_switches(run):
 
     assert greenish(early, pa) and not greenish(early, pb)
     assert greenish(late, pb) and not greenish(late, pa)
+
+
+def test_backend_choice(monkeypatch):
+    """EGL by default; OSMesa when only libOSMesa is installed; osmesa without the library is clear."""
+    monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
+    monkeypatch.setattr(gl, "library_available", lambda b: b == "osmesa")
+    assert gl.backend_candidates({"MUJOCO_GL": "egl"}) == ["osmesa"]
+    monkeypatch.setattr(gl, "library_available", lambda b: b == "egl")
+    assert gl.backend_candidates({}) == ["egl"]
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    with pytest.raises(gl.GLUnavailable, match="libosmesa6"):
+        gl.check_backend_importable()

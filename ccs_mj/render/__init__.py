@@ -20,8 +20,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from ccs_mj.render import gl as _gl  # noqa: E402  (no mujoco import)
 
-# ``import mujoco`` itself fails on an unknown MUJOCO_GL; say what to set instead.
-_gl.requested_backend()
+# ``import mujoco`` itself fails on an unknown MUJOCO_GL (or osmesa without libOSMesa); say
+# what to install or set instead.
+_gl.check_backend_importable()
+if "mujoco" not in __import__("sys").modules and _gl.backend_candidates() == ["osmesa"]:
+    os.environ["MUJOCO_GL"] = "osmesa"  # no libEGL: let mujoco's own default agree with ours
 
 from ccs_mj.render.renderer import (  # noqa: E402
     CAMERAS,

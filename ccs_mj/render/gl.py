@@ -3,13 +3,16 @@
 The backend is chosen *here*, explicitly, instead of through ``mujoco.Renderer``'s
 module-level choice: ``mujoco`` reads ``MUJOCO_GL`` once, when it is first imported, and
 in ``ccs-mj`` it is usually imported (by the simulation modules) before anything asks for a
-picture.  :func:`create_context` honours ``MUJOCO_GL`` (default ``egl``), falls back to
-OSMesa when EGL cannot start, and raises :class:`~ccs_mj.errors.UserError` naming the
-packages to install when no backend works.  It never waits on a display.
+picture.  :func:`create_context` honours ``MUJOCO_GL`` (default ``egl``), uses OSMesa when
+libEGL is not installed but libOSMesa is, and raises :class:`GLUnavailable` (a
+:class:`~ccs_mj.errors.UserError`) naming the packages to install when no backend works.
+It never waits on a display (EGL and OSMesa are headless).
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import importlib
 import os
 from typing import Any, Protocol
@@ -25,7 +28,8 @@ INSTALL_HINT = (
     "Offscreen rendering needs an OpenGL backend. On Debian/Ubuntu install Mesa's EGL "
     "(software rendering works without a GPU): 'apt-get install libegl1 libgl1-mesa-dri', "
     "then run with MUJOCO_GL=egl (the default of ccs-mj). Alternatively install OSMesa "
-    "('apt-get install libosmesa6') and set MUJOCO_GL=osmesa."
+    "('apt-get install libosmesa6') and run with MUJOCO_GL=osmesa (used automatically when "
+    "libEGL is missing)."
 )
 
 
@@ -60,10 +64,45 @@ def requested_backend(env: dict[str, str] | None = None) -> str:
     return name
 
 
+_LIBS = {"egl": ("EGL", "libEGL.so.1"), "osmesa": ("OSMesa", "libOSMesa.so.8"), "glfw": ("glfw", "libglfw.so.3")}
+
+
+def library_available(backend: str) -> bool:
+    """Whether the shared library a backend needs can be found (without loading a GL platform)."""
+    name, soname = _LIBS[backend]
+    if ctypes.util.find_library(name):
+        return True
+    try:
+        ctypes.CDLL(soname)
+    except OSError:
+        return False
+    return True
+
+
 def backend_candidates(env: dict[str, str] | None = None) -> list[str]:
-    """Backends to try, in order: the requested one, then OSMesa as a fallback for EGL."""
+    """Backends to try: the requested one, or OSMesa instead of EGL when only OSMesa is installed.
+
+    (A second backend cannot be tried after the first failed inside one process: PyOpenGL
+    binds its platform on first use, so the choice is made up front from the installed
+    libraries.)
+    """
     first = requested_backend(env)
-    return [first, "osmesa"] if first == "egl" else [first]
+    if first == "egl" and not library_available("egl") and library_available("osmesa") \
+            and os.environ.get("PYOPENGL_PLATFORM", "osmesa") == "osmesa":
+        return ["osmesa"]
+    return [first]
+
+
+def check_backend_importable() -> None:
+    """Raise :class:`GLUnavailable` now for settings that would make ``import mujoco`` crash.
+
+    ``MUJOCO_GL=osmesa`` without libOSMesa fails inside PyOpenGL with an AttributeError
+    when ``mujoco`` is imported; an unknown name fails with a RuntimeError.
+    """
+    backend = requested_backend()
+    if backend == "osmesa" and not library_available("osmesa"):
+        raise GLUnavailable("MUJOCO_GL=osmesa but libOSMesa is not installed ('apt-get install libosmesa6'), "
+                            "or use MUJOCO_GL=egl. " + INSTALL_HINT)
 
 
 def _open(backend: str, width: int, height: int) -> Any:
@@ -82,6 +121,6 @@ def create_context(width: int, height: int) -> tuple[Any, str]:
     for backend in backend_candidates():
         try:
             return _open(backend, width, height), backend
-        except Exception as exc:  # ImportError, OSError, RuntimeError, GLError, ...
+        except Exception as exc:  # ImportError, OSError, RuntimeError, GLError, AttributeError, ...
             errors.append(f"{backend}: {type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc) else ''}")
     raise GLUnavailable("could not create an OpenGL context (" + "; ".join(errors) + "). " + INSTALL_HINT)

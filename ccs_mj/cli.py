@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import textwrap
 from collections.abc import Callable, Sequence
@@ -79,6 +80,16 @@ def _fail(msg: str) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # mujoco reads MUJOCO_GL once, at its first import: default to headless EGL, and turn a
+    # setting that would make that import crash into a message that says the fix.
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        from ccs_mj.render.gl import check_backend_importable, requested_backend
+
+        requested_backend()
+        check_backend_importable()
+    except UserError as exc:
+        return _fail(str(exc))
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "_unavailable", None):

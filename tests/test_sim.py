@@ -131,3 +131,15 @@ def test_bad_arguments_exit_with_a_message(capsys, tmp_path):
     assert "1..3" in capsys.readouterr().err
     assert main(["run", "--scenario", "nope", "--no-video", "--out", str(tmp_path)]) == 2
     assert "unknown scenario" in capsys.readouterr().err
+
+
+def test_bad_gl_setting_is_a_message_not_a_traceback():
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, MUJOCO_GL="bogus")
+    p = subprocess.run([sys.executable, "-m", "ccs_mj", "scenarios"], env=env, capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2
+    assert "libegl1" in p.stderr and "Traceback" not in p.stderr

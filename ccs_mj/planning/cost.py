@@ -12,6 +12,10 @@
   independent of segment length and sampling density. C_d = ``params.c_d`` [mm]; the default
   5 mm makes f_C jump to 1 at the 10 mm threshold and grow to ≈ 1.5–1.7 at the closest
   admissible approach of the paper's obstacles, i.e. comparable to the other terms.
+  With an obstacle motion model (``Problem.motion``) f_C still uses the centres **now**
+  (``Problem.obstacle_centers``): it is the paper's soft preference on observed positions,
+  while the time-aware hard clearance (validity, :mod:`~ccs_mj.planning.motion`) is what keeps
+  the needle clear of where the obstacles will be; so costs stay comparable between replans.
 
 Trajectory cost = Σ c_S over its segments.
 """

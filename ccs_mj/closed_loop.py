@@ -20,7 +20,6 @@ the PD servo (inside ``mj_step``) sees continuous ramps.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -34,6 +33,7 @@ from ccs_mj import kinematics as kin
 from ccs_mj.environment import Environment
 from ccs_mj.errors import UserError
 from ccs_mj.planning.intraop import plan_intraop
+from ccs_mj.planning.motion import motion_from_environment
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState, problem_from_scenario
 from ccs_mj.planning.result import PlanResult, Trajectory
@@ -57,8 +57,7 @@ class ControllerParams:
     handover_ticks: int = 1  # a replan starts from the state predicted this many ticks ahead
     stop_replan_mm: float = 2.0  # no replanning within this depth of the target
     theta_hold_mm: float = 1e-3  # below this commanded δ, θ is held (undefined at δ = 0)
-    predict_horizon_s: float = 8.0  # replans avoid where obstacles will be within this horizon
-    predict_samples: int = 4  # predicted positions per obstacle (0 disables prediction)
+    motion_aware: bool = True  # plans avoid where moving obstacles can be when the tip gets there
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ControllerParams:
@@ -70,9 +69,14 @@ class ControllerParams:
         kw: dict[str, Any] = {}
         for key in own & set(d):
             v = d[key]
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+            if key == "motion_aware":
+                if not isinstance(v, bool):
+                    raise ValueError(f"'motion_aware' must be true or false, got {v!r}")
+                kw[key] = v
+            elif isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"'{key}' must be a finite number >= 0, got {v!r}")
-            kw[key] = int(v) if key in ("handover_ticks", "predict_samples") else float(v)
+            else:
+                kw[key] = int(v) if key == "handover_ticks" else float(v)
         p = cls(gains=gains, **kw)
         if not 0 < p.delta_cap_mm <= STYLET_RANGE_MM[1]:
             raise ValueError(f"'delta_cap_mm' must be in (0, {STYLET_RANGE_MM[1]}] mm (the stylet joint range)")
@@ -94,30 +98,6 @@ def start_state_of(q: np.ndarray, k: float) -> StartState:
     curv = k * (d_off * math.cos(beta) * y_t - d_in * z_t)  # dt/ds (EQUATIONS §7)
     b = np.cross(t, curv) if np.linalg.norm(curv) > 1e-9 else None
     return StartState.make(q[:3], t, b)
-
-
-def predicted_obstacles(prob: Problem, env: Environment, t: float, ctrl: ControllerParams) -> Problem:
-    """Add each moving obstacle's predicted positions over the next ``predict_horizon_s`` as spheres.
-
-    The prediction follows the obstacle's current motion (eq. 23) only up to its next zero
-    crossing, where it is back at P0: the direction it takes after that is drawn at random
-    then and is not known to the planner. Predicted spheres that already contain the start
-    point are dropped (the start is checked against the obstacles where they are now).
-    """
-    mp = env.obstacles
-    if ctrl.predict_samples <= 0 or len(mp.p0) == 0 or not mp.amplitude.any():
-        return prob
-    half = 0.5 * mp.period
-    t_cross = (np.floor(t / half) + 1.0) * half  # next zero crossing of each obstacle (M,)
-    taus = np.linspace(0.0, ctrl.predict_horizon_s, ctrl.predict_samples + 1)[1:]
-    times = np.minimum(t + taus[:, None], t_cross[None, :] - 1e-9)  # (S, M)
-    ghosts = np.array([[mp.at(float(times[j, i]))[i] for i in range(len(mp.p0))] for j in range(len(taus))])
-    centers = np.concatenate([prob.obstacle_centers, ghosts.reshape(-1, 3)])
-    radii = np.concatenate([prob.obstacle_radii, np.tile(prob.obstacle_radii, len(taus))])
-    required = radii + prob.needle_radius
-    keep = np.linalg.norm(centers - prob.start.position, axis=1) > required
-    keep[: len(prob.obstacle_radii)] = True
-    return dataclasses.replace(prob, obstacle_centers=centers[keep], obstacle_radii=radii[keep])
 
 
 @dataclass
@@ -162,8 +142,10 @@ class ChainedTracker:
         if h > 0:
             q = kin.rk4_step(q, self.v_last, self.k, h)
         start = start_state_of(q, self.k)
-        prob = self.problem.with_environment(tick.obstacles, tick.target, start)
-        prob = predicted_obstacles(prob, self.env, tick.t, self.ctrl)
+        motion = None
+        if self.ctrl.motion_aware and self.env.obstacles.amplitude.any():
+            motion = motion_from_environment(self.env, tick.t + h, self.v_d)
+        prob = self.problem.with_environment(tick.obstacles, tick.target, start, motion=motion)
         t_wall = time.perf_counter()
         res = plan_intraop(prob, self.params, self.rng, self.trajectory)
         self.stats.times_ms.append(1e3 * (time.perf_counter() - t_wall))
@@ -262,11 +244,18 @@ def closed_loop_summary(log: dict[str, np.ndarray], tracker: ChainedTracker) -> 
     }
 
 
-def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
-                      params: PlannerParams) -> tuple[Problem, PlanResult]:
-    """Algorithm 1 from the entry point with the initial environment; UserError if infeasible."""
+def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator, params: PlannerParams,
+                      env: Environment | None = None, motion_aware: bool = True) -> tuple[Problem, PlanResult]:
+    """Algorithm 1 from the entry point with the initial environment; UserError if infeasible.
+
+    With ``env`` and ``motion_aware``, moving obstacles are checked where they can be when the
+    tip gets there (their motion as known at t = 0, see :mod:`ccs_mj.planning.motion`).
+    """
     problem = problem_from_scenario(sc, target_index)
-    plan = plan_static(problem, params, rng)
+    planned = problem
+    if motion_aware and env is not None and env.obstacles.amplitude.any():
+        planned = problem.with_environment(motion=motion_from_environment(env, 0.0, sc.needle.speed))
+    plan = plan_static(planned, params, rng)
     if plan.best_trajectory is None:
         raise UserError(
             f"no feasible trajectory to target {target_index} of scenario '{sc.name}' "
@@ -288,10 +277,11 @@ def run_closed_loop(sc: Scenario, target_index: int, seed: int | None, case: str
     except ValueError as exc:
         raise UserError(f"{sc.source}: [controller] / [needle].speed: {exc}") from None
     plan_rng, run_rng = rng.spawn(2)
-    problem, plan = preoperative_plan(sc, target_index, plan_rng, params)
-    holder: dict[str, ChainedTracker] = {}
+    holder: dict[str, Any] = {}
 
     def factory(env: Environment, _sim: Any) -> ChainedTracker:
+        problem, plan = preoperative_plan(sc, target_index, plan_rng, params, env, ctrl.motion_aware)
+        holder["plan"] = plan
         holder["t"] = ChainedTracker(sc, env, problem, plan, case, ctrl, params, plan_rng)
         return holder["t"]
 
@@ -299,7 +289,7 @@ def run_closed_loop(sc: Scenario, target_index: int, seed: int | None, case: str
                     disturbances=disturbances, out_dir=out_dir,
                     extra_summary=lambda log: closed_loop_summary(log, holder["t"]),
                     extra_log=lambda: {"replan_t": np.array(holder["t"].stats.replan_t)})
-    tracker = holder["t"]
+    tracker, plan = holder["t"], holder["plan"]
     res.extra["tracker"] = tracker
     res.extra["plan"] = plan
     res.summary["preop_plan"] = {"status": plan.status.name, "time_s": plan.time_s,

@@ -86,6 +86,7 @@ def test_case2_reaches_the_moving_target(paper):
     s = res.summary
     assert s["stop_reason"] == "target_depth"
     assert s["target_error_mm"] < 0.5
+    assert not s["collided"] and s["min_clearance_mm"] > 0.5  # motion-aware planning
     assert s["replans"] > 100
     assert s["replan_failures"] < s["replans"]
     assert len(res.log["replan_t"]) == s["replans"]
@@ -113,6 +114,8 @@ def test_unstable_speed_is_refused_with_the_bound():
 def test_controller_section_is_validated():
     with pytest.raises(S.ScenarioError, match=r"\[controller\].*k9"):
         S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "controller": {"k9": 1.0}}, source="x.toml")
+    with pytest.raises(S.ScenarioError, match=r"motion_aware"):
+        S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "controller": {"motion_aware": 1}})
     with pytest.raises(S.ScenarioError, match=r"delta_cap_mm"):
         S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "controller": {"delta_cap_mm": 12.0}})
     sc = S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "controller": {"k2": 1.0, "normalised": True}})

@@ -2,9 +2,12 @@
 
 Case I (``preop``): the preoperative static plan (``trees_static`` trees, Algorithm 1)
 is tracked to the end. Case II (``intraop``): every ``replan_interval_mm`` of insertion
-the intraoperative planner (Algorithm 2) replans from the tip state predicted at the
-hand-over tick, with obstacles and target where they are now; the controller switches
-to the new trajectory at that tick. A failed replan keeps the last valid trajectory.
+(and at once when the tip is more than ``replan_deviation_mm`` off the desired point,
+e.g. after a disturbance) the intraoperative planner (Algorithm 2) replans from the tip
+state predicted at the hand-over tick, with obstacles and target where they are now; the
+controller switches to the new trajectory at that tick. A failed replan keeps the last
+valid trajectory. With ``motion_aware`` (default) both planners check moving obstacles
+where they can be when the tip gets there (:mod:`ccs_mj.planning.motion`).
 
 Per control tick (mm, s, rad):
 
@@ -56,6 +59,7 @@ class ControllerParams:
     delta_cap_mm: float = 7.8  # largest commanded stylet offset (joint range is 0..8 mm)
     handover_ticks: int = 1  # a replan starts from the state predicted this many ticks ahead
     stop_replan_mm: float = 2.0  # no replanning within this depth of the target
+    replan_deviation_mm: float = 0.5  # Case II also replans at once when |tip - desired| exceeds this (0: off)
     theta_hold_mm: float = 1e-3  # below this commanded δ, θ is held (undefined at δ = 0)
     motion_aware: bool = True  # plans avoid where moving obstacles can be when the tip gets there
 
@@ -173,10 +177,14 @@ class ChainedTracker:
         sigma = self.v_d * (tick.t - self.t0)
         if self.case == "preop" and sigma > self.reference.total_length + 2.0:
             return self._hold(tick, "trajectory_end")
-        if (self.case == "intraop" and self.pending is None and tick.joints[0] >= self.next_replan_mm
-                and tick.target[0] - q[0] > self.ctrl.stop_replan_mm):
-            self.next_replan_mm += self.params.replan_interval_mm
-            self._replan(tick)
+        if self.case == "intraop" and self.pending is None and tick.target[0] - q[0] > self.ctrl.stop_replan_mm:
+            due = tick.joints[0] >= self.next_replan_mm
+            if not due and self.ctrl.replan_deviation_mm > 0:  # event trigger, e.g. after a disturbance
+                p_d = self.sampler.sample(sigma)[0]
+                due = math.dist(p_d, q[:3]) > self.ctrl.replan_deviation_mm
+            if due:
+                self.next_replan_mm = tick.joints[0] + self.params.replan_interval_mm
+                self._replan(tick)
         # v = N(q)(u_d + e_u): the scalar fast path of chained.control (tests/test_fast.py)
         (vx, wy, wz), p = fast.track(q.tolist(), self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
         if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
@@ -217,8 +225,9 @@ class ChainedTracker:
 def _stats(x: np.ndarray) -> dict[str, float]:
     x = x[np.isfinite(x)]
     if x.size == 0:
-        return {"mean": math.nan, "std": math.nan, "max": math.nan}
-    return {"mean": float(x.mean()), "std": float(x.std()), "max": float(x.max())}
+        return {"mean": math.nan, "std": math.nan, "max": math.nan, "median": math.nan, "p99": math.nan}
+    return {"mean": float(x.mean()), "std": float(x.std()), "max": float(x.max()),
+            "median": float(np.median(x)), "p99": float(np.percentile(x, 99))}
 
 
 def closed_loop_summary(log: dict[str, np.ndarray], tracker: ChainedTracker) -> dict[str, Any]:

@@ -44,6 +44,9 @@ MAX_FRAMEBUFFER = 8192
 _M_PER_MM = 1.0e-3
 _EYE3 = np.eye(3).reshape(-1)
 _ZERO3 = np.zeros(3)
+_CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
+_LINE = int(mujoco.mjtGeom.mjGEOM_LINE)
+_CAT_DECOR = int(mujoco.mjtCatBit.mjCAT_DECOR)
 
 
 # --- the offscreen renderer ----------------------------------------------------------------
@@ -174,31 +177,41 @@ class OffscreenRenderer:
         """Append a tube of capsules through consecutive ``points_m`` (K × 3, m)."""
         pts = np.asarray(points_m, dtype=float)
         col = np.asarray(rgba, dtype=np.float32)
-        for a, b in zip(pts[:-1], pts[1:], strict=True):
-            if np.allclose(a, b, atol=1e-9):
-                continue
-            g = self._next_geom()
-            if g is None:
-                return
-            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, _ZERO3, _ZERO3, _EYE3, col)
-            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, radius_m, a, b)
+        if len(pts) < 2:
+            return
+        # Zero-length pieces are skipped (one vectorised test: np.allclose per piece cost more
+        # than the GL draw of the capsule).
+        keep = np.flatnonzero(np.any(np.abs(pts[1:] - pts[:-1]) > 1e-9, axis=1))
+        capsule, decor = _CAPSULE, _CAT_DECOR
+        s = self.scene
+        geoms, n, room = s.geoms, s.ngeom, s.maxgeom - s.ngeom
+        for j in keep[:room]:
+            g = geoms[n]
+            n += 1
+            mujoco.mjv_initGeom(g, capsule, _ZERO3, _ZERO3, _EYE3, col)
+            mujoco.mjv_connector(g, capsule, radius_m, pts[j], pts[j + 1])
             g.emission = emission
-            g.category = mujoco.mjtCatBit.mjCAT_DECOR
+            g.category = decor
+        s.ngeom = n
 
     def add_polyline(self, points_m: np.ndarray, width_px: float, rgba: Sequence[float]) -> None:
         """Append a line strip (K × 3, m; NaN rows break the strip) ``width_px`` pixels wide."""
         pts = np.asarray(points_m, dtype=float)
         col = np.asarray(rgba, dtype=np.float32)
+        if len(pts) < 2:
+            return
         ok = np.all(np.isfinite(pts), axis=1)
-        for i in range(len(pts) - 1):
-            if not (ok[i] and ok[i + 1]):
-                continue
-            g = self._next_geom()
-            if g is None:
-                return
-            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, _ZERO3, _ZERO3, _EYE3, col)
-            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, width_px, pts[i], pts[i + 1])
-            g.category = mujoco.mjtCatBit.mjCAT_DECOR
+        keep = np.flatnonzero(ok[:-1] & ok[1:])
+        line, decor = _LINE, _CAT_DECOR
+        s = self.scene
+        geoms, n, room = s.geoms, s.ngeom, s.maxgeom - s.ngeom
+        for j in keep[:room]:
+            g = geoms[n]
+            n += 1
+            mujoco.mjv_initGeom(g, line, _ZERO3, _ZERO3, _EYE3, col)
+            mujoco.mjv_connector(g, line, width_px, pts[j], pts[j + 1])
+            g.category = decor
+        s.ngeom = n
 
     # pixels
     def render(self) -> np.ndarray:

@@ -282,3 +282,52 @@ def warnings(sim: SimModel) -> dict[str, int]:
         if w.number:
             out[mujoco.mjtWarning(i).name] = int(w.number)
     return out
+
+
+class TickIO:
+    """The per-tick I/O of :func:`read_joints`, :func:`set_joint_reference`,
+    :func:`apply_tissue_load` and :func:`set_mocap` (tip only), fused on Python floats.
+
+    Same arithmetic as those functions (``tests/test_model.py`` checks the trajectories are
+    identical); it exists because NumPy's per-call overhead on 3-vectors dominates a 100 Hz
+    loop. Needle units at the interface, like the functions it replaces.
+    """
+
+    def __init__(self, sim: SimModel, tissue: TissueParams) -> None:
+        m, d = sim.model, sim.data
+        self._sim = sim
+        self._qpos, self._qvel, self._act, self._ctrl = d.qpos, d.qvel, d.act, d.ctrl
+        self._mocap = d.mocap_pos
+        self._qadr = [int(i) for i in sim.qpos_adr]
+        self._dof = [int(i) for i in sim.dof_ids]
+        self._aadr = [int(i) for i in sim.act_adr]
+        self._aid = [int(i) for i in sim.act_ids]
+        self._kdkp = [float(v) for v in sim.gains.kd_over_kp]
+        self._fl, self._dm = m.dof_frictionloss, m.dof_damping
+        self._base_fl = [float(v) for v in sim.base_frictionloss]
+        self._base_dm = [float(v) for v in sim.base_damping]
+        self._tissue = tissue
+        self._tip = int(sim.tip_mocap)
+
+    def read(self) -> tuple[list[float], list[float]]:
+        """Measured joints ``[s mm, δ mm, θ rad]`` and rates, as lists."""
+        qp, qv, a = self._qpos, self._qvel, self._qadr
+        dof = self._dof
+        k = units.MM_PER_M
+        return ([qp[a[0]] * k, qp[a[1]] * k, float(qp[a[2]])],
+                [qv[dof[0]] * k, qv[dof[1]] * k, float(qv[dof[2]])])
+
+    def write(self, q_ref, qd_ref, inserted_mm: float, tip_mm) -> None:
+        """Servo references (θ unwrapped near the measured angle), tissue load, tip marker."""
+        s = units.M_PER_MM
+        qr = (q_ref[0] * s, q_ref[1] * s, pd.unwrap_near(float(q_ref[2]), float(self._qpos[self._qadr[2]])))
+        qd = (qd_ref[0] * s, qd_ref[1] * s, float(qd_ref[2]))
+        for i in range(3):
+            self._act[self._aadr[i]] = qr[i] + self._kdkp[i] * qd[i]
+            self._ctrl[self._aid[i]] = qd[i]
+        load = tissue_load(self._tissue, inserted_mm)
+        for i in range(3):
+            self._fl[self._dof[i]] = self._base_fl[i] + load.frictionloss[i]
+            self._dm[self._dof[i]] = self._base_dm[i] + load.damping[i]
+        mp = self._mocap[self._tip]
+        mp[0], mp[1], mp[2] = tip_mm[0] * s, tip_mm[1] * s, tip_mm[2] * s

@@ -197,7 +197,9 @@ def run_cosim(
     next_ckpt = checkpoint_every_s
     nan3 = np.full(3, np.nan)
     # 1 mm of slack: at the entry point the tip sits on the workspace boundary
-    ws_lo, ws_hi = np.array(sc.workspace.min) - 1.0, np.array(sc.workspace.max) + 1.0
+    ws_lo, ws_hi = [v - 1.0 for v in sc.workspace.min], [v + 1.0 for v in sc.workspace.max]
+    io = mjm.TickIO(sim, tissue)
+    next_dist_depth = dist.depths[0] if dist.depths else math.inf
 
     times = np.arange(max_ticks + 1) * dt
     obs_all = env.obstacles.at_many(times)
@@ -238,39 +240,42 @@ def run_cosim(
     try:
         for i in range(max_ticks + 1):
             t = i * dt
-            joints_new, rates = mjm.read_joints(sim)
+            jl, rl = io.read()
+            joints_new, rates = np.array(jl), np.array(rl)
             if i > 0:
                 q = advance_tip(q, joints, joints_new, k)
             joints = joints_new
-            off = dist.offset(joints[0], np.array([math.cos(q[4]) * math.cos(q[3]),
-                                                   math.sin(q[4]) * math.cos(q[3]), -math.sin(q[3])]))
-            if off is not None:
-                q[:3] += off
-                offset_total = offset_total + off
+            if jl[0] >= next_dist_depth:
+                cb = math.cos(q[3])
+                off = dist.offset(jl[0], np.array([math.cos(q[4]) * cb, math.sin(q[4]) * cb, -math.sin(q[3])]))
+                next_dist_depth = dist.depths[len(dist.applied)] if len(dist.applied) < len(dist.depths) else math.inf
+                if off is not None:
+                    q[:3] += off
+                    offset_total = offset_total + off
             obs = obs_all[i]
             tgt_now = tgt_all[i]
             tick = Tick(i, t, q, joints, rates, obs, radius, tgt_now)
             cmd = commander.command(tick)
             rec.append(t=t, tip=q[:5], delta=q[5:], joints=joints, joints_ref=cmd.q_ref,
-                       joint_force=mjm.joint_forces(sim), disturbance_offset=offset_total, target=tgt_now,
-                       obstacles=obs, desired=nan3 if cmd.desired is None else cmd.desired)
+                       joint_force=sim.data.actuator_force[sim.act_ids], disturbance_offset=offset_total,
+                       target=tgt_now, obstacles=obs, desired=nan3 if cmd.desired is None else cmd.desired)
             if on_tick is not None:
                 on_tick(tick, cmd)
             if cmd.stop is not None:
                 stop_reason = cmd.stop
                 break
-            if not (ws_lo <= q[:3]).all() or not (q[:3] <= ws_hi).all():
+            x, y, z = q[0], q[1], q[2]
+            if not (ws_lo[0] <= x <= ws_hi[0] and ws_lo[1] <= y <= ws_hi[1] and ws_lo[2] <= z <= ws_hi[2]):
                 stop_reason = "workspace_exit"
                 break
-            if not (STYLET_RANGE_MM[0] - 0.05 <= joints[1] <= STYLET_RANGE_MM[1] + 0.05) or \
-                    joints[0] > CANNULA_RANGE_MM[1]:
+            if not (STYLET_RANGE_MM[0] - 0.05 <= jl[1] <= STYLET_RANGE_MM[1] + 0.05) or jl[0] > CANNULA_RANGE_MM[1]:
                 stop_reason = "joint_limit"
                 break
             if i == max_ticks:
                 break
-            mjm.set_joint_reference(sim, cmd.q_ref, cmd.qd_ref)
-            mjm.apply_tissue_load(sim, tissue, joints[0])
-            mjm.set_mocap(sim, q[:3], obs if moving or i == 0 else None, tgt_now if moving or i == 0 else None)
+            io.write(cmd.q_ref, cmd.qd_ref, jl[0], q)
+            if moving or i == 0:
+                mjm.set_mocap(sim, obstacles_mm=obs, target_mm=tgt_now)
             mjm.step(sim, n_sub)
             if out_dir is not None and t >= next_ckpt:
                 write(False, t)

@@ -177,3 +177,33 @@ def test_per_tick_python_overhead(sim):
             joint_forces(sim)
         best = min(best, (time.perf_counter() - t0) / n)
     assert best < 50e-6, f"{best * 1e6:.1f} us per tick"
+
+
+def test_tick_io_equals_the_per_call_functions():
+    """The fused per-tick path writes exactly what the documented functions write."""
+    from ccs_mj import model as mjm
+    from ccs_mj.tissue import TissueParams
+
+    tissue = TissueParams()
+    runs = []
+    for fused in (False, True):
+        sim = mjm.build_model([((50.0, 0.0, 0.0), 5.0)], (150.0, 0, 0), 1.0, 0.432)
+        io = mjm.TickIO(sim, tissue)
+        out = []
+        for i in range(300):
+            t = i * 0.01
+            q_ref = np.array([t, 2.0 + np.sin(t), 3.0 * t + 2 * np.pi * (i % 3)])
+            qd_ref = np.array([1.0, np.cos(t), 3.0])
+            tip = np.array([t, 0.1 * t, -0.2 * t])
+            if fused:
+                q, qd = io.read()
+                io.write(q_ref, qd_ref, q[0], tip)
+            else:
+                q, qd = mjm.read_joints(sim)
+                mjm.set_joint_reference(sim, q_ref, qd_ref)
+                mjm.apply_tissue_load(sim, tissue, q[0])
+                mjm.set_mocap(sim, tip_mm=tip)
+            out.append(np.concatenate([q, qd, sim.data.mocap_pos[sim.tip_mocap], sim.model.dof_frictionloss]))
+            mjm.step(sim, 10)
+        runs.append(np.array(out))
+    np.testing.assert_array_equal(runs[0], runs[1])

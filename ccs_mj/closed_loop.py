@@ -136,15 +136,15 @@ class ChainedTracker:
         self.s_ref = 0.0
         self.d_cmd: tuple[float, float] = (0.0, 0.0)
         self.theta_ref = 0.0
-        self.v_last = np.array([self.v_d, 0.0, 0.0])
 
     # -- replanning ---------------------------------------------------------------------------
 
-    def _replan(self, tick: Tick) -> None:
+    def _replan(self, tick: Tick, v: tuple[float, float, float]) -> None:
+        """Plan from the tip state predicted ``handover_ticks`` ahead under the current input ``v``."""
         q = tick.tip.copy()
         h = self.ctrl.handover_ticks * self.dt
         if h > 0:
-            q = kin.rk4_step(q, self.v_last, self.k, h)
+            q = kin.rk4_step(q, np.array(v), self.k, h)
         start = start_state_of(q, self.k)
         motion = None
         if self.ctrl.motion_aware and self.env.obstacles.amplitude.any():
@@ -177,20 +177,18 @@ class ChainedTracker:
         sigma = self.v_d * (tick.t - self.t0)
         if self.case == "preop" and sigma > self.reference.total_length + 2.0:
             return self._hold(tick, "trajectory_end")
-        if self.case == "intraop" and self.pending is None and tick.target[0] - q[0] > self.ctrl.stop_replan_mm:
-            due = tick.joints[0] >= self.next_replan_mm
-            if not due and self.ctrl.replan_deviation_mm > 0:  # event trigger, e.g. after a disturbance
-                p_d = self.sampler.sample(sigma)[0]
-                due = math.dist(p_d, q[:3]) > self.ctrl.replan_deviation_mm
-            if due:
-                self.next_replan_mm = tick.joints[0] + self.params.replan_interval_mm
-                self._replan(tick)
         # v = N(q)(u_d + e_u): the scalar fast path of chained.control (tests/test_fast.py)
         (vx, wy, wz), p = fast.track(q.tolist(), self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
         if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
             return self._hold(tick, "controller_singular")
+        if self.case == "intraop" and self.pending is None and tick.target[0] - q[0] > self.ctrl.stop_replan_mm:
+            due = tick.joints[0] >= self.next_replan_mm
+            if not due and self.ctrl.replan_deviation_mm > 0:  # event trigger, e.g. after a disturbance
+                due = math.dist(p, q[:3]) > self.ctrl.replan_deviation_mm
+            if due:
+                self.next_replan_mm = tick.joints[0] + self.params.replan_interval_mm
+                self._replan(tick, (max(vx, 0.0), wy, wz))
         vx = max(vx, 0.0)  # the needle only moves forward
-        self.v_last = np.array([vx, wy, wz])
         # commanded offsets for the next tick, capped at delta_cap
         d_next = (self.d_cmd[0] + wy * self.dt, self.d_cmd[1] + wz * self.dt)
         mag = math.hypot(*d_next)

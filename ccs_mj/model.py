@@ -320,7 +320,9 @@ class TickIO:
     def write(self, q_ref, qd_ref, inserted_mm: float, tip_mm) -> None:
         """Servo references (θ unwrapped near the measured angle), tissue load, tip marker."""
         s = units.M_PER_MM
-        qr = (q_ref[0] * s, q_ref[1] * s, pd.unwrap_near(float(q_ref[2]), float(self._qpos[self._qadr[2]])))
+        th = float(q_ref[2])
+        th -= pd.TWO_PI * math.floor((th - self._qpos[self._qadr[2]]) / pd.TWO_PI + 0.5)  # pd.unwrap_near
+        qr = (q_ref[0] * s, q_ref[1] * s, th)
         qd = (qd_ref[0] * s, qd_ref[1] * s, float(qd_ref[2]))
         for i in range(3):
             self._act[self._aadr[i]] = qr[i] + self._kdkp[i] * qd[i]

@@ -28,8 +28,9 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", dest="fmt", choices=FORMATS, default="mp4", help="mp4 (H.264), gif, or png frames")
     p.add_argument("--no-hud", dest="hud", action="store_false", help="no heads-up text")
     p.add_argument("--msaa", type=int, default=0, help="multisampling (0 = off, fastest; 4 = smoother edges)")
-    p.add_argument("--floor", choices=("plain", "textured", "none"), default="plain",
-                   help="scene floor: plain (default), textured (the scene's checker, slower on software GL), none")
+    p.add_argument("--floor", choices=("plain", "textured", "none"), default="none",
+                   help="scene floor 0.85 m under the table: none (default: the sky gradient, fastest), "
+                        "plain (untextured, about a third slower on software GL), textured (the scene's checker)")
     p.add_argument("--candidates", nargs="?", const=True, default=None, metavar="NPZ",
                    help="draw candidate trajectories as thin lines: the run's preoperative candidates "
                         "(trajectories.json), or a 'candidates' array (K x P x 3 mm, NaN-padded) from NPZ")

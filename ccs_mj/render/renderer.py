@@ -418,9 +418,11 @@ class Style:
     max_line_segments: int = 100
     max_candidate_segments: int = 40
     max_candidates: int = 60
-    # "plain" draws the scene's floor untextured: the checker texture costs software GL about
-    # as much as the rest of the frame.  "textured" keeps it, "none" hides the floor.
-    floor: str = "plain"
+    # The scene's floor lies 0.85 m under the table top and only shows as a dark band below
+    # it, but software GL pays about a third of a frame for it (an infinite plane is drawn as
+    # a grid of quads): "none" (default) hides it, so the sky gradient fills the background;
+    # "plain" draws it untextured; "textured" keeps the checker (costs as much as the rest).
+    floor: str = "none"
     floor_rgba: tuple[float, float, float, float] = (0.17, 0.19, 0.22, 1.0)
 
 

@@ -256,13 +256,19 @@ def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
     """Algorithm 1 from the entry point with the initial environment; UserError if infeasible.
 
     With ``env`` and ``motion_aware``, moving obstacles are checked where they can be when the
-    tip gets there (their motion as known at t = 0, see :mod:`ccs_mj.planning.motion`).
+    tip gets there (their motion as known at t = 0, see :mod:`ccs_mj.planning.motion`). If no
+    tree finds such a trajectory, the plan falls back to the obstacles' initial positions
+    (``plan.info["motion_aware"]`` says which; the intraoperative replans stay motion-aware).
     """
     problem = problem_from_scenario(sc, target_index)
-    planned = problem
+    plan = None
     if motion_aware and env is not None and env.obstacles.amplitude.any():
-        planned = problem.with_environment(motion=motion_from_environment(env, 0.0, sc.needle.speed))
-    plan = plan_static(planned, params, rng)
+        robust = problem.with_environment(motion=motion_from_environment(env, 0.0, sc.needle.speed))
+        plan = plan_static(robust, params, rng)
+        plan.info["motion_aware"] = True
+    if plan is None or plan.best_trajectory is None:
+        plan = plan_static(problem, params, rng)
+        plan.info["motion_aware"] = False
     if plan.best_trajectory is None:
         raise UserError(
             f"no feasible trajectory to target {target_index} of scenario '{sc.name}' "
@@ -300,6 +306,7 @@ def run_closed_loop(sc: Scenario, target_index: int, seed: int | None, case: str
     res.extra["tracker"] = tracker
     res.extra["plan"] = plan
     res.summary["preop_plan"] = {"status": plan.status.name, "time_s": plan.time_s,
+                                 "motion_aware": plan.info.get("motion_aware", False),
                                  "valid_trees": sum(t.valid for t in plan.trajectories),
                                  "nodes": plan.best_trajectory.nodes, "cost": plan.best_trajectory.cost}
     if out_dir is not None:

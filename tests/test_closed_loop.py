@@ -136,3 +136,25 @@ def test_infeasible_preoperative_plan_is_a_clear_error():
                       "planner": {"trees_static": 5}})
     with pytest.raises(UserError, match="no feasible trajectory"):
         run_closed_loop(sc, 1, 0, "preop", np.random.default_rng(0))
+
+
+def test_preoperative_plan_falls_back_to_initial_positions(monkeypatch):
+    """If no motion-aware trajectory exists, plan against the initial positions and say so."""
+    from ccs_mj import closed_loop
+    from ccs_mj.environment import Environment
+    from ccs_mj.planning.result import PlanResult, Status
+
+    real = closed_loop.plan_static
+
+    def fake(problem, params, rng, **kw):
+        if problem.motion is not None:
+            return PlanResult(Status.NO_SOLUTION, 0.0, None, ())
+        return real(problem, params, rng, **kw)
+
+    monkeypatch.setattr(closed_loop, "plan_static", fake)
+    sc = S.load("paper")
+    env = Environment.from_scenario(sc, 1, np.random.default_rng(0))
+    _, plan = closed_loop.preoperative_plan(sc, 1, np.random.default_rng(0), sc.planner, env)
+    assert plan.best_trajectory is not None and plan.info["motion_aware"] is False
+    _, plan = closed_loop.preoperative_plan(sc, 1, np.random.default_rng(0), sc.planner, env, motion_aware=False)
+    assert plan.info["motion_aware"] is False

@@ -414,7 +414,7 @@ class Style:
     line_px: float = 2.0
     candidate_px: float = 1.0
     target_min_px: float = 4.0
-    max_shaft_segments: int = 80
+    max_shaft_segments: int = 40  # capsules; the needle bends gently, 40 look smooth even up close
     max_line_segments: int = 100
     max_candidate_segments: int = 40
     max_candidates: int = 60
@@ -553,7 +553,12 @@ class RunReplay:
         m.vis.quality.offsamples = int(msaa)
         m.vis.quality.numslices = 16
         m.vis.quality.numstacks = 8
+        # Shadows stay off: a token shadow map instead of the scene's 4096² one (64 MB, about
+        # 0.1 s of context set-up), and an offscreen buffer of exactly the frame size (the
+        # scene asks for 1280×960; every frame clears the whole buffer).
+        m.vis.quality.shadowsize = 16
         w, h = renderer_size
+        m.vis.global_.offwidth, m.vis.global_.offheight = int(w), int(h)
         self.renderer = OffscreenRenderer(m, w, h)
         self._fixed = None if camera in ("follow", "workspace") else _fixed_camera(m, camera)
         # Precomputed decimations (indices into the log).

@@ -52,6 +52,28 @@ _CAT_DECOR = int(mujoco.mjtCatBit.mjCAT_DECOR)
 # --- the offscreen renderer ----------------------------------------------------------------
 
 
+def _bilinear_skybox(model: mujoco.MjModel, con: mujoco.MjrContext) -> None:
+    """Sample the skybox cube map bilinearly instead of trilinearly (current GL context).
+
+    The sky is seen at about its texture resolution, so the mipmaps change no pixel of a
+    frame, but trilinear cube-map sampling costs software GL (llvmpipe) about 2 ms of a
+    10-12 ms 640×480 frame.  Best effort: any GL error leaves MuJoCo's setting.
+    """
+    ids = [int(con.texture[i]) for i in range(model.ntex)
+           if model.tex_type[i] == mujoco.mjtTexture.mjTEXTURE_SKYBOX and i < len(con.texture)]
+    if not ids:
+        return
+    try:
+        from OpenGL import GL
+
+        for tex in ids:
+            GL.glBindTexture(GL.GL_TEXTURE_CUBE_MAP, tex)
+            GL.glTexParameteri(GL.GL_TEXTURE_CUBE_MAP, GL.GL_TEXTURE_MIN_FILTER, GL.GL_LINEAR)
+        GL.glBindTexture(GL.GL_TEXTURE_CUBE_MAP, 0)
+    except Exception:  # pragma: no cover - PyOpenGL missing or a driver without cube maps
+        pass
+
+
 class OffscreenRenderer:
     """Offscreen renderer of an ``MjModel`` into ``uint8`` RGB arrays of ``height × width × 3``.
 
@@ -109,6 +131,7 @@ class OffscreenRenderer:
             self.close()
             raise UserError(f"the GL driver gave a {got} offscreen framebuffer for a {width}x{height} "
                             "request; use a smaller --width/--height")
+        _bilinear_skybox(model, self._con)
         self.scene = mujoco.MjvScene(model, maxgeom=int(max_geom))
         self.option = mujoco.MjvOption()
         self.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)

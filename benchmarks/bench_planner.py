@@ -2,7 +2,9 @@
 
 Run ``python benchmarks/bench_planner.py [--quick]``; ``run(quick)`` returns rows
 {name, value, unit, target, holds} for ``ccs-mj bench``.
-Targets: static plan with 200 trees < 1 s; intraoperative replan (3 trees) median < 5 ms, p99 < 20 ms.
+Targets: static plan with 200 trees < 1 s; intraoperative replan (3 trees) median < 5 ms, p99 < 20 ms,
+both for the plain replans along a planned path and for the motion-aware ones (Case II conditions:
+eq. 23 motion, time-aware clearance, failed replans keep the old plan).
 """
 
 from __future__ import annotations
@@ -72,7 +74,65 @@ def run(quick: bool = False) -> list[dict]:
                  "target": "< 20 ms", "holds": float(np.percentile(t, 99)) < 20})
     rows.append({"name": "intraop replans without solution", "value": fails, "unit": "count", "target": "info",
                  "holds": True})
+    rows += _motion_aware_replans(sc, prm, n_runs)
     return rows
+
+
+def _state_along(traj, s: float) -> StartState | None:
+    """Tip state at arc length ``s`` [mm] along ``traj``, None past its end."""
+    for seg in traj.segments:
+        if s <= seg.length:
+            return StartState.from_segment(seg, s)
+        s -= seg.length
+    return None
+
+
+def _motion_aware_replans(sc, prm: PlannerParams, n_runs: int) -> list[dict]:
+    """Replans as in Case II: eq. 23 obstacle/target motion, the motion-aware clearance
+    (``motion_from_environment`` at t = depth / speed) and a replan every 1 mm along the
+    previous best trajectory. This is where the latency tail comes from (failed replans run
+    every tree to max_iterations against the time-aware check)."""
+    from ccs_mj.environment import Environment
+    from ccs_mj.planning.motion import motion_from_environment
+
+    times, fails = [], 0
+    v = sc.needle.speed
+    for ti in range(1, 1 + n_runs):
+        env = Environment.from_scenario(sc, ti, np.random.default_rng(ti))
+        prob = problem_from_scenario(sc, ti)
+        moving = prob.with_environment(motion=motion_from_environment(env, 0.0, v))
+        prev = plan_static(moving, prm, np.random.default_rng(ti), trees=200).best_trajectory
+        rng = np.random.default_rng(100 + ti)
+        s_off = 1.0  # arc length along ``prev`` of the tip (a failed replan keeps the old plan)
+        while prev is not None:
+            st = _state_along(prev, s_off)
+            if st is None or st.position[0] > 170:
+                break
+            t = float(st.position[0]) / v  # depth as time at speed v
+            p2 = prob.with_environment(env.obstacle_positions(t), env.target_position(t), st,
+                                       motion=motion_from_environment(env, t, v))
+            if np.linalg.norm(st.position - p2.goal) < 5.0:
+                break
+            r = plan_intraop(p2, prm, rng, prev)
+            times.append(r.time_s)
+            if r.best is None:
+                fails += 1
+                s_off += 1.0
+            else:
+                prev, s_off = r.best_trajectory, 1.0
+    if not times:
+        return []
+    t_ms = np.array(times) * 1e3
+    med, p99 = float(np.median(t_ms)), float(np.percentile(t_ms, 99))
+    return [
+        {"name": f"motion-aware replan median ({t_ms.size} replans)", "value": med, "unit": "ms",
+         "target": "< 5 ms", "holds": med < 5},
+        {"name": "motion-aware replan p99", "value": p99, "unit": "ms", "target": "< 20 ms", "holds": p99 < 20},
+        {"name": "motion-aware replan max", "value": float(t_ms.max()), "unit": "ms", "target": "info",
+         "holds": True},
+        {"name": "motion-aware replans without solution", "value": fails, "unit": "count", "target": "info",
+         "holds": True},
+    ]
 
 
 def main() -> None:

@@ -24,7 +24,7 @@ def test_steer_passes_through_target_with_consistent_fields(tv, dv):
     p = np.array([1.0, 2.0, -3.0])
     q = p + np.array(dv)
     a = g.steer(p, t, q)
-    if a.rho < 1e-9:
+    if a.rho < 1e-6:  # near-straight: n = perp/|perp| carries ~eps/ρ error (planner ρ ≥ ρ_min = 1.5e-3)
         return
     end, tan = g.arc_end(p, t, a.normal, float(a.rho), float(a.length))
     assert np.allclose(end, q, atol=1e-8)

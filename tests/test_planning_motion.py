@@ -1,6 +1,7 @@
 """Time-aware obstacle clearance: ObstacleMotion (known part, envelope, windows), validator,
 independent checker, planners with a motion model, motion_from_environment."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -229,3 +230,69 @@ def test_validation_errors():
     mo = ObstacleMotion.make(np.zeros((2, 3)), [1.0, 1.0], [50.0, 50.0], np.ones((2, 3)), 0.0, 1.0)
     with pytest.raises(ValueError):
         make_problem(StartState.make(np.zeros(3), X), GOAL).with_environment(motion=mo)
+
+
+@pytest.mark.parametrize("horizon", [math.inf, 20.0])
+def test_blocked_agrees_with_the_full_gaps_row_by_row(horizon):
+    # the fail-fast test (envelope at a peak, envelope, capsule) must give np.any(gaps < 0)
+    rng = np.random.default_rng(7)
+    k = 4
+    mo = ObstacleMotion.make(rng.uniform(-10, 10, (k, 3)), rng.uniform(0, 8, k), rng.uniform(20, 60, k),
+                             rng.normal(size=(k, 3)), 37.0, 1.0, horizon_s=horizon)
+    pts = rng.uniform(-18, 18, (400, 3))
+    lo = 37.0 + rng.uniform(0, 40, 400)
+    hi = lo + rng.uniform(0, 30, 400)
+    req = rng.uniform(1, 5, k)
+    idx = np.arange(k)
+    g = mo.gaps(pts, lo, hi, req)
+    r2 = np.sum((pts[:, None, :] - mo.p0[None]) ** 2, axis=2)
+    got = [mo._blocked(pts[i:i + 1].T, r2[i:i + 1].T, lo[i:i + 1], hi[i:i + 1], req, idx) for i in range(400)]
+    want = list(np.any(g < 0.0, axis=1))
+    assert got == want
+    assert 0 < sum(want) < len(want)  # both outcomes exercised
+    sub = np.array([1, 3])
+    want_sub = bool(np.any(mo.gaps(pts, lo, hi, req[sub], sub) < 0))
+    assert mo._blocked(pts.T, r2[:, sub].T, lo, hi, req[sub], sub) == want_sub
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_time_aware_motion_check_matches_the_gaps_of_every_sample(seed):
+    # Validator.motion with a motion model: None iff some sample's worst-case gap is negative
+    # (given the exact geometric checks pass), else the min sample distance to the centres now
+    from ccs_mj.planning.geometry import steer1
+    from ccs_mj.planning.validity import Validator
+
+    prob = _moving_problem(seed)
+    if prob.obstacle_centers.shape[0] == 0:
+        pytest.skip("no obstacles")
+    val = Validator(prob, PRM)
+    geometry_only = dataclasses.replace(prob, obstacle_centers=np.zeros((0, 3)), obstacle_radii=np.zeros(0),
+                                        motion=None)
+    static = Validator(geometry_only, PRM)  # angles, curvature, workspace only
+    mo = prob.motion
+    rng = np.random.default_rng(seed)
+    p, t = prob.start.position, prob.start.tangent
+    seen = {True: 0, False: 0}
+    for _ in range(150):
+        q = np.array([rng.uniform(20, prob.goal[0]), *rng.uniform(-30, 30, 2)])
+        arc = steer1(p, t, q)
+        if arc is None:
+            continue
+        rho, phi, L, td, n, _b, _tq = arc
+        if static.motion(p, t, n, rho, phi, L, td) is None:
+            continue
+        m = max(2, int(math.ceil(L / PRM.sample_spacing_mm)) + 1)
+        s = np.linspace(0.0, L, m)
+        pts = p + (np.sin(rho * s) / rho)[:, None] * t + ((1 - np.cos(rho * s)) / rho)[:, None] * n
+        lo, hi = mo.windows(float(p[0]) - val.x0, s)
+        blocked = bool(np.any(mo.gaps(pts, lo, hi, val.pad_req) < 0.0))
+        got = val.motion(p, t, n, rho, phi, L, td)
+        assert (got is None) == blocked
+        seen[blocked] += 1
+        if got is not None:
+            d = np.sqrt(np.sum((pts[:, None, :] - prob.obstacle_centers[None]) ** 2, axis=2)).min()
+            if d < PRM.proximity_mm:  # exact where f_C needs it (only nearby obstacles are measured)
+                assert math.isclose(got, d, rel_tol=1e-9)
+            else:
+                assert got >= PRM.proximity_mm
+    assert seen[True] + seen[False] > 10

@@ -157,3 +157,39 @@ def test_paper_scenario_proposed_fewer_nodes_and_lower_cost():
     assert set(prop.to_json()["trajectories"][prop.best]["segments"][0]) >= {
         "start", "start_tangent", "end", "end_tangent", "curvature", "plane_angle", "length"}
     assert seg.normal.shape == (3,) and abs(np.linalg.norm(seg.normal) - 1) < 1e-12
+
+
+def test_nearest_matches_the_arc_metric_argmin():
+    from ccs_mj.planning.geometry import arc_metric
+    from ccs_mj.planning.space import nearest
+
+    rng = np.random.default_rng(3)
+    rho_min, rho_max = 0.0015, 0.02
+    for _ in range(300):
+        n = int(rng.integers(1, 40))
+        P_ = np.column_stack([rng.uniform(0, 100, n), rng.uniform(-20, 20, (n, 2))])
+        T_ = np.column_stack([np.ones(n), rng.uniform(-0.5, 0.5, (n, 2))])
+        T_ /= np.linalg.norm(T_, axis=1)[:, None]
+        q = np.array([rng.uniform(0, 150), *rng.uniform(-30, 30, 2)])
+        rho, td, length = arc_metric(P_, T_, q)
+        ok = (P_[:, 0] < q[0]) & (td > 0.0) & (rho >= rho_min) & (rho <= rho_max)
+        want = int(np.argmin(np.where(ok, length, np.inf))) if ok.any() else None
+        assert nearest(P_, T_, q, rho_min, rho_max) == want
+
+
+def test_an_unreachable_goal_is_not_retried_until_the_tree_changes():
+    # goal sampled every iteration behind a wall: the tree never grows, so one NearestNode/arc
+    # attempt decides all iterations (exact early-out), with the same result as before
+    ys, zs = np.meshgrid(np.arange(-100, 101, 8.0), np.arange(-100, 101, 8.0))
+    wall = np.column_stack([np.full(ys.size, 60.0), ys.ravel(), zs.ravel()])
+    prob = make_problem(StartState.make(np.zeros(3), X), [150, 20, 0], obstacles=wall,
+                        radii=np.full(len(wall), 5.0))
+    pl = Planner(prob, P(goal_bias=1.0))
+    calls = []
+    connect = pl.connect
+    pl.connect = lambda *a: calls.append(1) or connect(*a)
+    tree = Tree(prob.start, 21)
+    goal, iters = pl.grow(tree, random_sampler(Sampler(prob, P(goal_bias=1.0), np.random.default_rng(0))),
+                          "proposed", 20)
+    assert goal is None and iters == 20 and tree.n == 1
+    assert len(calls) == 1

@@ -51,16 +51,30 @@ def available_nodes(nodes: np.ndarray, tree: Tree) -> np.ndarray:
 
 
 def best_selection_sampler(nodes: np.ndarray, planner: Planner, sampler: Sampler) -> SampleFn:
-    """Function 3 as a sample source: a reachable previous-best node (direct), else RandomSample."""
+    """Function 3 as a sample source: a reachable previous-best node (direct), else RandomSample.
+
+    A node found unreachable stays unreachable until the tree changes (a node added or
+    rewired: NearestNode and the arc depend only on the nodes' P, T, B), so it is not
+    re-tried before that (exact early-out: same samples, same decisions).
+    """
+    failed: dict[int, tuple[int, int]] = {}  # node row → tree state (n, rewires) when it failed
+    seen: list[Tree | None] = [None]  # the tree the cache belongs to
 
     def f(tree: Tree) -> tuple[np.ndarray, bool, tuple | None]:
-        for q in available_nodes(nodes, tree):
-            i = nearest(tree.P[: tree.n], tree.T[: tree.n], q, planner.rho_min, planner.rho_max)
-            if i is None:
-                continue
-            arc = planner.connect(tree.P[i], tree.T[i], tree.B[i], q)
-            if arc is not None:
-                return q, True, (i, arc)
+        if seen[0] is not tree:
+            seen[0] = tree
+            failed.clear()
+        key = (tree.n, tree.rewires)
+        if nodes.size:
+            for k in np.flatnonzero(nodes[:, 0] > tree.P[tree.n - 1, 0]).tolist():  # AvailableNodes
+                if failed.get(k) == key:
+                    continue
+                q = nodes[k]
+                i = nearest(tree.P[: tree.n], tree.T[: tree.n], q, planner.rho_min, planner.rho_max)
+                arc = None if i is None else planner.connect(tree.P[i], tree.T[i], tree.B[i], q)
+                if arc is not None:
+                    return q, True, (i, arc)
+                failed[k] = key
         q, direct = sampler.sample()
         return q, direct, None
 

@@ -188,6 +188,55 @@ class ObstacleMotion:
             g = np.where(lo > h_end, dc, np.where(hi > h_end, np.minimum(g, dc), g))
         return g
 
+    def _blocked(self, pts: np.ndarray, r2: np.ndarray, t_lo: np.ndarray, t_hi: np.ndarray,
+                 required: np.ndarray, idx: np.ndarray) -> bool:
+        """``np.any(self.gaps(pts.T, t_lo, t_hi, required, idx) < 0)``, decided with the cheaper
+        term first. Transposed layout: ``pts`` (3,n) samples, ``r2`` (K',n) their squared
+        distances to ``p0[idx]``, ``t_lo``/``t_hi`` (n,), ``required`` (K',).
+
+        With an infinite horizon the gap is min(capsule, envelope) − required, so it is negative
+        iff either term is below ``required``; each term is computed with the same floating-point
+        expressions as in :meth:`_gaps` (fl(min(a, b) − c) = min(fl(a − c), fl(b − c))), so the
+        answer is the same. The envelope term (after the next zero crossing), and within it
+        the windows that contain a peak of |sin| (where e = A exactly), rejects nearly every
+        blocked arc, so it goes first; the capsule is computed only for arcs that pass it.
+        A finite horizon takes the full :meth:`_gaps`.
+        """
+        h_end = self.t_now + self.horizon_s
+        if math.isfinite(h_end) and np.any(t_hi > h_end):
+            rel = pts.T[:, None, :] - self.p0[idx][None, :, :]
+            return bool(np.any(self._gaps(rel, r2.T, t_lo, t_hi, required, idx) < 0.0))
+        a = self.amplitude[idx][:, None]
+        w = self._w[idx][:, None]  # type: ignore[attr-defined]
+        xc = self._xc[idx][:, None]  # type: ignore[attr-defined]
+        req = required[:, None]
+        x1 = w * t_lo  # phases (K',n)
+        x2 = w * t_hi
+        env = x2 > xc
+        if env.any():
+            y1 = np.maximum(x1, xc)
+            peak = _HALF_PI + math.pi * np.ceil((y1 - _HALF_PI) / math.pi)
+            at_peak = peak <= x2  # there e = A·1.0 = A exactly: decide those first
+            d = np.sqrt(r2)
+            if np.any(env & at_peak & (d - a - req < 0.0)):
+                return True
+            e = a * np.where(at_peak, 1.0, np.maximum(np.abs(np.sin(y1)), np.abs(np.sin(x2))))
+            if np.any(env & (d - e - req < 0.0)):
+                return True
+        known = x1 < xc
+        if not known.any():
+            return False
+        xk = np.minimum(x2, xc)
+        s1 = np.abs(np.sin(x1))
+        s2 = np.abs(np.sin(xk))
+        pk = xc - _HALF_PI
+        smax = np.where((x1 <= pk) & (pk <= xk), 1.0, np.maximum(s1, s2))
+        rel = pts.T[:, None, :] - self.p0[idx][None, :, :]  # (n,K',3)
+        u = np.einsum("nki,ki->nk", rel, self._dsig[idx]).T  # type: ignore[attr-defined]
+        b = np.minimum(np.maximum(u, a * np.minimum(s1, s2)), a * smax)
+        g = np.sqrt(np.maximum(r2 - b * (2.0 * u - b), 0.0))
+        return bool(np.any(known & (g - req < 0.0)))
+
 
 def _sin_range(x1: np.ndarray, x2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(min, max) of sin over [x1, x2] (x1 ≤ x2), elementwise."""

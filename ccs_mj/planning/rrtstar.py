@@ -166,14 +166,21 @@ class Planner:
         step = prm.step_mm
         r2 = prm.neighbor_radius_mm ** 2
         proposed = variant == "proposed"
+        goal = self.goal
+        goal_failed = None  # tree state (n, rewires) at which the goal was last found unreachable
         for j in range(1, max_iter + 1):
             q, direct, pre = sample(tree)
             if pre is None:
-                i_near = nearest(tree.P[: tree.n], tree.T[: tree.n], q, self.rho_min, self.rho_max)
-                if i_near is None:
+                # exact early-out: NearestNode and the arc to the goal depend only on the goal and
+                # the nodes' P, T, B, which change only when a node is added (n) or rewired
+                is_goal = direct and q is goal
+                if is_goal and goal_failed == (tree.n, tree.rewires):
                     continue
-                arc = self.connect(tree.P[i_near], tree.T[i_near], tree.B[i_near], q)
+                i_near = nearest(tree.P[: tree.n], tree.T[: tree.n], q, self.rho_min, self.rho_max)
+                arc = None if i_near is None else self.connect(tree.P[i_near], tree.T[i_near], tree.B[i_near], q)
                 if arc is None:
+                    if is_goal:
+                        goal_failed = (tree.n, tree.rewires)
                     continue
             else:
                 i_near, arc = pre

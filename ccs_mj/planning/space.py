@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ccs_mj.planning.geometry import arc_metric
+from ccs_mj.planning.geometry import _EPS
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 
@@ -50,10 +50,26 @@ class Sampler:
 
 
 def nearest(P: np.ndarray, T: np.ndarray, q: np.ndarray, rho_min: float, rho_max: float) -> int | None:
-    """Index of the nearest node (rows of ``P``, ``T``) to ``q`` under the steering-aware metric."""
-    rho, td, length = arc_metric(P, T, q)
-    ok = (P[:, 0] < q[0]) & (td > 0.0) & (rho >= rho_min) & (rho <= rho_max)
-    if not ok.any():
+    """Index of the nearest node (rows of ``P``, ``T``) to ``q`` under the steering-aware metric.
+
+    :func:`~ccs_mj.planning.geometry.arc_metric` written out per coordinate (same expressions),
+    with the arc length evaluated only for the admissible nodes.
+    """
+    qx, qy, qz = q.tolist()
+    Px, Py, Pz = P.T
+    Tx, Ty, Tz = T.T
+    dx = qx - Px
+    dy = qy - Py
+    dz = qz - Pz
+    dd = dx * dx + dy * dy + dz * dz
+    td = Tx * dx + Ty * dy + Tz * dz
+    s = np.sqrt(np.maximum(dd - td * td, 0.0))  # |t × d| for unit t
+    rho = 2.0 * s / np.maximum(dd, _EPS)
+    ok = np.flatnonzero((Px < qx) & (td > 0.0) & (rho >= rho_min) & (rho <= rho_max))
+    if ok.size == 0:
         return None
-    L = np.where(ok, length, np.inf)
-    return int(np.argmin(L))
+    if ok.size == 1:
+        return int(ok[0])
+    dd, td, s = dd[ok], td[ok], s[ok]
+    length = np.where(s > _EPS, dd * np.arctan2(s, td) / np.maximum(s, _EPS), np.sqrt(dd))
+    return int(ok[np.argmin(length)])

@@ -36,9 +36,10 @@ import math
 
 import numpy as np
 
-from ccs_mj.planning.geometry import sinusoid_max
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
+
+_TWO_PI = 2.0 * np.pi
 
 
 class Validator:
@@ -69,6 +70,12 @@ class Validator:
         tm = self.tan_max
         self._U = np.array([[0, 0, 1.0], [0, 0, -1.0], [-tm, 1.0, 0], [-tm, -1.0, 0], [-1.0, 0, 0]])
         self._Ubound = np.array([self.sin_max, self.sin_max, 0.0, 0.0, -1e-9])
+        self._Ubound_tol = (self._Ubound + 1e-12).tolist()
+        z, e = np.zeros((3, 3)), np.eye(3)
+        self._M = np.array([np.block([[self._U, np.zeros((5, 3))], [z, -e], [z, e]]),
+                            np.block([[np.zeros((5, 3)), self._U], [e, z], [-e, z]])])  # (2,11,6)
+        self._wmin_l = np.asarray(self.wmin, float).tolist()
+        self._wmax_l = np.asarray(self.wmax, float).tolist()
         self.mot = problem.motion
         if self.mot is not None:
             self.pad_req = np.sqrt(self.required_sq)  # required + padding (K,)
@@ -76,6 +83,10 @@ class Validator:
             self.reach_m = self.pad_req + self.mot.amplitude  # any obstacle state lies within A of P0
             self.reach_m_sq = self.reach_m ** 2
             self.x0 = float(problem.start.position[0])
+            # columns (K,1) of P0 and of the centres now, for the (K, m) layout of _clearance_moving
+            self._p0c = [np.ascontiguousarray(c)[:, None] for c in np.asarray(self.p0, float).T]
+            self._cc = [np.ascontiguousarray(c)[:, None] for c in self.centers.T]
+            self._reach_m_sq_c = self.reach_m_sq[:, None]
 
     # --- states -------------------------------------------------------------------
     def state(self, p: np.ndarray, t: np.ndarray | None = None) -> bool:
@@ -103,16 +114,22 @@ class Validator:
             return None
         # angles, forward, |β| for derating and workspace in one exact sinusoid evaluation:
         # u·t(a) = (u·t) cos a + (u·n) sin a;  p(a) = p + n/ρ + (−n cos a + t sin a)/ρ
-        A = np.concatenate((self._U @ t, -n, n))
-        B = np.concatenate((self._U @ n, t, -t))
-        mx = sinusoid_max(A, B, phi)
-        if np.any(mx[:5] > self._Ubound + 1e-12):
+        # (A, B = self._M @ (t, n) in one product; sinusoid_max inlined; scalar tests)
+        A, B = self._M @ np.concatenate((t, n))
+        end = A * math.cos(phi) + B * math.sin(phi)
+        mx = np.where(np.mod(np.arctan2(B, A), _TWO_PI) <= phi, np.hypot(A, B), np.maximum(A, end)).tolist()
+        ub = self._Ubound_tol
+        if mx[0] > ub[0] or mx[1] > ub[1] or mx[2] > ub[2] or mx[3] > ub[3] or mx[4] > ub[4]:
             return None
-        sz = max(float(mx[0]), float(mx[1]))  # max |t_z| = sin(max |β|) along the arc
+        sz = max(mx[0], mx[1])  # max |t_z| = sin(max |β|) along the arc
         if rho > self.rho_max * math.sqrt(max(0.0, 1.0 - sz * sz)):
             return None
-        c = p + n / rho
-        if np.any(c + mx[5:8] / rho > self.wmax) or np.any(c - mx[8:11] / rho < self.wmin):
+        px, py, pz = p.tolist()
+        nx, ny, nz = n.tolist()
+        cx, cy, cz = px + nx / rho, py + ny / rho, pz + nz / rho
+        hi, lo = self._wmax_l, self._wmin_l
+        if (cx + mx[5] / rho > hi[0] or cy + mx[6] / rho > hi[1] or cz + mx[7] / rho > hi[2]
+                or cx - mx[8] / rho < lo[0] or cy - mx[9] / rho < lo[1] or cz - mx[10] / rho < lo[2]):
             return None
         return self._clearance(p, t, n, rho, length)
 
@@ -120,16 +137,9 @@ class Validator:
         if not self.centers.size:
             return math.inf
         a_end = rho * length
-        end = p + (math.sin(a_end) / rho) * t + ((1.0 - math.cos(a_end)) / rho) * n
-        mid = 0.5 * (p + end)
-        half = 0.5 * math.sqrt(float((end - p) @ (end - p)))
-        dc = np.sqrt(np.sum((self.centers - mid) ** 2, axis=1))
-        near = dc < half + self.reach
         if self.mot is not None:
-            near_m = np.sqrt(np.sum((self.p0 - mid) ** 2, axis=1)) < half + self.reach_m
-            if not (near.any() or near_m.any()):
-                return math.inf
-            return self._clearance_moving(p, t, n, rho, length, a_end, near, near_m)
+            return self._clearance_moving(p, t, n, rho, length, a_end)
+        near = self._near(p, t, n, rho, a_end, self.centers, self.reach)
         if not near.any():
             return math.inf
         m = max(2, int(math.ceil(length / self.spacing)) + 1)
@@ -142,29 +152,52 @@ class Validator:
             return None
         return float(math.sqrt(d2.min()))
 
+    @staticmethod
+    def _near(p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, a_end: float, centers: np.ndarray,
+              reach: np.ndarray) -> np.ndarray:
+        """Obstacles whose centre lies within |d|/2 + ``reach`` of the chord midpoint (K,) bool:
+        a minor arc lies inside the ball on its chord, so the others are farther than ``reach``."""
+        end = p + (math.sin(a_end) / rho) * t + ((1.0 - math.cos(a_end)) / rho) * n
+        mid = 0.5 * (p + end)
+        half = 0.5 * math.sqrt(float((end - p) @ (end - p)))
+        return np.sqrt(np.sum((centers - mid) ** 2, axis=1)) < half + reach
+
     def _clearance_moving(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float,
-                          a_end: float, near: np.ndarray, near_m: np.ndarray) -> float | None:
-        """Time-aware clearance against ``self.mot``; distance to the centres now for f_C."""
+                          a_end: float) -> float | None:
+        """Time-aware clearance against ``self.mot``; distance to the centres now for f_C.
+
+        Layout (3, m) / (K, m) so that every array op runs along the samples. The samples'
+        squared distances to every P0 are computed once, coordinate by coordinate; only the
+        obstacles with a sample within reach of some state they may take, and only those
+        samples, go to the worst-case test. The chord prefilter for the f_C distance runs only
+        once the arc is known to be clear. Same samples and the same floating-point
+        expressions as the (m, K, 3) einsum form (whose summation order is (x² + z²) + y²).
+        """
         m = max(2, int(math.ceil(length / self.spacing)) + 1)
         a = np.arange(m) * (a_end / (m - 1))
-        pts = p + (np.sin(a) / rho)[:, None] * t + ((1.0 - np.cos(a)) / rho)[:, None] * n
-        if near_m.any():
-            idx = np.flatnonzero(near_m)
-            rel = pts[:, None, :] - self.p0[idx][None, :, :]
-            r2 = np.einsum("mki,mki->mk", rel, rel)
-            close = r2 < self.reach_m_sq[idx]
-            if close.any():  # some sample within reach of a state the obstacle may take
-                rows = close.any(axis=1)
-                cols = close.any(axis=0)
-                if not cols.all():
-                    idx, rel, r2 = idx[cols], rel[:, cols], r2[:, cols]
-                lo, hi = self.mot.windows(float(p[0]) - self.x0, a[rows] / rho)
-                if np.any(self.mot._gaps(rel[rows], r2[rows], lo, hi, self.pad_req[idx], idx) < 0.0):
-                    return None
+        P = p[:, None] + t[:, None] * (np.sin(a) / rho) + n[:, None] * ((1.0 - np.cos(a)) / rho)  # (3,m)
+        X, Y, Z = P
+        p0x, p0y, p0z = self._p0c
+        rx = X - p0x
+        ry = Y - p0y
+        rz = Z - p0z
+        r2 = rx * rx + rz * rz + ry * ry  # (K,m)
+        close = r2 < self._reach_m_sq_c
+        if close.any():  # some sample within reach of a state the obstacle may take
+            cols = close.any(axis=1)
+            rows = close.any(axis=0)
+            idx = np.flatnonzero(cols)
+            lo, hi = self.mot.windows(float(p[0]) - self.x0, a[rows] / rho)
+            if self.mot._blocked(P[:, rows], r2[idx][:, rows], lo, hi, self.pad_req[idx], idx):
+                return None
+        near = self._near(p, t, n, rho, a_end, self.centers, self.reach)
         if not near.any():
             return math.inf
-        diff = pts[:, None, :] - self.centers[near][None, :, :]
-        return float(math.sqrt(np.einsum("mki,mki->mk", diff, diff).min()))
+        cx, cy, cz = self._cc
+        dx = X - cx[near]
+        dy = Y - cy[near]
+        dz = Z - cz[near]
+        return float(math.sqrt((dx * dx + dz * dz + dy * dy).min()))
 
     def min_center_distance(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float,
                             length: float) -> float:

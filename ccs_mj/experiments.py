@@ -103,6 +103,10 @@ def aggregate(runs: list[dict[str, Any]], n_targets: int) -> dict[str, dict[str,
     return rows
 
 
+def _num(v: float) -> str:
+    return "–" if v is None or not math.isfinite(v) else f"{v:.2f}"
+
+
 def markdown(result: dict[str, Any]) -> str:
     """Table 2 layout: ours beside the paper's, then the extra columns."""
     rows = result["rows"]
@@ -131,7 +135,7 @@ def markdown(result: dict[str, Any]) -> str:
             if c is None:
                 continue
             out.append(f"| {name} | {case} | {c['replans']:.1f} | {c['replan_failures']:.1f} | "
-                       f"{c['replan_ms_median']:.2f} | {c['rotation_deg']:.0f} | {c['translation_mm']:.1f} | "
+                       f"{_num(c['replan_ms_median'])} | {c['rotation_deg']:.0f} | {c['translation_mm']:.1f} | "
                        f"{c['min_clearance_mm']:.2f} | {c['collisions']:.0f}/{c['n']:.0f} |")
     out += ["", f"Wall time: {result['time_s']:.1f} s with {result['workers']} worker(s)."]
     return "\n".join(out) + "\n"

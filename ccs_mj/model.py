@@ -308,6 +308,8 @@ class TickIO:
         self._base_dm = [float(v) for v in sim.base_damping]
         self._tissue = tissue
         self._tip = int(sim.tip_mocap)
+        self._obs = sim.obstacle_mocap
+        self._tgt = int(sim.target_mocap)
 
     def read(self) -> tuple[list[float], list[float]]:
         """Measured joints ``[s mm, δ mm, θ rad]`` and rates, as lists."""
@@ -333,3 +335,11 @@ class TickIO:
             self._dm[self._dof[i]] = self._base_dm[i] + load.damping[i]
         mp = self._mocap[self._tip]
         mp[0], mp[1], mp[2] = tip_mm[0] * s, tip_mm[1] * s, tip_mm[2] * s
+
+    def write_scene(self, obstacles_mm: np.ndarray, target_mm: np.ndarray) -> None:
+        """Obstacle and target markers (mm), as :func:`set_mocap` does, without its checks."""
+        s = units.M_PER_MM
+        if self._obs.size:
+            self._mocap[self._obs] = obstacles_mm * s
+        mp = self._mocap[self._tgt]
+        mp[0], mp[1], mp[2] = target_mm[0] * s, target_mm[1] * s, target_mm[2] * s

@@ -275,7 +275,7 @@ def run_cosim(
                 break
             io.write(cmd.q_ref, cmd.qd_ref, jl[0], q)
             if moving or i == 0:
-                mjm.set_mocap(sim, obstacles_mm=obs, target_mm=tgt_now)
+                io.write_scene(obs, tgt_now)
             mjm.step(sim, n_sub)
             if out_dir is not None and t >= next_ckpt:
                 write(False, t)

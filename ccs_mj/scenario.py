@@ -17,9 +17,15 @@ import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # the section types live with their concepts (which import this module)
+    from ccs_mj.closed_loop import ControllerParams
+    from ccs_mj.planning.params import PlannerParams
+    from ccs_mj.tissue import TissueParams
+    from controllers.pd import PDGains
 
 
 class ScenarioError(ValueError):
@@ -139,10 +145,10 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = ()
     disturbance: Disturbance = Disturbance()
     sim: Sim = Sim()
-    planner: Any = None  # ccs_mj.planning.params.PlannerParams
-    controller: Any = None  # controllers.chained.ChainedGains
-    joints: Any = None  # controllers.pd.PDGains
-    tissue: Any = None  # ccs_mj.tissue.TissueParams
+    planner: PlannerParams | None = None
+    controller: ControllerParams | None = None
+    joints: PDGains | None = None
+    tissue: TissueParams | None = None
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
     def target(self, index: int) -> Target:
@@ -386,10 +392,8 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
 
 
 def _load_optional(ctx: _Ctx, key: str, raw: dict, module: str, cls_name: str) -> Any:
+    """Parse section ``key`` with ``module.cls_name.from_dict`` (imported lazily: those modules import this one)."""
     import importlib
 
-    try:
-        cls = getattr(importlib.import_module(module), cls_name)
-    except (ImportError, AttributeError):  # pragma: no cover - during bootstrapping only
-        return raw.get(key)
+    cls = getattr(importlib.import_module(module), cls_name)
     return _delegated(ctx, key, raw.get(key, {}), cls.from_dict)

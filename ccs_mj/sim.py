@@ -181,6 +181,8 @@ def run_cosim(
     sim.model.opt.timestep = sim_p.physics_dt
     if callable(commander) and not hasattr(commander, "command"):
         commander = commander(env, sim)
+    setup_s = time.perf_counter() - wall0  # model build and commander (e.g. the preoperative plan)
+    wall0 = time.perf_counter()
     k = sc.needle.k
     needle_r = 0.5 * sc.needle.diameter
     m = len(sc.obstacles)
@@ -214,6 +216,7 @@ def run_cosim(
             "scenario": sc.name, "seed": seed, "case": case, "target_index": target_index,
             "complete": done, "stop_reason": stop_reason if done else "interrupted",
             "sim_time_s": t_now, "wall_time_s": wall, "realtime_factor": t_now / wall if wall > 0 else None,
+            "setup_time_s": setup_s,
             "inserted_length_mm": float(joints[0]), "tip_final": q[:5].tolist(),
             "min_clearance_mm": clear, "collided": bool(clear <= 0.0),
             "target_error_mm": float(np.linalg.norm(q[:3] - env.target_position(t_now))),

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.errors import seed_arg
 from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
 
 # Table 2 of the paper: (mean, std, max, target) for Case I and Case II, per target and overall.
@@ -144,7 +145,7 @@ def markdown(result: dict[str, Any]) -> str:
 def add_table2_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_arg, default=0)
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     p.add_argument("--out", type=Path, default=Path("renders/experiment-table2"))
     p.add_argument("--save-runs", action="store_true", help="also write every run's log under OUT")

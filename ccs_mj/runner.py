@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ccs_mj import scenario as S
-from ccs_mj.errors import UserError
+from ccs_mj.errors import UserError, seed_arg
 from ccs_mj.scenario import ProgramStep
 from ccs_mj.sim import OpenLoopProgram, RunResult, run_cosim
 
@@ -32,7 +32,7 @@ def default_out(scenario: str, case: str, target: int, seed: int) -> Path:
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper", help="built-in scenario name or path to a .toml (default: paper)")
     p.add_argument("--target", type=int, default=1, help="1-based target index (default: 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the run's random generator (default: 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the run's random generator (default: 0)")
     p.add_argument("--case", choices=CASES, default=None,
                    help="intraop (Case II, default), preop (Case I) or open-loop (implied by --open-loop)")
     p.add_argument("--open-loop", metavar="DELTA_MM,THETA_DEG", default=None,

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from ccs_mj.errors import UserError
+from ccs_mj.errors import UserError, seed_arg
 from ccs_mj.tissue import TissueParams
 from controllers import pd
 from controllers.tuning_metrics import StepMetrics, SweepMetrics, TrackingMetrics
@@ -414,7 +414,7 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gains", metavar="TOML", help="starting gains from a file with a [joints] table")
     p.add_argument("--no-tissue", action="store_true", help="test without the tissue load")
     p.add_argument("--auto", action="store_true", help="tune (Kp, Kd) per joint automatically")
-    p.add_argument("--seed", type=int, default=0, help="seed of the tuning's random initial simplex (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the tuning's random initial simplex (default 0)")
     p.add_argument("--max-evals", type=int, default=60, help="objective evaluations per joint (default 60)")
     p.add_argument("--max-time", type=float, default=120.0, metavar="S", help="time budget per joint [s]")
     p.add_argument("--weight", type=float, default=1.0, help="weight w of the tracking RMS term (default 1)")

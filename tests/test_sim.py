@@ -143,3 +143,11 @@ def test_bad_gl_setting_is_a_message_not_a_traceback():
                        timeout=60)
     assert p.returncode == 2
     assert "libegl1" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("cmd", [["run", "--no-video"], ["plan"], ["experiment", "table2"], ["tune-pd"]])
+def test_negative_seed_is_refused_by_argparse(cmd, capsys):
+    with pytest.raises(SystemExit) as ei:
+        main([*cmd, "--seed", "-1"])
+    assert ei.value.code == 2
+    assert "non-negative integer" in capsys.readouterr().err

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ccs_mj.errors import seed_arg
 from ccs_mj.planning import experiments as ex
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import problem_from_scenario
@@ -23,7 +24,7 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--target", type=int, default=1, help="1-based target index")
     parser.add_argument("--planner", choices=["proposed", "conventional"], default="proposed")
     parser.add_argument("--trees", type=int, default=None, help="ValidTreeNum (default: scenario's trees_static)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg, default=0)
     parser.add_argument("--out", default=None,
                         help="output directory (default renders/plan-<scenario>-t<target>-s<seed>)")
 
@@ -70,7 +71,7 @@ def _experiment(name: str) -> tuple[Callable[[argparse.ArgumentParser], None], C
         parser.add_argument("--target", type=int, default=1)
         parser.add_argument("--repeats", type=int, default=_DEFAULT_REPEATS[name])
         parser.add_argument("--trees", type=int, default=100, help="trajectories per repeat")
-        parser.add_argument("--seed", type=int, default=0)
+        parser.add_argument("--seed", type=seed_arg, default=0)
         parser.add_argument("--workers", type=int, default=1, help="worker processes")
         parser.add_argument("--out", default=f"renders/experiment-{name}")
 

@@ -2,12 +2,16 @@
 
 Segment format (mm, unit tangents, curvature 1/mm): ``{"start", "start_tangent", "end",
 "end_tangent", "curvature", "plane_angle", "length"}`` and optionally ``"normal"``.
+:func:`load_trajectories` reads the tracked and candidate trajectories of a run directory.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -62,3 +66,35 @@ def padded(polylines: list[np.ndarray]) -> np.ndarray:
     for k, x in enumerate(polylines):
         out[k, : len(x)] = x
     return out
+
+
+Tracked = list[tuple[float, np.ndarray]]  # (switch time [s], points P×3 [mm]) in time order
+
+
+def load_trajectories(run_dir: os.PathLike | str) -> tuple[Tracked | None, np.ndarray | None]:
+    """Optional trajectories of a closed-loop run dir: ``(tracked, candidates K×P×3 mm)``.
+
+    ``trajectories.json`` (written by the closed loop): ``tracked`` — a list of trajectories
+    with ``t_switch`` [s] and arc ``segments`` (each tracked from its switch time on) — and
+    ``preop_candidates`` (segments).  ``trajectories.npz``: ``trajectory`` (or ``tracked`` /
+    ``desired_path``, P×3 mm, tracked for the whole run) and ``candidates`` (K×P×3, NaN-padded).
+    Missing files or keys give None; a malformed file raises UserError.
+    """
+    run_dir = Path(run_dir)
+    js, nz = run_dir / "trajectories.json", run_dir / "trajectories.npz"
+    if js.is_file():
+        try:
+            d = json.loads(js.read_text())
+            tracked = [(float(tr.get("t_switch", 0.0)), trajectory_points(tr)) for tr in d.get("tracked", [])]
+            cands = [trajectory_points(tr) for tr in d.get("preop_candidates", []) if tr.get("valid", True)]
+        except (ValueError, AttributeError, TypeError) as exc:
+            raise UserError(f"{js} is malformed ({exc})") from exc
+        tracked = sorted((t, p) for t, p in tracked if len(p) > 1) if tracked else None
+        return tracked or None, padded(cands) if cands else None
+    if nz.is_file():
+        with np.load(nz) as z:
+            traj = next((np.asarray(z[k], float) for k in ("trajectory", "tracked", "desired_path") if k in z.files),
+                        None)
+            cand = np.asarray(z["candidates"], float) if "candidates" in z.files else None
+        return ([(-math.inf, traj.reshape(-1, 3))] if traj is not None else None), cand
+    return None, None

@@ -1,0 +1,113 @@
+"""Run logs as the renderer sees them: :class:`RunData` (validated arrays) and :func:`load_run`.
+
+A run directory holds ``log.npz`` + ``summary.json`` (written by ``ccs-mj run``; read by
+:func:`ccs_mj.runlog.load_log`).  Units: mm, s, rad; world frame = needle frame (entry at
+the origin, +x insertion, z up).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from ccs_mj.errors import UserError
+
+
+def _arr(log: dict[str, np.ndarray], key: str, shape_tail: tuple[int, ...], n: int | None,
+         required: bool = True) -> np.ndarray | None:
+    if key not in log:
+        if required:
+            raise UserError(f"run log has no '{key}' array (got {', '.join(sorted(log))}); "
+                            "was it written by 'ccs-mj run'?")
+        return None
+    a = np.asarray(log[key], dtype=float)
+    if n is not None and a.shape[:1] != (n,):
+        raise UserError(f"run log '{key}' has {a.shape[0] if a.ndim else 0} rows, expected {n} (one per 't')")
+    if tuple(a.shape[1:1 + len(shape_tail)]) != shape_tail:
+        raise UserError(f"run log '{key}' has shape {a.shape}, expected (N, {', '.join(map(str, shape_tail))})")
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class RunData:
+    """The parts of a run log the renderer uses (mm, s, rad; world = needle frame).
+
+    ``t`` (N) [s]; ``tip`` (N×3) [mm]; ``joints`` (N×3) ``[s mm, δ mm, θ rad]``;
+    ``target`` (N×3) [mm]; ``obstacles`` (N×M×3) [mm]; ``obstacle_radius`` (M) [mm];
+    ``desired`` (N×3, NaN where none) [mm] or None; ``replan_t`` (R) [s].
+    """
+
+    t: np.ndarray
+    tip: np.ndarray
+    joints: np.ndarray
+    target: np.ndarray
+    obstacles: np.ndarray
+    obstacle_radius: np.ndarray
+    desired: np.ndarray | None = None
+    replan_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_log(cls, log: dict[str, np.ndarray], summary: dict[str, Any] | None = None) -> RunData:
+        """Validate and wrap a ``load_log`` result; UserError names the bad array."""
+        t = _arr(log, "t", (), None)
+        if t.ndim != 1 or t.size == 0:
+            raise UserError(f"run log 't' must be a non-empty 1-D array, got shape {t.shape}")
+        if np.any(np.diff(t) < 0) or not np.all(np.isfinite(t)):
+            raise UserError("run log 't' must be finite and non-decreasing")
+        n = t.size
+        tip = _arr(log, "tip", (), n)
+        if tip.ndim != 2 or tip.shape[1] < 3:
+            raise UserError(f"run log 'tip' has shape {tip.shape}, expected (N, 5): x, y, z [mm], beta, gamma")
+        obstacles = _arr(log, "obstacles", (), n)
+        if obstacles.ndim != 3 or obstacles.shape[2] != 3:
+            raise UserError(f"run log 'obstacles' has shape {obstacles.shape}, expected (N, M, 3)")
+        radius = np.asarray(log.get("obstacle_radius", np.zeros(obstacles.shape[1])), dtype=float).reshape(-1)
+        if radius.size != obstacles.shape[1]:
+            raise UserError(f"run log 'obstacle_radius' has {radius.size} values for {obstacles.shape[1]} obstacles")
+        desired = _arr(log, "desired", (3,), n, required=False)
+        if desired is not None and not np.any(np.isfinite(desired)):
+            desired = None
+        replan = np.asarray(log.get("replan_t", np.zeros(0)), dtype=float).reshape(-1)
+        return cls(t=t, tip=tip[:, :3].copy(), joints=_arr(log, "joints", (3,), n),
+                   target=_arr(log, "target", (3,), n), obstacles=obstacles, obstacle_radius=radius,
+                   desired=desired, replan_t=replan[np.isfinite(replan)], summary=dict(summary or {}))
+
+    @property
+    def n(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def index_at(self, time_s: float | np.ndarray) -> np.ndarray | int:
+        """Index of the last sample at or before ``time_s`` (clipped to the log)."""
+        i = np.searchsorted(self.t, time_s, side="right") - 1
+        return np.clip(i, 0, self.n - 1)
+
+    def tracking_error(self) -> np.ndarray | None:
+        """|tip − desired| per sample [mm] (NaN where no desired point), or None (computed once)."""
+        return self._tracking_error
+
+    @cached_property
+    def _tracking_error(self) -> np.ndarray | None:
+        if self.desired is None:
+            return None
+        return np.linalg.norm(self.tip - self.desired, axis=1)
+
+    def replans_until(self, time_s: float) -> int:
+        """Number of successful replans at or before ``time_s``."""
+        return int(np.count_nonzero(self.replan_t <= time_s))
+
+
+def load_run(run_dir: os.PathLike | str) -> RunData:
+    """Read and validate a run directory (``log.npz`` + optional ``summary.json``)."""
+    from ccs_mj.runlog import load_log
+
+    log, summary = load_log(run_dir)
+    return RunData.from_log(log, summary)

@@ -91,17 +91,7 @@ def add_tube(scene: mujoco.MjvScene, points_m: np.ndarray, radius_m: float, rgba
     # Zero-length pieces are skipped (one vectorised test: np.allclose per piece cost more
     # than the GL draw of the capsule).
     keep = np.flatnonzero(np.any(np.abs(pts[1:] - pts[:-1]) > 1e-9, axis=1))
-    capsule, decor = _CAPSULE, _CAT_DECOR
-    s = scene
-    geoms, n, room = s.geoms, s.ngeom, s.maxgeom - s.ngeom
-    for j in keep[:room]:
-        g = geoms[n]
-        n += 1
-        mujoco.mjv_initGeom(g, capsule, _ZERO3, _ZERO3, _EYE3, col)
-        mujoco.mjv_connector(g, capsule, radius_m, pts[j], pts[j + 1])
-        g.emission = emission
-        g.category = decor
-    s.ngeom = n
+    _add_connectors(scene, _CAPSULE, radius_m, pts, keep, col, emission)
 
 
 def add_polyline(scene: mujoco.MjvScene, points_m: np.ndarray, width_px: float, rgba: Sequence[float]) -> None:
@@ -112,16 +102,22 @@ def add_polyline(scene: mujoco.MjvScene, points_m: np.ndarray, width_px: float, 
         return
     ok = np.all(np.isfinite(pts), axis=1)
     keep = np.flatnonzero(ok[:-1] & ok[1:])
-    line, decor = _LINE, _CAT_DECOR
-    s = scene
-    geoms, n, room = s.geoms, s.ngeom, s.maxgeom - s.ngeom
+    _add_connectors(scene, _LINE, width_px, pts, keep, col, None)
+
+
+def _add_connectors(scene: mujoco.MjvScene, kind: int, size: float, pts: np.ndarray, keep: np.ndarray,
+                    col: np.ndarray, emission: float | None) -> None:
+    """Append connector geoms ``pts[j] → pts[j + 1]`` for ``j`` in ``keep`` (as many as fit)."""
+    geoms, n, room = scene.geoms, scene.ngeom, scene.maxgeom - scene.ngeom
     for j in keep[:room]:
         g = geoms[n]
         n += 1
-        mujoco.mjv_initGeom(g, line, _ZERO3, _ZERO3, _EYE3, col)
-        mujoco.mjv_connector(g, line, width_px, pts[j], pts[j + 1])
-        g.category = decor
-    s.ngeom = n
+        mujoco.mjv_initGeom(g, kind, _ZERO3, _ZERO3, _EYE3, col)
+        mujoco.mjv_connector(g, kind, size, pts[j], pts[j + 1])
+        if emission is not None:
+            g.emission = emission
+        g.category = _CAT_DECOR
+    scene.ngeom = n
 
 
 # --- polyline decimation ------------------------------------------------------------------------

@@ -19,6 +19,7 @@ import numpy as np
 
 from ccs_mj import scenario as S
 from ccs_mj.errors import UserError, seed_arg
+from ccs_mj.planning.problem import problem_from_scenario  # noqa: F401  (the assembly API)
 from ccs_mj.scenario import ProgramStep
 from ccs_mj.sim import OpenLoopProgram, RunResult, run_cosim
 

@@ -109,18 +109,18 @@ class Timers:
 
 # (category, module, attribute[, class]) patched while timing; modules look these up at call time.
 _TIMED: tuple[tuple[str, str, str, str | None], ...] = (
-    ("physics (mj_step)", "ccs_mj.model", "step", None),
-    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "read_joints", None),
-    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "set_joint_reference", None),
-    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "set_mocap", None),
-    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "joint_forces", None),
-    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.model", "apply_tissue_load", None),
-    ("tip model", "ccs_mj.sim", "advance_tip", None),
-    ("controller (chained tracker)", "ccs_mj.closed_loop", "command", "ChainedTracker"),
-    ("planner (intraop replans)", "ccs_mj.closed_loop", "plan_intraop", None),
-    ("planner (preop static plan)", "ccs_mj.closed_loop", "plan_static", None),
+    ("physics (mj_step)", "ccs_mj.robot.plant", "step", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "read_joints", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "set_joint_reference", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "set_mocap", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "joint_forces", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "apply_tissue_load", None),
+    ("tip model", "ccs_mj.cosim", "advance_tip", None),
+    ("controller (chained tracker)", "ccs_mj.tracker", "command", "ChainedTracker"),
+    ("planner (intraop replans)", "ccs_mj.tracker", "plan_intraop", None),
+    ("planner (preop static plan)", "ccs_mj.tracker", "plan_static", None),
     ("logging (recorder, summary)", "ccs_mj.runlog", "append", "Recorder"),
-    ("logging (recorder, summary)", "ccs_mj.closed_loop", "closed_loop_summary", None),
+    ("logging (recorder, summary)", "ccs_mj.tracker", "closed_loop_summary", None),
 )
 
 
@@ -157,8 +157,8 @@ def _paper(quick: bool) -> Any:
 
 def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
     """Open-loop insertion (δ = 2 mm, θ = 90°) of 185 mm at v_d = 1 mm/s, 1 kHz physics; median RTF."""
+    from ccs_mj.cosim import OpenLoopProgram, run_cosim
     from ccs_mj.scenario import ProgramStep
-    from ccs_mj.sim import OpenLoopProgram, run_cosim
 
     sc = _paper(False)
     length = 5.0 if quick else 185.0
@@ -190,7 +190,7 @@ class RunTiming:
 
 def closed_loop_run(sc: Any, case: str, target: int, seed: int) -> RunTiming:
     """One closed-loop run (no output files); wall time includes the preoperative plan."""
-    from ccs_mj.closed_loop import run_closed_loop
+    from ccs_mj.tracker import run_closed_loop
 
     t0 = time.perf_counter()
     res = run_closed_loop(sc, target, seed, case, np.random.default_rng(seed))

@@ -22,13 +22,13 @@ from ccs_mj.scenario import ScenarioError
 _COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "run": ("ccs_mj.runner", "add_run_arguments", "cmd_run",
             "co-simulate an insertion (open-loop program, Case I or Case II) and write a log"),
-    "plan": ("ccs_mj.planning.commands", "add_plan_arguments", "cmd_plan",
+    "plan": ("ccs_mj.plan_command", "add_plan_arguments", "cmd_plan",
              "plan trajectories for a scenario and write plan.json"),
     "render": ("ccs_mj.render.commands", "add_render_arguments", "cmd_render",
                "render a video of an existing run directory"),
     "figure": ("ccs_mj.render.commands", "add_figure_arguments", "cmd_figure",
                "make the paper's figures (fig8, fig9, errors)"),
-    "tune-pd": ("controllers.tuning", "add_tune_arguments", "cmd_tune",
+    "tune-pd": ("ccs_mj.tuning.command", "add_tune_arguments", "cmd_tune",
                 "test and tune the joint PD gains in the MuJoCo model"),
     "bench": ("ccs_mj.bench", "add_bench_arguments", "cmd_bench",
               "measure the speed of every stage and print a table"),
@@ -37,7 +37,7 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
 
 def _experiments() -> dict[str, tuple[Callable, Callable]]:
     exps: dict[str, tuple[Callable, Callable]] = {}
-    for mod in ("ccs_mj.planning.commands", "ccs_mj.experiments"):
+    for mod in ("ccs_mj.plan_command", "ccs_mj.experiments"):
         try:
             exps.update(getattr(importlib.import_module(mod), "EXPERIMENTS", {}))
         except ImportError:

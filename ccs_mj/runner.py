@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from ccs_mj import scenario as S
+from ccs_mj.cosim import OpenLoopProgram, RunResult, run_cosim
 from ccs_mj.errors import UserError, seed_arg
 from ccs_mj.planning.problem import problem_from_scenario  # noqa: F401  (the assembly API)
 from ccs_mj.scenario import ProgramStep
-from ccs_mj.sim import OpenLoopProgram, RunResult, run_cosim
 
 CASES = ("intraop", "preop", "open-loop")
 
@@ -85,7 +85,7 @@ def run(sc: S.Scenario, target: int, seed: int, case: str, *, open_loop: str | N
         cmd = open_loop_program(sc, target, open_loop, length)
         return run_cosim(sc, target, cmd, rng, case=case, seed=seed, static=static,
                          disturbances=disturbances, out_dir=out_dir)
-    from ccs_mj import closed_loop
+    from ccs_mj import tracker as closed_loop
 
     return closed_loop.run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances,
                                        out_dir=out_dir)

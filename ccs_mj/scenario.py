@@ -22,10 +22,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:  # the section types live with their concepts (which import this module)
-    from ccs_mj.closed_loop import ControllerParams
+    from ccs_mj.controllers.pd import PDGains
     from ccs_mj.planning.params import PlannerParams
     from ccs_mj.tissue import TissueParams
-    from controllers.pd import PDGains
+    from ccs_mj.tracker import ControllerParams
 
 
 class ScenarioError(ValueError):
@@ -382,8 +382,8 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     from ccs_mj.planning.params import PlannerParams
 
     planner = _delegated(ctx, "planner", raw.get("planner", {}), PlannerParams.from_dict)
-    controller = _load_optional(ctx, "controller", raw, "ccs_mj.closed_loop", "ControllerParams")
-    joints = _load_optional(ctx, "joints", raw, "controllers.pd", "PDGains")
+    controller = _load_optional(ctx, "controller", raw, "ccs_mj.tracker", "ControllerParams")
+    joints = _load_optional(ctx, "joints", raw, "ccs_mj.controllers.pd", "PDGains")
     tissue = _load_optional(ctx, "tissue", raw, "ccs_mj.tissue", "TissueParams")
 
     return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,

@@ -2,7 +2,7 @@
 
 MuJoCo runs in SI (m, kg, s, N, rad). The needle model, the planners and the
 controllers run in millimetres and seconds like the paper. Conversions between the
-two happen only in :mod:`ccs_mj.model` (the MuJoCo adapter), through these helpers.
+two happen only in :mod:`ccs_mj.robot.plant` (the MuJoCo adapter), through these helpers.
 """
 
 from __future__ import annotations

@@ -38,14 +38,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from ccs_mj import kinematics as kin
-
+STATE_DIM = 7  # q = [x, y, z, β, γ, δ_in, δ_off] (the tip model's state, ccs_mj.kinematics)
 CHAINED_DIM = 7
 CHAINED_INPUT_DIM = 3
 
@@ -65,7 +64,6 @@ __all__ = [
     "feedback",
     "control",
     "desired_from_derivatives",
-    "simulate_kinematic",
     "lateral_error",
 ]
 
@@ -75,8 +73,8 @@ __all__ = [
 
 def _angles_offsets(q: np.ndarray) -> tuple[np.ndarray, ...]:
     q = np.asarray(q, dtype=float)
-    if q.shape[-1] != kin.STATE_DIM:
-        raise ValueError(f"q must have last dimension {kin.STATE_DIM}, got shape {q.shape}")
+    if q.shape[-1] != STATE_DIM:
+        raise ValueError(f"q must have last dimension {STATE_DIM}, got shape {q.shape}")
     return q[..., 3], q[..., 4], q[..., 5], q[..., 6]
 
 
@@ -180,9 +178,9 @@ def input_map_N(q: np.ndarray, k: float) -> np.ndarray:
 def jacobian_M(q: np.ndarray, k: float, h: float = 1e-6) -> np.ndarray:
     """∂M/∂q (7, 7) at a single state by central differences (step ``h`` in mm / rad)."""
     q = np.asarray(q, dtype=float)
-    J = np.empty((CHAINED_DIM, kin.STATE_DIM))
-    for j in range(kin.STATE_DIM):
-        dq = np.zeros(kin.STATE_DIM)
+    J = np.empty((CHAINED_DIM, STATE_DIM))
+    for j in range(STATE_DIM):
+        dq = np.zeros(STATE_DIM)
         dq[j] = h
         J[:, j] = (chained_state(q + dq, k) - chained_state(q - dq, k)) / (2.0 * h)
     return J
@@ -424,93 +422,6 @@ def desired_from_derivatives(
     xi_d = np.stack([p[..., 0], y_xx, y_x, p[..., 1], z_xx, z_x, p[..., 2]], axis=-1)
     u_d = np.stack([x1, u2, u3], axis=-1)
     return xi_d, u_d
-
-
-# --- closed-loop simulation on the pure kinematics ----------------------------------------------------
-
-
-class TimedReference(Protocol):
-    """Anything with ``at_time(t, v_d, t0, sigma0, timing) -> (p, ṗ, p̈, p⃛)`` (time derivatives, W frame)."""
-
-    def at_time(
-        self, t: float | np.ndarray, v_d: float, t0: float = 0.0, sigma0: float = 0.0, timing: str = "arc"
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
-
-
-def simulate_kinematic(
-    q0: np.ndarray,
-    ref: TimedReference,
-    gains: ChainedGains,
-    k: float,
-    v_d: float,
-    t_end: float,
-    dt: float,
-    *,
-    sigma0: float = 0.0,
-    timing: str = "arc",
-    hold: bool = False,
-    check_stability: bool = True,
-    disturbance: Callable[[float, np.ndarray], np.ndarray] | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closed loop of the pure tip kinematics q̇ = G(q)·N(q)(u_d + e_u) tracking ``ref`` at speed v_d.
-
-    Parameters
-    ----------
-    q0 : (7,) initial state (mm, rad).
-    ref : reference with ``at_time`` (e.g. :class:`controllers.reference.ArcReference`), started at
-        arc length ``sigma0`` at t = 0.
-    timing : ``"arc"`` — v_d is the speed along the reference, σ = sigma0 + v_d·t (u_d1 = v_d t_x);
-        ``"depth"`` — v_d is the depth rate ẋ_d, so u_d1 = v_d exactly (the constant-V loop of
-        EQUATIONS §5 and its simulation table).
-    gains, k : feedback gains; steering coefficient in mm⁻².
-    v_d : insertion speed along the reference (mm/s).
-    t_end, dt : horizon and step (s); n = round(t_end/dt) classical RK4 steps.
-    hold : False (default) evaluates the control law at every RK4 stage (continuous-time loop, as
-        in EQUATIONS §5); True holds v constant over each step (sampled-data controller, ZOH).
-    check_stability : call :func:`check_speed` first (refuse unstable speeds).
-    disturbance : optional ``f(t, q) -> q`` applied at the start of every step (e.g. a lateral kick);
-        the recorded q[i] is the state after it.
-
-    Returns
-    -------
-    t (n+1,) in s, q (n+1, 7), xi_d (n+1, 7) the desired chained state at each t.
-    """
-    if check_stability:
-        check_speed(gains, v_d)
-    if dt <= 0.0 or t_end <= 0.0:
-        raise ValueError(f"need dt > 0 and t_end > 0, got dt={dt!r}, t_end={t_end!r}")
-    n = int(round(t_end / dt))
-    t = np.arange(n + 1) * dt
-
-    def desired(ti: float) -> tuple[np.ndarray, np.ndarray]:
-        return desired_from_derivatives(*ref.at_time(ti, v_d, 0.0, sigma0, timing))
-
-    def rate(ti: float, qi: np.ndarray) -> np.ndarray:
-        xi_d, u_d = desired(ti)
-        return kin.tip_rates(qi, control(qi, xi_d, u_d, gains, k), k)
-
-    q = np.empty((n + 1, kin.STATE_DIM))
-    xi_ds = np.empty((n + 1, CHAINED_DIM))
-    q[0] = np.asarray(q0, dtype=float)
-    xi_ds[0] = desired(0.0)[0]
-    qi = q[0].copy()
-    for i in range(n):
-        ti = t[i]
-        if disturbance is not None:
-            qi = np.asarray(disturbance(ti, qi), dtype=float)
-            q[i] = qi
-        if hold:
-            xi_d, u_d = desired(ti)
-            qi = kin.rk4_step(qi, control(qi, xi_d, u_d, gains, k), k, dt)
-        else:
-            r1 = rate(ti, qi)
-            r2 = rate(ti + 0.5 * dt, qi + 0.5 * dt * r1)
-            r3 = rate(ti + 0.5 * dt, qi + 0.5 * dt * r2)
-            r4 = rate(ti + dt, qi + dt * r3)
-            qi = qi + (dt / 6.0) * (r1 + 2.0 * r2 + 2.0 * r3 + r4)
-        q[i + 1] = qi
-        xi_ds[i + 1] = desired(t[i + 1])[0]
-    return t, q, xi_ds
 
 
 def lateral_error(q: np.ndarray, xi_d: np.ndarray, k: float) -> np.ndarray:

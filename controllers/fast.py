@@ -1,8 +1,8 @@
 """Scalar fast path of the chained-form tracking law for one control tick.
 
-Numerically the same law as :func:`controllers.chained.control` fed by
-:meth:`controllers.reference.ArcReference.at_time` and
-:func:`controllers.chained.desired_from_derivatives` (tested to round-off in
+Numerically the same law as :func:`ccs_mj.controllers.chained.control` fed by
+:meth:`ccs_mj.controllers.reference.ArcReference.at_time` and
+:func:`ccs_mj.controllers.chained.desired_from_derivatives` (tested to round-off in
 ``tests/test_fast.py``), written with :mod:`math` on Python floats: NumPy's per-call
 overhead on 3- and 7-vectors dominates a 100 Hz loop, this path is ~10x cheaper.
 
@@ -14,8 +14,8 @@ from __future__ import annotations
 import bisect
 import math
 
-from controllers.chained import ChainedGains
-from controllers.reference import ArcReference
+from ccs_mj.controllers.chained import ChainedGains
+from ccs_mj.controllers.reference import ArcReference
 
 
 class ArcSampler:

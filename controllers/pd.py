@@ -6,8 +6,8 @@ Law, per joint ``i``::
 
 Two implementations that agree to round-off (see ``tests/test_pd.py``):
 
-* :func:`pd_force` -- the reference law in NumPy, vectorised.
-* The in-``mj_step`` fast path.  Every actuator is a position servo with an
+* :func:`pd_force` -- the reference law in NumPy, vectorised (this module: pure math).
+* The in-``mj_step`` fast path (:mod:`ccs_mj.robot.servo`).  Every actuator is a position servo with an
   *integrator* activation (``dyntype="integrator"``, ``gaintype="fixed"`` with
   ``gainprm[0] = Kp``, ``biastype="affine"`` with ``biasprm = [0, -Kp, -Kd]``,
   ``actlimited=false``, ``forcerange = ±limit``).  MuJoCo then computes, inside every
@@ -37,7 +37,6 @@ from dataclasses import dataclass, field, fields
 from functools import cached_property
 from typing import Any
 
-import mujoco
 import numpy as np
 
 JOINT_NAMES: tuple[str, str, str] = ("cannula_translation", "stylet_translation", "stylet_rotation")
@@ -183,64 +182,3 @@ def unwrap_near(theta_ref, theta_now):
         return theta_ref - TWO_PI * math.floor((theta_ref - theta_now) / TWO_PI + 0.5)
     r = np.asarray(theta_ref, dtype=float)
     return r - TWO_PI * np.floor((r - np.asarray(theta_now)) / TWO_PI + 0.5)
-
-
-def actuator_ids(model: mujoco.MjModel) -> np.ndarray:
-    """Actuator ids in ``JOINT_NAMES`` order (actuators are named like their joints)."""
-    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in JOINT_NAMES]
-    missing = [n for n, i in zip(JOINT_NAMES, ids, strict=True) if i < 0]
-    if missing:
-        raise ValueError(f"model has no actuator named {missing}")
-    return np.array(ids, dtype=np.intp)
-
-
-def force_limits(model: mujoco.MjModel, act_ids: np.ndarray | None = None) -> np.ndarray:
-    """Symmetric force limit of each actuator (upper end of ``forcerange``), ``JOINT_NAMES`` order."""
-    ids = actuator_ids(model) if act_ids is None else act_ids
-    return model.actuator_forcerange[ids, 1].copy()
-
-
-def apply_gains(model: mujoco.MjModel, gains: PDGains, act_ids: np.ndarray | None = None) -> None:
-    """Write ``gainprm[0] = Kp`` and ``biasprm[:3] = [0, -Kp, -Kd]`` into the compiled model.
-
-    Also checks that the actuators are integrator-activated affine servos (as in
-    ``models/ccs_robot.xml``), since the fast path relies on it.
-    """
-    ids = actuator_ids(model) if act_ids is None else act_ids
-    integ = int(mujoco.mjtDyn.mjDYN_INTEGRATOR)
-    affine = int(mujoco.mjtBias.mjBIAS_AFFINE)
-    for n, i in zip(JOINT_NAMES, ids, strict=True):
-        if model.actuator_dyntype[i] != integ or model.actuator_biastype[i] != affine:
-            raise ValueError(f"actuator {n!r} must have dyntype='integrator' and biastype='affine'")
-        if model.actuator_actlimited[i]:
-            raise ValueError(f"actuator {n!r} must have actlimited='false'")
-    model.actuator_gainprm[ids, 0] = gains.kp
-    model.actuator_biasprm[ids, 0] = 0.0
-    model.actuator_biasprm[ids, 1] = -gains.kp
-    model.actuator_biasprm[ids, 2] = -gains.kd
-
-
-def set_reference(
-    model: mujoco.MjModel,
-    data: mujoco.MjData,
-    q_ref_si,
-    qd_ref_si,
-    gains: PDGains,
-    act_ids: np.ndarray | None = None,
-    act_adr: np.ndarray | None = None,
-) -> None:
-    """Set the servo reference for the next control tick (SI, ``JOINT_NAMES`` order).
-
-    ``q_ref_si`` is the reference at the current time, ``qd_ref_si`` its (constant) rate
-    over the tick.  Writes ``data.act = q_ref + (Kd/Kp) qd_ref`` and ``data.ctrl = qd_ref``.
-    The rotation reference is used as given: unwrap it first (:func:`unwrap_near`).
-    ``act_ids`` / ``act_adr`` (actuator ids and ``model.actuator_actadr[act_ids]``) may be
-    passed precomputed to save the name look-ups.
-    """
-    if act_ids is None:
-        act_ids = actuator_ids(model)
-    if act_adr is None:
-        act_adr = model.actuator_actadr[act_ids]
-    qd = np.asarray(qd_ref_si, dtype=float)
-    data.act[act_adr] = np.asarray(q_ref_si, dtype=float) + gains.kd_over_kp * qd
-    data.ctrl[act_ids] = qd

@@ -21,8 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from controllers.chained import desired_from_derivatives, state_from_chained
+from ccs_mj.controllers.chained import desired_from_derivatives, state_from_chained
 
 __all__ = ["ArcReference", "arc_point", "rotate_normal", "reference_chained", "state_on_reference"]
 

@@ -4,10 +4,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from ccs_mj.controllers import chained as ch
+from ccs_mj.controllers.reference import ArcReference, arc_point, rotate_normal, state_on_reference
 
 from ccs_mj import kinematics as kin
-from controllers import chained as ch
-from controllers.reference import ArcReference, arc_point, rotate_normal, state_on_reference
+from ccs_mj.kinematic_loop import simulate_kinematic
 
 K = 3e-3  # mm^-2
 PAPER = ch.ChainedGains()
@@ -309,7 +310,7 @@ def _run_case_a(timing, dt=0.05, hold=False):
     ref = _case_a()
     q0 = state_on_reference(ref, 0.0, K)
     q0[1] += 3.0
-    t, q, xi_d = ch.simulate_kinematic(q0, ref, PAPER, K, 1.0, 185.0, dt, timing=timing, hold=hold)
+    t, q, xi_d = simulate_kinematic(q0, ref, PAPER, K, 1.0, 185.0, dt, timing=timing, hold=hold)
     e = xi_d - ch.chained_state(q, K)
     return ref, t, q, e
 
@@ -374,10 +375,10 @@ def test_simulate_refuses_unstable_speed_and_diverges_when_forced():
     q0 = state_on_reference(ref, 0.0, K)
     q0[1] += 1e-3
     with pytest.raises(ValueError, match="unstable"):
-        ch.simulate_kinematic(q0, ref, PAPER, K, 3.0, 100.0, 0.1)
-    _, q, xi_d = ch.simulate_kinematic(q0, ref, PAPER, K, 3.0, 100.0, 0.1, check_stability=False)
+        simulate_kinematic(q0, ref, PAPER, K, 3.0, 100.0, 0.1)
+    _, q, xi_d = simulate_kinematic(q0, ref, PAPER, K, 3.0, 100.0, 0.1, check_stability=False)
     assert abs(q[-1, 1]) > 10 * 1e-3
-    _, q, _ = ch.simulate_kinematic(q0, ref, PAPER, K, 2.5, 100.0, 0.1)
+    _, q, _ = simulate_kinematic(q0, ref, PAPER, K, 2.5, 100.0, 0.1)
     assert abs(q[-1, 1]) < 1e-3 * 0.1
 
 
@@ -390,7 +391,7 @@ def test_case_b_junction_transient_matches_the_sheet():
     ref = ArcReference.from_arcs(p0, t0, [n0, rotate_normal(ne, te, np.pi)], [0.02, 0.005], [30.0, 180.0])
     q0 = state_on_reference(ref, 0.0, K)
     q0[1] += 3.0
-    _, q, xi_d = ch.simulate_kinematic(q0, ref, PAPER, K, 1.0, 185.0, 0.05, timing="depth")
+    _, q, xi_d = simulate_kinematic(q0, ref, PAPER, K, 1.0, 185.0, 0.05, timing="depth")
     x, e = q[:, 0], xi_d - ch.chained_state(q, K)
     lat = np.hypot(e[:, 3], e[:, 6])
     assert _first_below(x, lat, 1.0) == pytest.approx(11.5, rel=0.1)

@@ -4,16 +4,16 @@ import math
 
 import numpy as np
 import pytest
+from ccs_mj.controllers import fast
+from ccs_mj.controllers.chained import ChainedGains
+from ccs_mj.controllers.reference import ArcReference
 
 from ccs_mj import kinematics as kin
 from ccs_mj import scenario as S
-from ccs_mj.closed_loop import ChainedTracker, ControllerParams, run_closed_loop, start_state_of
+from ccs_mj.cosim import run_cosim
 from ccs_mj.errors import UserError
 from ccs_mj.planning.params import PlannerParams
-from ccs_mj.sim import run_cosim
-from controllers import fast
-from controllers.chained import ChainedGains
-from controllers.reference import ArcReference
+from ccs_mj.tracker import ChainedTracker, ControllerParams, run_closed_loop, start_state_of
 
 K = 3e-3
 
@@ -140,7 +140,7 @@ def test_infeasible_preoperative_plan_is_a_clear_error():
 
 def test_preoperative_plan_falls_back_to_initial_positions(monkeypatch):
     """If no motion-aware trajectory exists, plan against the initial positions and say so."""
-    from ccs_mj import closed_loop
+    from ccs_mj import tracker as closed_loop
     from ccs_mj.environment import Environment
     from ccs_mj.planning.result import PlanResult, Status
 

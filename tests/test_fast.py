@@ -1,11 +1,10 @@
 """The scalar fast path equals the vectorised chained-form law."""
 
 import numpy as np
-
-from controllers import chained
-from controllers.chained import ChainedGains
-from controllers.fast import ArcSampler, track
-from controllers.reference import ArcReference, arc_point, rotate_normal
+from ccs_mj.controllers import chained
+from ccs_mj.controllers.chained import ChainedGains
+from ccs_mj.controllers.fast import ArcSampler, track
+from ccs_mj.controllers.reference import ArcReference, arc_point, rotate_normal
 
 K = 3e-3
 

@@ -8,9 +8,10 @@ import time
 import mujoco
 import numpy as np
 import pytest
+from ccs_mj.controllers.pd import JOINT_NAMES
 
-from ccs_mj import model as M
-from ccs_mj.model import (
+from ccs_mj.robot import plant as M
+from ccs_mj.robot.plant import (
     build_model,
     joint_forces,
     read_joints,
@@ -20,7 +21,6 @@ from ccs_mj.model import (
     set_path,
     step,
 )
-from controllers.pd import JOINT_NAMES
 
 OBST = [((60.0, 5.0, -3.0), 6.0), ((120.0, -10.0, 8.0), 9.0)]
 TARGET = (170.0, 0.0, -12.0)
@@ -181,7 +181,7 @@ def test_per_tick_python_overhead(sim):
 
 def test_tick_io_equals_the_per_call_functions():
     """The fused per-tick path writes exactly what the documented functions write."""
-    from ccs_mj import model as mjm
+    from ccs_mj.robot import plant as mjm
     from ccs_mj.tissue import TissueParams
 
     tissue = TissueParams()

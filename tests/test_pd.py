@@ -7,10 +7,11 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from ccs_mj.controllers import pd
+from ccs_mj.controllers.pd import JOINT_NAMES, JointGains, PDGains, pd_force, unwrap_near
 
-from ccs_mj.model import build_model, scene_path
-from controllers import pd
-from controllers.pd import JOINT_NAMES, JointGains, PDGains, pd_force, unwrap_near
+from ccs_mj.robot import servo
+from ccs_mj.robot.plant import build_model, scene_path
 
 
 def _scene():
@@ -45,7 +46,7 @@ def test_joints_actuators_sensors_named_and_paired():
     names = {m.joint(i).name for i in range(m.njnt)} | {m.actuator(i).name for i in range(m.nu)}
     assert names == set(JOINT_NAMES)
     assert all(m.sensor(i).name for i in range(m.nsensor))
-    np.testing.assert_allclose(pd.force_limits(m), [50.0, 20.0, 0.5])
+    np.testing.assert_allclose(servo.force_limits(m), [50.0, 20.0, 0.5])
     assert m.jnt_type[m.joint("stylet_rotation").id] == mujoco.mjtJoint.mjJNT_HINGE
     assert not m.jnt_limited[m.joint("stylet_rotation").id]
     np.testing.assert_allclose(m.jnt_range[m.joint("cannula_translation").id], [0.0, 0.21])
@@ -108,7 +109,7 @@ def test_gains_from_dict_roundtrip_and_errors():
 def test_apply_gains_writes_servo_parameters():
     m = _scene()
     g = PDGains.from_dict({"stylet_translation": {"kp": 123.0, "kd": 4.5}})
-    pd.apply_gains(m, g)
+    servo.apply_gains(m, g)
     a = m.actuator("stylet_translation").id
     assert m.actuator_gainprm[a, 0] == 123.0
     np.testing.assert_array_equal(m.actuator_biasprm[a, :3], [0.0, -123.0, -4.5])
@@ -132,21 +133,21 @@ def test_in_step_servo_equals_python_pd_loop(frictionless):
     fast = _scene()
     if frictionless:
         fast.dof_frictionloss[:] = 0.0
-    pd.apply_gains(fast, gains)
+    servo.apply_gains(fast, gains)
     ref = _scene()
     if frictionless:
         ref.dof_frictionloss[:] = 0.0
     ref.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
     df, dr = mujoco.MjData(fast), mujoco.MjData(ref)
     h, n_sub, n_tick = fast.opt.timestep, 10, 60
-    limit = pd.force_limits(fast)
+    limit = servo.force_limits(fast)
     qa = fast.jnt_qposadr[[fast.joint(n).id for n in JOINT_NAMES]]
     saturated = np.zeros(3, dtype=bool)
     max_err = 0.0
     for k in range(n_tick):
         t0 = k * n_sub * h
         q_r, qd_r = _reference(t0)
-        pd.set_reference(fast, df, q_r, qd_r, gains)
+        servo.set_reference(fast, df, q_r, qd_r, gains)
         mujoco.mj_step(fast, df, nstep=n_sub)
         for j in range(n_sub):
             tau = pd_force(dr.qpos[qa], dr.qvel[qa], q_r + qd_r * (j * h), qd_r, gains.kp, gains.kd, limit)
@@ -173,7 +174,7 @@ def _step_response(joint: int, gains: PDGains, timestep: float, x0: float, dx: f
     for i in range(3):
         if i != joint:
             m.dof_armature[m.jnt_dofadr[m.joint(JOINT_NAMES[i]).id]] = 1e9
-    pd.apply_gains(m, gains)
+    servo.apply_gains(m, gains)
     d = mujoco.MjData(m)
     qa = m.jnt_qposadr[[m.joint(n).id for n in JOINT_NAMES]]
     q0 = np.array([0.05, 0.003, 0.0])
@@ -181,7 +182,7 @@ def _step_response(joint: int, gains: PDGains, timestep: float, x0: float, dx: f
     d.qpos[qa] = q0
     ref = q0.copy()
     ref[joint] = x0 + dx
-    pd.set_reference(m, d, ref, np.zeros(3), gains)
+    servo.set_reference(m, d, ref, np.zeros(3), gains)
     n = int(round(T / timestep))
     x = np.empty(n + 1)
     x[0] = d.qpos[qa[joint]]

@@ -3,8 +3,8 @@
 import argparse
 import json
 
-from ccs_mj.planning import commands
-from ccs_mj.planning.experiments import run_experiment
+from ccs_mj import plan_command as commands
+from ccs_mj.planner_experiments import run_experiment
 
 
 def _args(add, argv):

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from ccs_mj.controllers import chained as ch
+from ccs_mj.controllers.reference import ArcReference, arc_point, reference_chained, rotate_normal, state_on_reference
 
 from ccs_mj import kinematics as kin
-from controllers import chained as ch
-from controllers.reference import ArcReference, arc_point, reference_chained, rotate_normal, state_on_reference
 
 K = 3e-3
 

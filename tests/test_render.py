@@ -159,7 +159,7 @@ def test_candidates_and_trajectory_drawn(run, tmp_path):
 
 @pytest.mark.render
 def test_framebuffer_too_small_is_clear(run):
-    from ccs_mj import model as ccs_model
+    from ccs_mj.robot import plant as ccs_model
 
     sim = ccs_model.build_model([], (50, 0, 0), 1.0, 0.4)
     w0 = sim.model.vis.global_.offwidth

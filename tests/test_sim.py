@@ -9,9 +9,9 @@ import pytest
 from ccs_mj import kinematics as kin
 from ccs_mj import scenario as S
 from ccs_mj.cli import main
+from ccs_mj.cosim import OpenLoopProgram, advance_tip, run_cosim
 from ccs_mj.runlog import load_log
 from ccs_mj.scenario import ProgramStep
-from ccs_mj.sim import OpenLoopProgram, advance_tip, run_cosim
 
 K = 3e-3
 

@@ -8,22 +8,22 @@ import tomllib
 
 import numpy as np
 import pytest
-
-from ccs_mj import scenario
-from ccs_mj.cli import main
-from ccs_mj.model import build_model
-from ccs_mj.tissue import TissueParams, tissue_load
-from controllers import pd
-from controllers.pd import JOINT_NAMES, JointGains, PDGains
-from controllers.tuning import Objective, TestPlan, auto_tune, evaluate, joints_toml, with_joint
-from controllers.tuning_metrics import (
+from ccs_mj.controllers import pd
+from ccs_mj.controllers.pd import JOINT_NAMES, JointGains, PDGains
+from ccs_mj.controllers.response import (
     bandwidth_3db,
     overshoot_formula,
     saturation_stats,
     second_order_prediction,
     step_metrics,
 )
-from controllers.tuning_tests import Conditions, ReplayLog, Rig, ramp_test, replay_test, step_test, sweep_test
+
+from ccs_mj import scenario
+from ccs_mj.cli import main
+from ccs_mj.robot.plant import build_model
+from ccs_mj.tissue import TissueParams, tissue_load
+from ccs_mj.tuning.command import Objective, TestPlan, auto_tune, evaluate, joints_toml, with_joint
+from ccs_mj.tuning.rig import Conditions, ReplayLog, Rig, ramp_test, replay_test, step_test, sweep_test
 
 IDEAL = Conditions(frictionless=True, freeze_others=True)
 

@@ -1,6 +1,6 @@
 """Replay of a run log through the MuJoCo scene, frame by frame (:class:`RunReplay`).
 
-Joint positions (:func:`ccs_mj.model.to_si`), obstacle/target mocap bodies where they were,
+Joint positions (:func:`ccs_mj.robot.plant.to_si`), obstacle/target mocap bodies where they were,
 the needle shaft as a follow-the-leader tube along the tip path up to the time, the tracked
 trajectory and optional candidate trajectories as thin lines.  :func:`frame_times` and
 :func:`n_frames_for` give the frame times of a video of it.
@@ -16,13 +16,13 @@ import math
 import mujoco
 import numpy as np
 
-from ccs_mj import model as ccs_model
 from ccs_mj.errors import UserError
 from ccs_mj.render.cameras import WORKSPACE_LOOKAT_M, WORKSPACE_VIEW, FollowCamera, check_camera, fixed_camera
 from ccs_mj.render.decorations import Style, arc_keep, polyline_ok, subsample_idx
 from ccs_mj.render.offscreen import OffscreenRenderer
 from ccs_mj.render.paths import Tracked
 from ccs_mj.render.rundata import RunData
+from ccs_mj.robot import plant as ccs_model
 
 # Geom group the replay moves geoms it replaces into (not shown by the default MjvOption).
 HIDDEN_GROUP = 5

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ccs_mj import planner_experiments as ex
 from ccs_mj.errors import seed_arg
-from ccs_mj.planning import experiments as ex
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import problem_from_scenario
 from ccs_mj.planning.result import Status
@@ -102,8 +102,8 @@ EXPERIMENTS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry: ``python -m ccs_mj.planning.commands plan|<experiment> [options]``."""
-    p = argparse.ArgumentParser(prog="ccs_mj.planning.commands")
+    """Stand-alone entry: ``python -m ccs_mj.plan_command plan|<experiment> [options]``."""
+    p = argparse.ArgumentParser(prog="ccs_mj.plan_command")
     sub = p.add_subparsers(dest="cmd", required=True)
     add_plan_arguments(sub.add_parser("plan"))
     for name, (add, _run) in EXPERIMENTS.items():

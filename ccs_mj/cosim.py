@@ -7,7 +7,7 @@ Data flow of one control tick (every ``control_dt``, a whole number of physics s
     log row ──► commander (open-loop program, or planner + chained-form controller)
     ──► joint references (PD inside mj_step) + tissue load + mocap bodies ──► physics
 
-Units: mm, s, rad here; :mod:`ccs_mj.model` converts to SI. The commander is any object
+Units: mm, s, rad here; :mod:`ccs_mj.robot.plant` converts to SI. The commander is any object
 with ``command(tick) -> Command``; see :class:`OpenLoopProgram`.
 """
 
@@ -22,12 +22,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ccs_mj import model as mjm
+from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
+from ccs_mj.robot import plant as mjm
 from ccs_mj.runlog import Recorder, atomic_write_json, atomic_write_npz
 from ccs_mj.scenario import ProgramStep, Scenario
 from ccs_mj.tissue import TissueParams
-from controllers.pd import PDGains
 
 # Joint limits of the shipped robot (models/ccs_robot.xml), needle units.
 CANNULA_RANGE_MM = (0.0, 210.0)

@@ -28,8 +28,10 @@ import mujoco
 import numpy as np
 
 from ccs_mj import units
-from ccs_mj.tissue import TissueParams, apply_tissue, remember_base, tissue_load
-from controllers import pd
+from ccs_mj.controllers import pd
+from ccs_mj.robot import servo
+from ccs_mj.robot.loads import apply_tissue, remember_base
+from ccs_mj.tissue import TissueParams, tissue_load
 
 JOINT_NAMES = pd.JOINT_NAMES
 
@@ -155,7 +157,7 @@ def build_model(
         return i
 
     joint_ids = np.array([_id(mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES], dtype=np.intp)
-    act_ids = pd.actuator_ids(model)
+    act_ids = servo.actuator_ids(model)
     for a, j in zip(act_ids, joint_ids, strict=True):
         if model.actuator_trnid[a, 0] != j:
             raise ValueError(
@@ -167,7 +169,7 @@ def build_model(
 
     dof_ids = model.jnt_dofadr[joint_ids].astype(np.intp)
     base_fl, base_dm = remember_base(model, dof_ids)
-    pd.apply_gains(model, gains, act_ids)
+    servo.apply_gains(model, gains, act_ids)
     sim = SimModel(
         model=model,
         data=data,
@@ -177,7 +179,7 @@ def build_model(
         dof_ids=dof_ids,
         act_ids=act_ids,
         act_adr=model.actuator_actadr[act_ids].astype(np.intp),
-        force_limit=pd.force_limits(model, act_ids),
+        force_limit=servo.force_limits(model, act_ids),
         obstacle_mocap=np.array([mocap_id(f"obstacle_{i}") for i in range(len(obstacles))], dtype=np.intp),
         target_mocap=mocap_id("target"),
         tip_mocap=mocap_id("tip"),
@@ -226,7 +228,7 @@ def set_joint_reference(sim: SimModel, q_ref, qd_ref) -> None:
     """
     q = np.asarray(q_ref, dtype=float) * _TO_SI
     q[2] = pd.unwrap_near(float(q[2]), float(sim.data.qpos[sim.qpos_adr[2]]))
-    pd.set_reference(sim.model, sim.data, q, np.asarray(qd_ref, dtype=float) * _TO_SI, sim.gains,
+    servo.set_reference(sim.model, sim.data, q, np.asarray(qd_ref, dtype=float) * _TO_SI, sim.gains,
                      sim.act_ids, sim.act_adr)
 
 

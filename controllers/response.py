@@ -3,7 +3,7 @@
 Conventions
 -----------
 * Time in s.  Positions in *needle units* (mm for the slides, rad for the stylet rotation),
-  efforts in SI (N for the slides, N*m for the rotation), as in :mod:`ccs_mj.model`.
+  efforts in SI (N for the slides, N*m for the rotation), as in :mod:`ccs_mj.robot.plant`.
 * Step metrics work on the step response normalised by the commanded step,
   ``y = (q - q0) / dq`` (dimensionless, 1 = reference reached).  Rise time, overshoot and
   settling time are measured with respect to the *final value* ``y_final`` (mean of the last

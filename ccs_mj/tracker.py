@@ -33,6 +33,10 @@ from typing import Any
 import numpy as np
 
 from ccs_mj import kinematics as kin
+from ccs_mj.controllers import chained, fast
+from ccs_mj.controllers.chained import ChainedGains
+from ccs_mj.controllers.reference import ArcReference
+from ccs_mj.cosim import STYLET_RANGE_MM, Command, RunResult, Tick, run_cosim
 from ccs_mj.environment import Environment
 from ccs_mj.errors import UserError
 from ccs_mj.planning.intraop import plan_intraop
@@ -43,10 +47,6 @@ from ccs_mj.planning.result import PlanResult, Trajectory
 from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.runlog import atomic_write_json
 from ccs_mj.scenario import Scenario
-from ccs_mj.sim import STYLET_RANGE_MM, Command, RunResult, Tick, run_cosim
-from controllers import chained, fast
-from controllers.chained import ChainedGains
-from controllers.reference import ArcReference
 
 _GAIN_KEYS = {"k1", "k2", "k3", "k4", "k5", "k6", "k7", "normalised"}
 
@@ -230,7 +230,7 @@ def _stats(x: np.ndarray) -> dict[str, float]:
 
 def closed_loop_summary(log: dict[str, np.ndarray], tracker: ChainedTracker) -> dict[str, Any]:
     """The closed-loop fields of ``summary.json`` (names documented in README)."""
-    from controllers.pd import JOINT_NAMES
+    from ccs_mj.controllers.pd import JOINT_NAMES
 
     err = np.linalg.norm(log["tip"][:, :3] - log["desired"], axis=1)
     joints, ref = log["joints"], log["joints_ref"]

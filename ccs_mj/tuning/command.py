@@ -2,8 +2,8 @@
 
 The paper closes the low-level loop with one PD controller per joint (Fig. 5) but gives
 no gains.  This module measures a joint's step, ramp, sine-sweep and run-log replay
-responses under the tissue load at a chosen depth (:mod:`controllers.tuning_tests`,
-metrics in :mod:`controllers.tuning_metrics`) and tunes ``(Kp, Kd)`` per joint.
+responses under the tissue load at a chosen depth (:mod:`ccs_mj.tuning.rig`,
+metrics in :mod:`ccs_mj.controllers.response`) and tunes ``(Kp, Kd)`` per joint.
 
 Objective of the automatic tuning (per joint, minimised)::
 
@@ -41,11 +41,11 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.controllers import pd
+from ccs_mj.controllers.response import StepMetrics, SweepMetrics, TrackingMetrics
 from ccs_mj.errors import UserError, seed_arg
 from ccs_mj.tissue import TissueParams
-from controllers import pd
-from controllers.tuning_metrics import StepMetrics, SweepMetrics, TrackingMetrics
-from controllers.tuning_tests import (
+from ccs_mj.tuning.rig import (
     DEFAULT_RAMP,
     DEFAULT_STEP,
     Conditions,

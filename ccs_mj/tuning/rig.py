@@ -1,6 +1,6 @@
 """Tests of one PD joint in the MuJoCo model: step, ramp, sine sweep and run-log replay.
 
-Every test runs the shipped scene (``ccs_mj.model.build_model``) with the in-``mj_step``
+Every test runs the shipped scene (``ccs_mj.robot.plant.build_model``) with the in-``mj_step``
 PD servo.  The tested joint follows a reference; the other joints are held at their
 references by their own PD loops.  The needle--tissue load (``ccs_mj.tissue``) is set for
 the current inserted length (the cannula position) before every control tick, so a test
@@ -20,11 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ccs_mj import model as mjm
-from ccs_mj.errors import UserError
-from ccs_mj.tissue import TissueParams
-from controllers import pd
-from controllers.tuning_metrics import (
+from ccs_mj.controllers import pd
+from ccs_mj.controllers.response import (
     StepMetrics,
     SweepMetrics,
     TrackingMetrics,
@@ -33,6 +30,10 @@ from controllers.tuning_metrics import (
     step_metrics,
     tracking_metrics,
 )
+from ccs_mj.errors import UserError
+from ccs_mj.robot import plant as mjm
+from ccs_mj.robot import servo
+from ccs_mj.tissue import TissueParams
 
 JOINT_NAMES = pd.JOINT_NAMES
 DEFAULT_STEP: tuple[float, float, float] = (1.0, 1.0, math.radians(30.0))
@@ -121,8 +122,8 @@ class Rig:
         return self.sim.gains
 
     def set_gains(self, gains: pd.PDGains) -> None:
-        """Write new gains into the compiled model (``controllers.pd.apply_gains``)."""
-        pd.apply_gains(self.sim.model, gains, self.sim.act_ids)
+        """Write new gains into the compiled model (``ccs_mj.robot.servo.apply_gains``)."""
+        servo.apply_gains(self.sim.model, gains, self.sim.act_ids)
         self.sim = dataclasses.replace(self.sim, gains=gains)
 
     def effective_inertia(self) -> np.ndarray:
@@ -184,7 +185,7 @@ class Rig:
                 s = float(d.qpos[qa[0]] * 1e3) if inserted_mm is None else float(inserted_mm[k])
                 mjm.apply_tissue_load(sim, c.tissue, s)  # type: ignore[arg-type]
             # the rotation reference is fed unwrapped (the replay unwraps the log first)
-            pd.set_reference(m, d, mjm.to_si(q_ref[k]), mjm.to_si(qd_ref[k]), sim.gains, ai, sim.act_adr)
+            servo.set_reference(m, d, mjm.to_si(q_ref[k]), mjm.to_si(qd_ref[k]), sim.gains, ai, sim.act_adr)
             for j in range(int(subs[k])):
                 mujoco.mj_step(m, d)
                 n += 1

@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.assembly import problem_from_scenario
 from ccs_mj.ompl_peer import PlannerUnavailable, plan_ompl
 from ccs_mj.planning.params import PlannerParams
-from ccs_mj.planning.problem import Problem, problem_from_scenario, random_problem
+from ccs_mj.planning.problem import Problem, random_problem
 from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.scenario import load
 
@@ -30,7 +31,7 @@ OMPL_PLANNERS = ("rrt", "kpiece1", "est", "sst")
 
 def problems(quick: bool) -> list[tuple[str, Problem, PlannerParams]]:
     sc = load("paper")
-    prm = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
+    prm = sc.planner
     out = [(f"paper t{i}", problem_from_scenario(sc, i), prm) for i in ((1,) if quick else (1, 2, 3))]
     out += [(f"random {s}", random_problem(s), PlannerParams()) for s in ((3,) if quick else (1, 2, 3))]
     return out

@@ -14,9 +14,10 @@ import time
 
 import numpy as np
 
+from ccs_mj.assembly import problem_from_scenario
 from ccs_mj.planning.intraop import plan_intraop
 from ccs_mj.planning.params import PlannerParams
-from ccs_mj.planning.problem import StartState, problem_from_scenario
+from ccs_mj.planning.problem import StartState
 from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.scenario import load
 
@@ -24,7 +25,7 @@ from ccs_mj.scenario import load
 def run(quick: bool = False) -> list[dict]:
     """Measure; ``quick`` uses fewer repetitions."""
     sc = load("paper")
-    prm = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
+    prm = sc.planner
     rows = []
     static_times, prop_nodes, conv_nodes = [], [], []
     for ti in (1, 2, 3):
@@ -92,13 +93,13 @@ def _motion_aware_replans(sc, prm: PlannerParams, n_runs: int) -> list[dict]:
     (``motion_from_environment`` at t = depth / speed) and a replan every 1 mm along the
     previous best trajectory. This is where the latency tail comes from (failed replans run
     every tree to max_iterations against the time-aware check)."""
-    from ccs_mj.environment import Environment
-    from ccs_mj.planning.motion import motion_from_environment
+    from ccs_mj.assembly import environment_from_scenario
+    from ccs_mj.world_model import motion_from_environment
 
     times, fails = [], 0
     v = sc.needle.speed
     for ti in range(1, 1 + n_runs):
-        env = Environment.from_scenario(sc, ti, np.random.default_rng(ti))
+        env = environment_from_scenario(sc, ti, np.random.default_rng(ti))
         prob = problem_from_scenario(sc, ti)
         moving = prob.with_environment(motion=motion_from_environment(env, 0.0, v))
         prev = plan_static(moving, prm, np.random.default_rng(ti), trees=200).best_trajectory

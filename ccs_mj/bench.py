@@ -118,7 +118,7 @@ _TIMED: tuple[tuple[str, str, str, str | None], ...] = (
     ("tip model", "ccs_mj.cosim", "advance_tip", None),
     ("controller (chained tracker)", "ccs_mj.tracker", "command", "ChainedTracker"),
     ("planner (intraop replans)", "ccs_mj.tracker", "plan_intraop", None),
-    ("planner (preop static plan)", "ccs_mj.tracker", "plan_static", None),
+    ("planner (preop static plan)", "ccs_mj.assembly", "plan_static", None),
     ("logging (recorder, summary)", "ccs_mj.runlog", "append", "Recorder"),
     ("logging (recorder, summary)", "ccs_mj.tracker", "closed_loop_summary", None),
 )
@@ -145,20 +145,19 @@ def timed(timers: Timers) -> Iterator[Timers]:
 
 
 def _paper(quick: bool) -> Any:
-    from ccs_mj.planning.params import PlannerParams
     from ccs_mj.scenario import load
 
     sc = load("paper")
     if quick:  # a few seconds of simulated insertion, 20 preoperative trees
-        prm = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
+        prm = sc.planner
         sc = dataclasses.replace(sc.with_sim(max_time=2.0), planner=dataclasses.replace(prm, trees_static=20))
     return sc
 
 
 def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
     """Open-loop insertion (δ = 2 mm, θ = 90°) of 185 mm at v_d = 1 mm/s, 1 kHz physics; median RTF."""
-    from ccs_mj.cosim import OpenLoopProgram, run_cosim
-    from ccs_mj.scenario import ProgramStep
+    from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
+    from ccs_mj.runner import run_commander
 
     sc = _paper(False)
     length = 5.0 if quick else 185.0
@@ -167,7 +166,7 @@ def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
     for rep in range(n):
         prog = OpenLoopProgram((ProgramStep(math.inf, 2.0, 90.0),), sc.needle.speed, length)
         t0 = time.perf_counter()
-        r = run_cosim(sc, 1, prog, np.random.default_rng(rep), seed=rep)
+        r = run_commander(sc, 1, prog, np.random.default_rng(rep), seed=rep)
         wall = time.perf_counter() - t0
         sim_t = r.summary["sim_time_s"]
         rtf.append(sim_t / wall)
@@ -190,7 +189,7 @@ class RunTiming:
 
 def closed_loop_run(sc: Any, case: str, target: int, seed: int) -> RunTiming:
     """One closed-loop run (no output files); wall time includes the preoperative plan."""
-    from ccs_mj.tracker import run_closed_loop
+    from ccs_mj.runner import run_closed_loop
 
     t0 = time.perf_counter()
     res = run_closed_loop(sc, target, seed, case, np.random.default_rng(seed))

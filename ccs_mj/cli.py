@@ -14,8 +14,7 @@ import sys
 import textwrap
 from collections.abc import Callable, Sequence
 
-from ccs_mj.errors import UserError
-from ccs_mj.scenario import ScenarioError
+from ccs_mj.errors import ScenarioError, UserError
 
 # (module, function adding arguments, function running) — imported lazily so that a
 # missing optional extra only affects its own subcommand.

@@ -23,7 +23,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccs_mj.scenario import Disturbance, Motion, Scenario
+
+@dataclass(frozen=True)
+class Motion:
+    """Sinusoidal motion about the initial position: P(t) = P0 + amplitude·sin(2πt/period)·P.
+
+    P is a unit direction redrawn (seeded) each time the sine crosses zero (paper eq. 23).
+    """
+
+    amplitude_mm: float = 0.0
+    period_s: float = 1.0
+
+    @property
+    def moving(self) -> bool:
+        return self.amplitude_mm > 0.0
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Lateral tip offsets of ``magnitude`` mm applied at the given insertion depths."""
+
+    depths: tuple[float, ...] = ()  # [mm of inserted length]
+    magnitude: float = 0.0  # [mm]
 
 
 def random_direction(rng: np.random.Generator) -> np.ndarray:
@@ -85,19 +106,6 @@ class Environment:
     obstacle_radius: np.ndarray  # (M,) [mm]
     target: MovingPoints  # one point
     target_tolerance: float  # [mm]
-
-    @classmethod
-    def from_scenario(cls, sc: Scenario, target_index: int, rng: np.random.Generator,
-                      t_max: float | None = None, static: bool = False) -> Environment:
-        """Build the environment; ``static=True`` freezes every body at its initial position."""
-        t_max = sc.sim.max_time if t_max is None else t_max
-        tgt = sc.target(target_index)
-        still = Motion(0.0, 1.0)
-        obs_m = [still if static else o.motion for o in sc.obstacles]
-        obstacles = MovingPoints.create(np.array([o.center for o in sc.obstacles], float).reshape(-1, 3),
-                                        obs_m, t_max, rng)
-        target = MovingPoints.create(np.array([tgt.position]), [still if static else tgt.motion], t_max, rng)
-        return cls(obstacles, np.array([o.radius for o in sc.obstacles], float), target, tgt.tolerance)
 
     def obstacle_positions(self, t: float) -> np.ndarray:
         return self.obstacles.at(t)

@@ -7,6 +7,10 @@ class UserError(Exception):
     """An error caused by the user's input or environment; the message says the fix."""
 
 
+class ScenarioError(ValueError):
+    """A scenario file is malformed; the message names the file, key and problem."""
+
+
 def seed_arg(text: str) -> int:
     """argparse type for ``--seed``: a non-negative integer (numpy's generators refuse negatives)."""
     import argparse

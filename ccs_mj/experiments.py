@@ -34,7 +34,7 @@ CASES = ("preop", "intraop")
 def _one(job: tuple[str, int, int, str, str | None]) -> dict[str, Any]:
     scenario, target, seed, case, out = job
     from ccs_mj import scenario as S
-    from ccs_mj.tracker import run_closed_loop
+    from ccs_mj.runner import run_closed_loop
 
     sc = S.load(scenario)
     res = run_closed_loop(sc, target, seed, case, np.random.default_rng(seed),

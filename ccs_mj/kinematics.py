@@ -16,6 +16,8 @@ All functions are pure and broadcast over leading axes.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 STATE_DIM = 7
@@ -89,6 +91,38 @@ def integrate(q0: np.ndarray, v: np.ndarray, k: float, dt: float, substeps: int 
             q = rk4_step(q, vi, k, h)
         out[i + 1] = q
     return out
+
+
+# --- one control tick from measured joints ----------------------------------------
+
+
+def advance_tip(q: np.ndarray, j0, j1, k: float) -> np.ndarray:
+    """Integrate the tip model over one tick from measured joints ``j0`` to ``j1`` ([s mm, δ mm, θ rad]).
+
+    Inserted length and offsets are taken linear in time over the tick. β and γ are then
+    exact quadratics, and the position is Simpson's rule (= RK4 for this system) of the
+    tangent over the tick: fourth order in the tick, in pure Python for speed.
+    """
+    ds = float(j1[0] - j0[0])
+    a0, b0 = j0[1] * math.cos(j0[2]), j0[1] * math.sin(j0[2])
+    a1, b1 = j1[1] * math.cos(j1[2]), j1[1] * math.sin(j1[2])
+    x, y, z, beta, gamma = (float(v) for v in q[:5])
+    kd = k * ds
+
+    def ang(tau: float) -> tuple[float, float]:
+        return (beta + kd * (a0 * tau + 0.5 * (a1 - a0) * tau * tau),
+                gamma + kd * (b0 * tau + 0.5 * (b1 - b0) * tau * tau))
+
+    px = py = pz = 0.0
+    for tau, w in ((0.0, 1.0), (0.5, 4.0), (1.0, 1.0)):
+        bt, gt = ang(tau)
+        cb = math.cos(bt)
+        px += w * math.cos(gt) * cb
+        py += w * math.sin(gt) * cb
+        pz -= w * math.sin(bt)
+    b1_, g1_ = ang(1.0)
+    f = ds / 6.0
+    return np.array([x + f * px, y + f * py, z + f * pz, b1_, g1_, a1, b1])
 
 
 # --- frames -------------------------------------------------------------------------

@@ -10,9 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from ccs_mj import planner_experiments as ex
+from ccs_mj.assembly import problem_from_scenario
 from ccs_mj.errors import seed_arg
-from ccs_mj.planning.params import PlannerParams
-from ccs_mj.planning.problem import problem_from_scenario
 from ccs_mj.planning.result import Status
 from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.scenario import ScenarioError, load
@@ -39,7 +38,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     try:
         sc = load(args.scenario)
         prob = problem_from_scenario(sc, args.target)
-        params = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
+        params = sc.planner
         if args.trees is not None and args.trees < 1:
             return _fail(f"--trees must be >= 1, got {args.trees}")
         res = plan_static(prob, params, np.random.default_rng(args.seed), variant=args.planner, trees=args.trees)

@@ -18,8 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ccs_mj.planning.params import PlannerParams
-from ccs_mj.planning.problem import problem_from_scenario
+from ccs_mj.assembly import problem_from_scenario
 from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.scenario import load
 
@@ -34,7 +33,7 @@ PAPER = {
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
     """One plan of ``task['trees']`` trees; returns the Fig. 6-7 metrics (picklable, top level)."""
     sc = load(task["scenario"])
-    base = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
+    base = sc.planner
     params = replace(base, **task.get("overrides", {}))
     prob = problem_from_scenario(sc, task["target"])
     rng = np.random.default_rng([task["seed"], task["index"]])

@@ -13,15 +13,26 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from ccs_mj import scenario as S
-from ccs_mj.cosim import OpenLoopProgram, RunResult, run_cosim
+from ccs_mj.assembly import (
+    closed_loop_tracker,
+    cosim_setup,
+    disturbances_from_scenario,
+    environment_from_scenario,
+    problem_from_scenario,  # noqa: F401  (the assembly API, re-exported)
+)
+from ccs_mj.cosim import Command, Commander, RunResult, Tick, run_cosim
+from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.errors import UserError, seed_arg
-from ccs_mj.planning.problem import problem_from_scenario  # noqa: F401  (the assembly API)
-from ccs_mj.scenario import ProgramStep
+from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
+from ccs_mj.runlog import atomic_write_json
+from ccs_mj.tracker import trajectories_json
 
 CASES = ("intraop", "preop", "open-loop")
 
@@ -83,12 +94,46 @@ def run(sc: S.Scenario, target: int, seed: int, case: str, *, open_loop: str | N
     rng = np.random.default_rng(seed)
     if case == "open-loop":
         cmd = open_loop_program(sc, target, open_loop, length)
-        return run_cosim(sc, target, cmd, rng, case=case, seed=seed, static=static,
-                         disturbances=disturbances, out_dir=out_dir)
-    from ccs_mj import tracker as closed_loop
+        return run_commander(sc, target, cmd, rng, seed=seed, case=case, static=static, disturbances=disturbances,
+                             out_dir=out_dir)
+    return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances, out_dir=out_dir)
 
-    return closed_loop.run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances,
-                                       out_dir=out_dir)
+
+def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.random.Generator, *,
+                  seed: int | None = None, case: str = "open-loop", static: bool = False, disturbances: bool = True,
+                  out_dir: Path | None = None, setup_time_s: float = 0.0, env: Environment | None = None,
+                  dist: Disturbances | None = None, on_tick: Callable[[Tick, Command], None] | None = None,
+                  ) -> RunResult:
+    """Co-simulate ``sc`` with any commander (open-loop program, tracker, your own).
+
+    The environment and the disturbances are drawn from ``rng`` in that order unless given.
+    """
+    env = environment_from_scenario(sc, target, rng, static=static) if env is None else env
+    dist = disturbances_from_scenario(sc, rng, disturbances) if dist is None else dist
+    meta = {"scenario": sc.name, "seed": seed, "case": case, "target_index": target}
+    return run_cosim(cosim_setup(sc), env, dist, commander, meta=meta, setup_time_s=setup_time_s,
+                     out_dir=out_dir, on_tick=on_tick)
+
+
+def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: str, rng: np.random.Generator, *,
+                    static: bool = False, disturbances: bool = True, out_dir: Path | None = None) -> RunResult:
+    """Case I (``preop``) or Case II (``intraop``) through the co-simulation; also ``trajectories.json``.
+
+    ``rng`` is split in two: the plan and the tracker's replans draw from one, the environment
+    and the disturbances from the other.
+    """
+    plan_rng, run_rng = rng.spawn(2)
+    env = environment_from_scenario(sc, target_index, run_rng, static=static)
+    dist = disturbances_from_scenario(sc, run_rng, disturbances)
+    t0 = time.perf_counter()
+    tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng)
+    res = run_commander(sc, target_index, tracker, run_rng, seed=seed, case=case, out_dir=out_dir,
+                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist)
+    res.extra["tracker"] = tracker
+    res.extra["plan"] = tracker.plan
+    if out_dir is not None:
+        atomic_write_json(Path(out_dir) / "trajectories.json", trajectories_json(tracker))
+    return res
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -17,37 +17,23 @@ import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:  # the section types live with their concepts (which import this module)
-    from ccs_mj.controllers.pd import PDGains
-    from ccs_mj.planning.params import PlannerParams
-    from ccs_mj.tissue import TissueParams
-    from ccs_mj.tracker import ControllerParams
+from ccs_mj.controllers.pd import PDGains
+from ccs_mj.environment import Disturbance, Motion
+from ccs_mj.errors import ScenarioError
+from ccs_mj.open_loop import ProgramStep
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.tissue import TissueParams
+from ccs_mj.tracker import TrackerParams
 
-
-class ScenarioError(ValueError):
-    """A scenario file is malformed; the message names the file, key and problem."""
+__all__ = ["Disturbance", "Entry", "Motion", "Needle", "Obstacle", "ProgramStep", "Scenario", "ScenarioError",
+           "Sim", "Target", "Workspace", "builtin_scenarios", "from_dict", "load", "resolve"]
 
 
 # --- value objects ----------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Motion:
-    """Sinusoidal motion about the initial position: P(t) = P0 + amplitude·sin(2πt/period)·P.
-
-    P is a unit direction redrawn (seeded) each time the sine crosses zero (paper eq. 23).
-    """
-
-    amplitude_mm: float = 0.0
-    period_s: float = 1.0
-
-    @property
-    def moving(self) -> bool:
-        return self.amplitude_mm > 0.0
 
 
 @dataclass(frozen=True)
@@ -106,23 +92,6 @@ class Obstacle:
 
 
 @dataclass(frozen=True)
-class Disturbance:
-    """Lateral tip offsets of ``magnitude`` mm applied at the given insertion depths."""
-
-    depths: tuple[float, ...] = ()  # [mm of inserted length]
-    magnitude: float = 0.0  # [mm]
-
-
-@dataclass(frozen=True)
-class ProgramStep:
-    """Open-loop stylet program entry: hold (delta, theta) until inserted length ``until_mm``."""
-
-    until_mm: float
-    delta: float  # [mm]
-    theta_deg: float  # [deg]
-
-
-@dataclass(frozen=True)
 class Sim:
     physics_dt: float = 0.001  # [s]
     control_dt: float = 0.01  # [s], a whole number of physics steps
@@ -145,10 +114,10 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = ()
     disturbance: Disturbance = Disturbance()
     sim: Sim = Sim()
-    planner: PlannerParams | None = None
-    controller: ControllerParams | None = None
-    joints: PDGains | None = None
-    tissue: TissueParams | None = None
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    controller: TrackerParams = field(default_factory=TrackerParams)
+    joints: PDGains = field(default_factory=PDGains)
+    tissue: TissueParams = field(default_factory=TissueParams)
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
     def target(self, index: int) -> Target:
@@ -379,21 +348,11 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
         raise ctx.fail("sim.control_dt", f"{sim.control_dt} s must be a whole number of physics steps "
                        f"({sim.physics_dt} s); e.g. control_dt = {max(1, round(ratio)) * sim.physics_dt:g}")
 
-    from ccs_mj.planning.params import PlannerParams
-
     planner = _delegated(ctx, "planner", raw.get("planner", {}), PlannerParams.from_dict)
-    controller = _load_optional(ctx, "controller", raw, "ccs_mj.tracker", "ControllerParams")
-    joints = _load_optional(ctx, "joints", raw, "ccs_mj.controllers.pd", "PDGains")
-    tissue = _load_optional(ctx, "tissue", raw, "ccs_mj.tissue", "TissueParams")
+    controller = _delegated(ctx, "controller", raw.get("controller", {}), TrackerParams.from_dict)
+    joints = _delegated(ctx, "joints", raw.get("joints", {}), PDGains.from_dict)
+    tissue = _delegated(ctx, "tissue", raw.get("tissue", {}), TissueParams.from_dict)
 
     return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
                     targets=tuple(targets), obstacles=tuple(obstacles), disturbance=dist, sim=sim,
                     planner=planner, controller=controller, joints=joints, tissue=tissue, raw=raw)
-
-
-def _load_optional(ctx: _Ctx, key: str, raw: dict, module: str, cls_name: str) -> Any:
-    """Parse section ``key`` with ``module.cls_name.from_dict`` (imported lazily: those modules import this one)."""
-    import importlib
-
-    cls = getattr(importlib.import_module(module), cls_name)
-    return _delegated(ctx, key, raw.get(key, {}), cls.from_dict)

@@ -27,63 +27,75 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ccs_mj import kinematics as kin
-from ccs_mj.controllers import chained, fast
+from ccs_mj.controllers import fast
 from ccs_mj.controllers.chained import ChainedGains
+from ccs_mj.controllers.pd import JOINT_NAMES
 from ccs_mj.controllers.reference import ArcReference
-from ccs_mj.cosim import STYLET_RANGE_MM, Command, RunResult, Tick, run_cosim
+from ccs_mj.cosim import Command, Tick
 from ccs_mj.environment import Environment
-from ccs_mj.errors import UserError
 from ccs_mj.planning.intraop import plan_intraop
-from ccs_mj.planning.motion import motion_from_environment
 from ccs_mj.planning.params import PlannerParams
-from ccs_mj.planning.problem import Problem, StartState, problem_from_scenario
+from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.result import PlanResult, Trajectory
-from ccs_mj.planning.rrtstar import plan_static
-from ccs_mj.runlog import atomic_write_json
-from ccs_mj.scenario import Scenario
+from ccs_mj.robot.plant import robot_joint_limits
+from ccs_mj.world_model import motion_from_environment
 
 _GAIN_KEYS = {"k1", "k2", "k3", "k4", "k5", "k6", "k7", "normalised"}
 
 
+def _number(key: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+        raise ValueError(f"'{key}' must be a finite number >= 0, got {v!r}")
+    return float(v)
+
+
 @dataclass(frozen=True)
-class ControllerParams:
-    """The scenario's ``[controller]`` section: chained gains plus execution options."""
+class ReplanPolicy:
+    """When Case II replans and what its planner is told (the ``[controller]`` replan keys)."""
+
+    handover_ticks: int = 1  # a replan starts from the state predicted this many ticks ahead
+    stop_replan_mm: float = 2.0  # no replanning within this depth of the target
+    replan_deviation_mm: float = 0.5  # also replan at once when |tip - desired| exceeds this (0: off)
+    motion_aware: bool = True  # plans avoid where moving obstacles can be when the tip gets there
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """The scenario's ``[controller]`` section: chained gains, execution options and the replan policy."""
 
     gains: ChainedGains = field(default_factory=ChainedGains)
     delta_cap_mm: float = 7.8  # largest commanded stylet offset (joint range is 0..8 mm)
-    handover_ticks: int = 1  # a replan starts from the state predicted this many ticks ahead
-    stop_replan_mm: float = 2.0  # no replanning within this depth of the target
-    replan_deviation_mm: float = 0.5  # Case II also replans at once when |tip - desired| exceeds this (0: off)
     theta_hold_mm: float = 1e-3  # below this commanded δ, θ is held (undefined at δ = 0)
-    motion_aware: bool = True  # plans avoid where moving obstacles can be when the tip gets there
+    replan: ReplanPolicy = field(default_factory=ReplanPolicy)
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> ControllerParams:
-        own = {f.name for f in fields(cls)} - {"gains"}
-        unknown = set(d) - own - _GAIN_KEYS
+    def from_dict(cls, d: Mapping[str, Any]) -> TrackerParams:
+        """Parse the flat ``[controller]`` table (gains k1..k7, normalised, options, replan keys)."""
+        own = {f.name for f in fields(cls)} - {"gains", "replan"}
+        policy = {f.name for f in fields(ReplanPolicy)}
+        unknown = set(d) - own - policy - _GAIN_KEYS
         if unknown:
-            raise ValueError(f"unknown key '{sorted(unknown)[0]}' (allowed: {', '.join(sorted(own | _GAIN_KEYS))})")
+            allowed = ", ".join(sorted(own | policy | _GAIN_KEYS))
+            raise ValueError(f"unknown key '{sorted(unknown)[0]}' (allowed: {allowed})")
         gains = ChainedGains.from_dict({k: v for k, v in d.items() if k in _GAIN_KEYS})
-        kw: dict[str, Any] = {}
-        for key in own & set(d):
+        rp: dict[str, Any] = {}
+        for key in policy & set(d):
             v = d[key]
             if key == "motion_aware":
                 if not isinstance(v, bool):
                     raise ValueError(f"'motion_aware' must be true or false, got {v!r}")
-                kw[key] = v
-            elif isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"'{key}' must be a finite number >= 0, got {v!r}")
+                rp[key] = v
             else:
-                kw[key] = int(v) if key == "handover_ticks" else float(v)
-        p = cls(gains=gains, **kw)
-        if not 0 < p.delta_cap_mm <= STYLET_RANGE_MM[1]:
-            raise ValueError(f"'delta_cap_mm' must be in (0, {STYLET_RANGE_MM[1]}] mm (the stylet joint range)")
+                rp[key] = int(_number(key, v)) if key == "handover_ticks" else _number(key, v)
+        p = cls(gains=gains, replan=ReplanPolicy(**rp), **{key: _number(key, d[key]) for key in own & set(d)})
+        stylet = robot_joint_limits().stylet_mm
+        if not 0 < p.delta_cap_mm <= stylet[1]:
+            raise ValueError(f"'delta_cap_mm' must be in (0, {stylet[1]}] mm (the stylet joint range)")
         return p
 
 
@@ -116,15 +128,17 @@ class ReplanStats:
 class ChainedTracker:
     """Commander that tracks planned arcs with the chained-form law (and replans in Case II)."""
 
-    def __init__(self, sc: Scenario, env: Environment, problem: Problem | None, plan: PlanResult | None, case: str,
-                 ctrl: ControllerParams, params: PlannerParams, rng: np.random.Generator,
-                 reference: ArcReference | None = None) -> None:
-        """Track ``plan``'s best trajectory (or a given ``reference``, for tests: case ``preop``)."""
-        self.sc, self.env, self.problem, self.case = sc, env, problem, case
+    def __init__(self, env: Environment, problem: Problem | None, plan: PlanResult | None, case: str,
+                 ctrl: TrackerParams, params: PlannerParams, rng: np.random.Generator, *,
+                 k: float, v_d: float, dt: float, reference: ArcReference | None = None) -> None:
+        """Track ``plan``'s best trajectory (or a given ``reference``, for tests: case ``preop``).
+
+        ``k`` the needle's steering coefficient [mm⁻²], ``v_d`` the insertion speed [mm/s],
+        ``dt`` the control period [s]; ``problem`` is the planning problem replans start from.
+        """
+        self.env, self.problem, self.case, self.plan = env, problem, case, plan
         self.ctrl, self.params, self.rng = ctrl, params, rng
-        self.k = sc.needle.k
-        self.v_d = sc.needle.speed
-        self.dt = sc.sim.control_dt
+        self.k, self.v_d, self.dt = k, v_d, dt
         self.trajectory: Trajectory | None = plan.best_trajectory if plan is not None else None
         self.reference = reference if reference is not None else reference_from_trajectory(self.trajectory)
         self.sampler = fast.ArcSampler(self.reference)
@@ -142,12 +156,12 @@ class ChainedTracker:
     def _replan(self, tick: Tick, v: tuple[float, float, float]) -> None:
         """Plan from the tip state predicted ``handover_ticks`` ahead under the current input ``v``."""
         q = tick.tip.copy()
-        h = self.ctrl.handover_ticks * self.dt
+        h = self.ctrl.replan.handover_ticks * self.dt
         if h > 0:
             q = kin.rk4_step(q, np.array(v), self.k, h)
         start = start_state_of(q, self.k)
         motion = None
-        if self.ctrl.motion_aware and self.env.obstacles.amplitude.any():
+        if self.ctrl.replan.motion_aware and self.env.obstacles.amplitude.any():
             motion = motion_from_environment(self.env, tick.t + h, self.v_d)
         prob = self.problem.with_environment(tick.obstacles, tick.target, start, motion=motion)
         t_wall = time.perf_counter()
@@ -159,7 +173,7 @@ class ChainedTracker:
             self.stats.failure_t.append(tick.t)
             self.stats.failure_status.append(res.status.name)
             return
-        self.pending = (tick.index + self.ctrl.handover_ticks, traj, reference_from_trajectory(traj))
+        self.pending = (tick.index + self.ctrl.replan.handover_ticks, traj, reference_from_trajectory(traj))
 
     # -- the commander -------------------------------------------------------------------------
 
@@ -181,10 +195,10 @@ class ChainedTracker:
         (vx, wy, wz), p = fast.track(q.tolist(), self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
         if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
             return self._hold(tick, "controller_singular")
-        if self.case == "intraop" and self.pending is None and tick.target[0] - q[0] > self.ctrl.stop_replan_mm:
+        if self.case == "intraop" and self.pending is None and tick.target[0] - q[0] > self.ctrl.replan.stop_replan_mm:
             due = tick.joints[0] >= self.next_replan_mm
-            if not due and self.ctrl.replan_deviation_mm > 0:  # event trigger, e.g. after a disturbance
-                due = math.dist(p, q[:3]) > self.ctrl.replan_deviation_mm
+            if not due and self.ctrl.replan.replan_deviation_mm > 0:  # event trigger, e.g. after a disturbance
+                due = math.dist(p, q[:3]) > self.ctrl.replan.replan_deviation_mm
             if due:
                 self.next_replan_mm = tick.joints[0] + self.params.replan_interval_mm
                 self._replan(tick, (max(vx, 0.0), wy, wz))
@@ -198,6 +212,18 @@ class ChainedTracker:
         self.s_ref += vx * self.dt
         self.d_cmd = d_next
         return Command(q_ref, qd_ref, np.array(p))
+
+    # -- what the tracker adds to the run's summary and log -----------------------------------------
+
+    def report(self, log: dict[str, np.ndarray]) -> dict[str, Any]:
+        """The closed-loop fields of ``summary.json`` (and the preoperative plan's, if any)."""
+        out = closed_loop_summary(log, self)
+        if self.plan is not None:
+            out["preop_plan"] = preop_plan_summary(self.plan)
+        return out
+
+    def log_arrays(self) -> dict[str, np.ndarray]:
+        return {"replan_t": np.array(self.stats.replan_t)}
 
     def _theta_of(self, d: tuple[float, float], theta_prev: float) -> float:
         if math.hypot(d[0], d[1]) < self.ctrl.theta_hold_mm:
@@ -230,8 +256,6 @@ def _stats(x: np.ndarray) -> dict[str, float]:
 
 def closed_loop_summary(log: dict[str, np.ndarray], tracker: ChainedTracker) -> dict[str, Any]:
     """The closed-loop fields of ``summary.json`` (names documented in README)."""
-    from ccs_mj.controllers.pd import JOINT_NAMES
-
     err = np.linalg.norm(log["tip"][:, :3] - log["desired"], axis=1)
     joints, ref = log["joints"], log["joints_ref"]
     rms = np.sqrt(np.nanmean((ref - joints) ** 2, axis=0)) if len(joints) else np.full(3, np.nan)
@@ -251,73 +275,16 @@ def closed_loop_summary(log: dict[str, np.ndarray], tracker: ChainedTracker) -> 
     }
 
 
-def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator, params: PlannerParams,
-                      env: Environment | None = None, motion_aware: bool = True) -> tuple[Problem, PlanResult]:
-    """Algorithm 1 from the entry point with the initial environment; UserError if infeasible.
-
-    With ``env`` and ``motion_aware``, moving obstacles are checked where they can be when the
-    tip gets there (their motion as known at t = 0, see :mod:`ccs_mj.planning.motion`). If no
-    tree finds such a trajectory, the plan falls back to the obstacles' initial positions
-    (``plan.info["motion_aware"]`` says which; the intraoperative replans stay motion-aware).
-    """
-    problem = problem_from_scenario(sc, target_index)
-    plan = None
-    if motion_aware and env is not None and env.obstacles.amplitude.any():
-        robust = problem.with_environment(motion=motion_from_environment(env, 0.0, sc.needle.speed))
-        plan = plan_static(robust, params, rng)
-        plan.info["motion_aware"] = True
-    if plan is None or plan.best_trajectory is None:
-        plan = plan_static(problem, params, rng)
-        plan.info["motion_aware"] = False
-    if plan.best_trajectory is None:
-        raise UserError(
-            f"no feasible trajectory to target {target_index} of scenario '{sc.name}' "
-            f"(planner status {plan.status.name}, {len(plan.trajectories)} trees of {params.max_iterations} "
-            "iterations): move the target or obstacles, or raise [planner] trees_static / max_iterations"
-        )
-    return problem, plan
+def preop_plan_summary(plan: PlanResult) -> dict[str, Any]:
+    """``summary.json`` ``preop_plan``: status, time, whether motion-aware, valid trees, best nodes and cost."""
+    best = plan.best_trajectory
+    return {"status": plan.status.name, "time_s": plan.time_s, "motion_aware": plan.info.get("motion_aware", False),
+            "valid_trees": sum(t.valid for t in plan.trajectories),
+            "nodes": best.nodes if best is not None else None, "cost": best.cost if best is not None else None}
 
 
-def run_closed_loop(sc: Scenario, target_index: int, seed: int | None, case: str, rng: np.random.Generator, *,
-                    static: bool = False, disturbances: bool = True, out_dir: Path | None = None) -> RunResult:
-    """Case I (``preop``) or Case II (``intraop``) through the co-simulation."""
-    if case not in ("preop", "intraop"):
-        raise ValueError(f"case must be 'preop' or 'intraop', got {case!r}")
-    ctrl = sc.controller if isinstance(sc.controller, ControllerParams) else ControllerParams()
-    params = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
-    try:
-        chained.check_speed(ctrl.gains, sc.needle.speed)
-    except ValueError as exc:
-        raise UserError(f"{sc.source}: [controller] / [needle].speed: {exc}") from None
-    plan_rng, run_rng = rng.spawn(2)
-    holder: dict[str, Any] = {}
-
-    def factory(env: Environment, _sim: Any) -> ChainedTracker:
-        problem, plan = preoperative_plan(sc, target_index, plan_rng, params, env, ctrl.motion_aware)
-        holder["plan"] = plan
-        holder["t"] = ChainedTracker(sc, env, problem, plan, case, ctrl, params, plan_rng)
-        return holder["t"]
-
-    res = run_cosim(sc, target_index, factory, run_rng, case=case, seed=seed, static=static,
-                    disturbances=disturbances, out_dir=out_dir,
-                    extra_summary=lambda log: closed_loop_summary(log, holder["t"]),
-                    extra_log=lambda: {"replan_t": np.array(holder["t"].stats.replan_t)})
-    tracker, plan = holder["t"], holder["plan"]
-    res.extra["tracker"] = tracker
-    res.extra["plan"] = plan
-    res.summary["preop_plan"] = {"status": plan.status.name, "time_s": plan.time_s,
-                                 "motion_aware": plan.info.get("motion_aware", False),
-                                 "valid_trees": sum(t.valid for t in plan.trajectories),
-                                 "nodes": plan.best_trajectory.nodes, "cost": plan.best_trajectory.cost}
-    if out_dir is not None:
-        write_closed_loop(Path(out_dir), res, tracker)
-    return res
-
-
-def write_closed_loop(out: Path, res: RunResult, tracker: ChainedTracker) -> None:
-    """``trajectories.json`` (every tracked trajectory, the preoperative candidates) and the final summary."""
-    atomic_write_json(out / "trajectories.json", {
-        "tracked": [{"t_switch": t, **traj.to_json()} for t, traj in tracker.trajectories],
-        "preop_candidates": [tr.to_json() for tr in res.extra["plan"].trajectories if tr.valid],
-    })
-    atomic_write_json(out / "summary.json", res.summary)
+def trajectories_json(tracker: ChainedTracker) -> dict[str, Any]:
+    """``trajectories.json``: every tracked trajectory with its switch time, and the preoperative candidates."""
+    plan = tracker.plan
+    return {"tracked": [{"t_switch": t, **traj.to_json()} for t, traj in tracker.trajectories],
+            "preop_candidates": [tr.to_json() for tr in plan.trajectories if tr.valid] if plan is not None else []}

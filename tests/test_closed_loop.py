@@ -10,10 +10,10 @@ from ccs_mj.controllers.reference import ArcReference
 
 from ccs_mj import kinematics as kin
 from ccs_mj import scenario as S
-from ccs_mj.cosim import run_cosim
 from ccs_mj.errors import UserError
 from ccs_mj.planning.params import PlannerParams
-from ccs_mj.tracker import ChainedTracker, ControllerParams, run_closed_loop, start_state_of
+from ccs_mj.runner import run_closed_loop, run_commander
+from ccs_mj.tracker import ChainedTracker, TrackerParams, start_state_of
 
 K = 3e-3
 
@@ -56,11 +56,9 @@ def test_cosim_from_3mm_offset_follows_the_kinematic_closed_loop():
     sc = S.from_dict({"targets": [{"position": [150.0, 0.0, 0.0]}]}, name="arc")
     ref = ArcReference.from_arcs([0.0, 3.0, 0.0], [1.0, 0, 0], [[0.0, 0.0, -1.0]], [0.005], [200.0])
 
-    def factory(env, _sim):
-        return ChainedTracker(sc, env, None, None, "preop", ControllerParams(), PlannerParams(),
-                              np.random.default_rng(0), reference=ref)
-
-    res = run_cosim(sc, 1, factory, np.random.default_rng(0), case="preop")
+    tracker = ChainedTracker(None, None, None, "preop", TrackerParams(), PlannerParams(), np.random.default_rng(0),
+                             k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt, reference=ref)
+    res = run_commander(sc, 1, tracker, np.random.default_rng(0), case="preop")
     tip = res.log["tip"]
 
     def lateral(ps):
@@ -73,7 +71,7 @@ def test_cosim_from_3mm_offset_follows_the_kinematic_closed_loop():
     free = _kinematic_loop(ref, math.inf, 60.0)
     assert first_below(free, 1.0) == pytest.approx(11.5, rel=0.1)
     assert first_below(free, 0.1) == pytest.approx(19.0, rel=0.1)
-    capped = _kinematic_loop(ref, ControllerParams().delta_cap_mm, 150.0)
+    capped = _kinematic_loop(ref, TrackerParams().delta_cap_mm, 150.0)
     lat_co, lat_cap = lateral(tip[:, :3]), lateral(capped[:, :3])
     assert np.abs(lat_co - np.interp(tip[:, 0], capped[:, 0], lat_cap)).max() < 0.05
     assert first_below(tip, 0.1) < 25.0
@@ -140,8 +138,8 @@ def test_infeasible_preoperative_plan_is_a_clear_error():
 
 def test_preoperative_plan_falls_back_to_initial_positions(monkeypatch):
     """If no motion-aware trajectory exists, plan against the initial positions and say so."""
-    from ccs_mj import tracker as closed_loop
-    from ccs_mj.environment import Environment
+    from ccs_mj import assembly as closed_loop
+    from ccs_mj.assembly import environment_from_scenario
     from ccs_mj.planning.result import PlanResult, Status
 
     real = closed_loop.plan_static
@@ -153,7 +151,7 @@ def test_preoperative_plan_falls_back_to_initial_positions(monkeypatch):
 
     monkeypatch.setattr(closed_loop, "plan_static", fake)
     sc = S.load("paper")
-    env = Environment.from_scenario(sc, 1, np.random.default_rng(0))
+    env = environment_from_scenario(sc, 1, np.random.default_rng(0))
     _, plan = closed_loop.preoperative_plan(sc, 1, np.random.default_rng(0), sc.planner, env)
     assert plan.best_trajectory is not None and plan.info["motion_aware"] is False
     _, plan = closed_loop.preoperative_plan(sc, 1, np.random.default_rng(0), sc.planner, env, motion_aware=False)

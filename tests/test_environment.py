@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ccs_mj import scenario as S
-from ccs_mj.environment import Disturbances, Environment, MovingPoints, random_direction
+from ccs_mj.assembly import environment_from_scenario
+from ccs_mj.environment import Disturbances, MovingPoints, random_direction
 from ccs_mj.scenario import Disturbance, Motion
 
 
@@ -29,12 +30,12 @@ def test_motion_follows_eq23_and_is_continuous():
 
 def test_same_seed_same_environment():
     sc = S.load("paper")
-    a = Environment.from_scenario(sc, 1, np.random.default_rng(7))
-    b = Environment.from_scenario(sc, 1, np.random.default_rng(7))
-    c = Environment.from_scenario(sc, 1, np.random.default_rng(8))
+    a = environment_from_scenario(sc, 1, np.random.default_rng(7))
+    b = environment_from_scenario(sc, 1, np.random.default_rng(7))
+    c = environment_from_scenario(sc, 1, np.random.default_rng(8))
     np.testing.assert_array_equal(a.obstacle_positions(33.3), b.obstacle_positions(33.3))
     assert not np.allclose(a.obstacle_positions(33.3), c.obstacle_positions(33.3))
-    s = Environment.from_scenario(sc, 2, np.random.default_rng(7), static=True)
+    s = environment_from_scenario(sc, 2, np.random.default_rng(7), static=True)
     np.testing.assert_array_equal(s.target_position(100.0), sc.targets[1].position)
 
 

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 
+from ccs_mj.assembly import problem_from_scenario
 from ccs_mj.planning.checker import check_trajectory
 from ccs_mj.planning.intraop import (
     available_nodes,
@@ -13,7 +14,7 @@ from ccs_mj.planning.intraop import (
     plan_intraop,
 )
 from ccs_mj.planning.params import PlannerParams
-from ccs_mj.planning.problem import StartState, make_problem, problem_from_scenario, random_problem
+from ccs_mj.planning.problem import StartState, make_problem, random_problem
 from ccs_mj.planning.result import Status
 from ccs_mj.planning.rrtstar import Planner, Tree, plan_static
 from ccs_mj.planning.space import Sampler

@@ -7,14 +7,16 @@ import math
 import numpy as np
 import pytest
 
+from ccs_mj.assembly import environment_from_scenario, problem_from_scenario
 from ccs_mj.environment import Environment
 from ccs_mj.planning.checker import check_trajectory
 from ccs_mj.planning.intraop import direct_trajectory, plan_intraop
-from ccs_mj.planning.motion import ObstacleMotion, _abs_sin_max, _sin_range, motion_from_environment
+from ccs_mj.planning.motion import ObstacleMotion, _abs_sin_max, _sin_range
 from ccs_mj.planning.params import PlannerParams
-from ccs_mj.planning.problem import StartState, make_problem, problem_from_scenario, random_problem
+from ccs_mj.planning.problem import StartState, make_problem, random_problem
 from ccs_mj.planning.rrtstar import Planner, plan_static
 from ccs_mj.scenario import load
+from ccs_mj.world_model import motion_from_environment
 
 X = np.array([1.0, 0.0, 0.0])
 Y = np.array([0.0, 1.0, 0.0])
@@ -187,7 +189,7 @@ def test_planners_with_motion_return_only_checker_accepted_trajectories(seed):
 def test_paper_scenario_with_motion_plans_and_checks():
     sc = load("paper")
     rng = np.random.default_rng(0)
-    env = Environment.from_scenario(sc, 1, rng)
+    env = environment_from_scenario(sc, 1, rng)
     solved = 0
     for t_now in (0.0, 20.0, 30.0):
         mo = motion_from_environment(env, t_now, sc.needle.speed)
@@ -202,7 +204,7 @@ def test_paper_scenario_with_motion_plans_and_checks():
 
 def test_motion_from_environment_uses_only_the_current_direction():
     sc = load("paper")
-    env = Environment.from_scenario(sc, 1, np.random.default_rng(3))
+    env = environment_from_scenario(sc, 1, np.random.default_rng(3))
     mp = env.obstacles
     for t_now in (0.0, 10.0, 24.99, 25.0, 42.0, 77.7):
         mo = motion_from_environment(env, t_now, 1.0)

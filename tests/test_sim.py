@@ -9,8 +9,10 @@ import pytest
 from ccs_mj import kinematics as kin
 from ccs_mj import scenario as S
 from ccs_mj.cli import main
-from ccs_mj.cosim import OpenLoopProgram, advance_tip, run_cosim
+from ccs_mj.kinematics import advance_tip
+from ccs_mj.open_loop import OpenLoopProgram
 from ccs_mj.runlog import load_log
+from ccs_mj.runner import run_commander
 from ccs_mj.scenario import ProgramStep
 
 K = 3e-3
@@ -48,7 +50,7 @@ def test_advance_tip_matches_rk4_of_the_model():
 def test_open_loop_insertion_traces_circle_of_radius_one_over_k_delta(paper, delta, theta):
     sc = S.from_dict({"targets": [{"position": [150.0, 0.0, 0.0]}]}, name="free")
     prog = OpenLoopProgram((ProgramStep(math.inf, delta, theta),), 1.0, 100.0)
-    res = run_cosim(sc, 1, prog, np.random.default_rng(0))
+    res = run_commander(sc, 1, prog, np.random.default_rng(0))
     assert res.summary["stop_reason"] == "length_reached"
     tip = res.log["tip"]
     sel = res.log["joints"][:, 0] > 2.0  # after the stylet has settled
@@ -90,7 +92,7 @@ def test_disturbance_is_applied_and_logged(paper):
     sc = S.from_dict({"targets": [{"position": [150.0, 0.0, 0.0]}],
                       "disturbance": {"depths": [5.0], "magnitude": 3.0}}, name="d")
     prog = OpenLoopProgram((ProgramStep(math.inf, 0.5, 0.0),), 1.0, 10.0)
-    res = run_cosim(sc, 1, prog, np.random.default_rng(1))
+    res = run_commander(sc, 1, prog, np.random.default_rng(1))
     off = res.log["disturbance_offset"]
     assert np.linalg.norm(off[-1]) == pytest.approx(3.0)
     i = int(np.argmax(np.linalg.norm(off, axis=1) > 0))
@@ -101,8 +103,8 @@ def test_disturbance_is_applied_and_logged(paper):
 
 def test_same_seed_same_log(paper):
     prog = OpenLoopProgram((ProgramStep(math.inf, 1.0, 45.0),), 1.0, 8.0)
-    a = run_cosim(paper, 1, prog, np.random.default_rng(5))
-    b = run_cosim(paper, 1, prog, np.random.default_rng(5))
+    a = run_commander(paper, 1, prog, np.random.default_rng(5))
+    b = run_commander(paper, 1, prog, np.random.default_rng(5))
     for key in ("tip", "obstacles", "target", "joints"):
         np.testing.assert_array_equal(a.log[key], b.log[key])
 
@@ -115,7 +117,7 @@ def test_interrupted_run_keeps_a_partial_log(tmp_path, paper):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run_cosim(paper, 1, prog, np.random.default_rng(0), out_dir=tmp_path, on_tick=boom)
+        run_commander(paper, 1, prog, np.random.default_rng(0), out_dir=tmp_path, on_tick=boom)
     log, summary = load_log(tmp_path)
     assert summary["complete"] is False and summary["stop_reason"] == "interrupted"
     assert log["t"][-1] == pytest.approx(3.0)

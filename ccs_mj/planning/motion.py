@@ -43,12 +43,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from ccs_mj.environment import Environment
 
 _HALF_PI = 0.5 * math.pi
 _TWO_PI = 2.0 * math.pi
@@ -61,7 +57,8 @@ class ObstacleMotion:
     ``p0`` (K,3) [mm] centres of oscillation, ``amplitude`` (K,) [mm], ``period`` (K,) [s],
     ``direction`` (K,3) unit directions in force at ``t_now``. Timing window parameters
     ``stretch`` (≥ 1), ``slack_s`` [s] and ``horizon_s`` [s]: see the module docstring.
-    Build with :meth:`make` (validates and normalises) or :func:`motion_from_environment`.
+    Build with :meth:`make` (validates and normalises);
+    :func:`ccs_mj.world_model.motion_from_environment` adapts an environment.
     """
 
     p0: np.ndarray
@@ -251,17 +248,3 @@ def _abs_sin_max(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     """max |sin| over [x1, x2] (x1 ≤ x2), elementwise."""
     peak = _HALF_PI + math.pi * np.ceil((x1 - _HALF_PI) / math.pi)
     return np.where(peak <= x2, 1.0, np.maximum(np.abs(np.sin(x1)), np.abs(np.sin(x2))))
-
-
-def motion_from_environment(env: Environment, t_now: float, speed: float, **timing: float) -> ObstacleMotion:
-    """The obstacle motion of ``env`` as known at ``t_now``: amplitudes, periods, centres of
-    oscillation and the direction in force now, ``env.obstacles.directions[i, ⌊2 t_now/T_i⌋]``
-    (never a later one). ``timing``: ``stretch``, ``slack_s``, ``horizon_s`` (see module)."""
-    mp = env.obstacles
-    k = len(mp.p0)
-    if k:
-        h = np.minimum((2.0 * t_now / mp.period).astype(int), mp.directions.shape[1] - 1)
-        d = mp.directions[np.arange(k), h]
-    else:
-        d = np.zeros((0, 3))
-    return ObstacleMotion.make(mp.p0, mp.amplitude, mp.period, d, t_now, speed, **timing)

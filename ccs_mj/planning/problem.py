@@ -12,9 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccs_mj import kinematics as kin
 from ccs_mj.planning.motion import ObstacleMotion
-from ccs_mj.scenario import Scenario, ScenarioError
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,32 +106,6 @@ def make_problem(start: StartState, goal: np.ndarray, *, obstacles: np.ndarray |
     return Problem(start, np.asarray(goal, float).reshape(3), float(tolerance), obs, rad,
                    np.asarray(workspace[0], float), np.asarray(workspace[1], float),
                    k * delta_min, k * delta_max, needle_diameter / 2.0, k)
-
-
-def problem_from_scenario(scenario: Scenario, target_index: int, obstacles_mm: np.ndarray | None = None,
-                          target_mm: np.ndarray | None = None, start: StartState | None = None) -> Problem:
-    """Problem for target ``target_index`` (1-based) of ``scenario``.
-
-    ``obstacles_mm`` (K,3) / ``target_mm`` (3,) override the scenario's initial positions
-    (moving environment); ``start`` overrides the entry state (entry point, tangent from the
-    entry angles (β0, γ0), no plane). Raises :class:`ScenarioError` for a bad target index.
-    """
-    tgt = scenario.target(target_index)
-    if start is None:
-        t0 = kin.tangent(scenario.entry.beta, scenario.entry.gamma)
-        start = StartState.make(np.array(scenario.entry.position, float), t0)
-    centers = np.array([o.center for o in scenario.obstacles], float).reshape(-1, 3)
-    radii = np.array([o.radius for o in scenario.obstacles], float)
-    if obstacles_mm is not None:
-        o = np.asarray(obstacles_mm, float).reshape(-1, 3)
-        if o.shape != centers.shape:
-            raise ScenarioError(f"obstacles_mm has shape {o.shape}; the scenario has {centers.shape[0]} obstacles")
-        centers = o
-    goal = np.array(tgt.position, float) if target_mm is None else np.asarray(target_mm, float).reshape(3)
-    nd = scenario.needle
-    return Problem(start, goal, float(tgt.tolerance), centers, radii,
-                   np.array(scenario.workspace.min, float), np.array(scenario.workspace.max, float),
-                   nd.rho_min, nd.rho_max, nd.diameter / 2.0, nd.k)
 
 
 def random_problem(seed: int) -> Problem:

@@ -19,6 +19,7 @@ Typical loop::
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import math
 from collections.abc import Sequence
@@ -53,6 +54,32 @@ def scene_path() -> str:
     return str(importlib.resources.files("ccs_mj.models").joinpath("scene.xml"))
 
 
+@dataclass(frozen=True)
+class JointLimits:
+    """Ranges of the two slides in needle units [mm], read from the compiled model's ``jnt_range``."""
+
+    cannula_mm: tuple[float, float]
+    stylet_mm: tuple[float, float]
+
+
+def read_joint_limits(model: mujoco.MjModel) -> JointLimits:
+    """The cannula and stylet ranges of ``model`` (``models/ccs_robot.xml``), in mm."""
+    def rng(name: str) -> tuple[float, float]:
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if j < 0 or not model.jnt_limited[j]:
+            raise ValueError(f"scene has no limited joint named {name!r}")
+        lo, hi = model.jnt_range[j]
+        return float(units.m_to_mm(float(lo))), float(units.m_to_mm(float(hi)))
+
+    return JointLimits(rng(JOINT_NAMES[0]), rng(JOINT_NAMES[1]))
+
+
+@functools.lru_cache(maxsize=1)
+def robot_joint_limits() -> JointLimits:
+    """Joint limits of the shipped robot (compiles ``scene.xml`` once per process)."""
+    return read_joint_limits(mujoco.MjModel.from_xml_path(scene_path()))
+
+
 @dataclass(frozen=True, eq=False)
 class SimModel:
     """A compiled scene and the precomputed indices the per-tick functions use.
@@ -78,6 +105,7 @@ class SimModel:
     base_damping: np.ndarray  # joints' own dof_damping (no tissue)
     needle_diameter_mm: float
     target_radius_mm: float
+    limits: JointLimits
 
     @property
     def n_obstacles(self) -> int:
@@ -188,6 +216,7 @@ def build_model(
         base_damping=base_dm,
         needle_diameter_mm=needle_d,
         target_radius_mm=target_r,
+        limits=read_joint_limits(model),
     )
     reset(sim)
     return sim

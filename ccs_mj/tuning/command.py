@@ -434,8 +434,8 @@ def _starting_point(args: argparse.Namespace) -> tuple[pd.PDGains, TissueParams 
         from ccs_mj import scenario as scn
 
         sc = scn.load(args.scenario)
-        gains = sc.joints if isinstance(sc.joints, pd.PDGains) else gains
-        tissue = sc.tissue if isinstance(sc.tissue, TissueParams) else tissue
+        gains = sc.joints
+        tissue = sc.tissue
         dt = sc.sim.physics_dt
     if args.gains:
         try:

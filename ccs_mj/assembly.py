@@ -1,0 +1,124 @@
+"""Assembly: scenario sections → the objects of the layers below (problem, environment, co-simulation).
+
+The planning layer never sees a :class:`~ccs_mj.scenario.Scenario` and the co-simulation loop
+never reads one; this module is where a scenario becomes a planning :class:`Problem`, an
+:class:`~ccs_mj.environment.Environment` and a :class:`~ccs_mj.cosim.CosimSetup`. Units: mm, s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ccs_mj import kinematics as kin
+from ccs_mj.controllers.chained import check_speed
+from ccs_mj.cosim import CosimSetup
+from ccs_mj.environment import Disturbance, Disturbances, Environment, Motion, MovingPoints
+from ccs_mj.errors import UserError
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.problem import Problem, StartState
+from ccs_mj.planning.result import PlanResult
+from ccs_mj.planning.rrtstar import plan_static
+from ccs_mj.scenario import Scenario, ScenarioError
+from ccs_mj.tracker import ChainedTracker
+from ccs_mj.world_model import motion_from_environment
+
+
+def problem_from_scenario(scenario: Scenario, target_index: int, obstacles_mm: np.ndarray | None = None,
+                          target_mm: np.ndarray | None = None, start: StartState | None = None) -> Problem:
+    """Problem for target ``target_index`` (1-based) of ``scenario``.
+
+    ``obstacles_mm`` (K,3) / ``target_mm`` (3,) override the scenario's initial positions
+    (moving environment); ``start`` overrides the entry state (entry point, tangent from the
+    entry angles (β0, γ0), no plane). Raises :class:`ScenarioError` for a bad target index.
+    """
+    tgt = scenario.target(target_index)
+    if start is None:
+        t0 = kin.tangent(scenario.entry.beta, scenario.entry.gamma)
+        start = StartState.make(np.array(scenario.entry.position, float), t0)
+    centers = np.array([o.center for o in scenario.obstacles], float).reshape(-1, 3)
+    radii = np.array([o.radius for o in scenario.obstacles], float)
+    if obstacles_mm is not None:
+        o = np.asarray(obstacles_mm, float).reshape(-1, 3)
+        if o.shape != centers.shape:
+            raise ScenarioError(f"obstacles_mm has shape {o.shape}; the scenario has {centers.shape[0]} obstacles")
+        centers = o
+    goal = np.array(tgt.position, float) if target_mm is None else np.asarray(target_mm, float).reshape(3)
+    nd = scenario.needle
+    return Problem(start, goal, float(tgt.tolerance), centers, radii,
+                   np.array(scenario.workspace.min, float), np.array(scenario.workspace.max, float),
+                   nd.rho_min, nd.rho_max, nd.diameter / 2.0, nd.k)
+
+
+def environment_from_scenario(sc: Scenario, target_index: int, rng: np.random.Generator,
+                              t_max: float | None = None, static: bool = False) -> Environment:
+    """The moving obstacles and target ``target_index`` of ``sc`` (eq. 23), directions drawn from ``rng``.
+
+    ``static=True`` freezes every body at its initial position; ``t_max`` defaults to the
+    scenario's ``[sim] max_time``.
+    """
+    t_max = sc.sim.max_time if t_max is None else t_max
+    tgt = sc.target(target_index)
+    still = Motion(0.0, 1.0)
+    obs_m = [still if static else o.motion for o in sc.obstacles]
+    obstacles = MovingPoints.create(np.array([o.center for o in sc.obstacles], float).reshape(-1, 3),
+                                    obs_m, t_max, rng)
+    target = MovingPoints.create(np.array([tgt.position]), [still if static else tgt.motion], t_max, rng)
+    return Environment(obstacles, np.array([o.radius for o in sc.obstacles], float), target, tgt.tolerance)
+
+
+def cosim_setup(sc: Scenario) -> CosimSetup:
+    """The co-simulation's view of a scenario: needle, entry, workspace, timing, PD gains, tissue."""
+    return CosimSetup(
+        needle_k=sc.needle.k, needle_diameter=sc.needle.diameter,
+        entry=(*sc.entry.position, sc.entry.beta, sc.entry.gamma),
+        workspace_min=sc.workspace.min, workspace_max=sc.workspace.max,
+        physics_dt=sc.sim.physics_dt, control_dt=sc.sim.control_dt, max_time=sc.sim.max_time,
+        gains=sc.joints, tissue=sc.tissue,
+    )
+
+
+def disturbances_from_scenario(sc: Scenario, rng: np.random.Generator, enabled: bool = True) -> Disturbances:
+    """The scenario's tip disturbances (none when ``enabled`` is false); angles drawn from ``rng``."""
+    return Disturbances(sc.disturbance if enabled else Disturbance(), rng)
+
+
+def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator, params: PlannerParams,
+                      env: Environment | None = None, motion_aware: bool = True) -> tuple[Problem, PlanResult]:
+    """Algorithm 1 from the entry point with the initial environment; UserError if infeasible.
+
+    With ``env`` and ``motion_aware``, moving obstacles are checked where they can be when the
+    tip gets there (their motion as known at t = 0, see :mod:`ccs_mj.planning.motion`). If no
+    tree finds such a trajectory, the plan falls back to the obstacles' initial positions
+    (``plan.info["motion_aware"]`` says which; the intraoperative replans stay motion-aware).
+    """
+    problem = problem_from_scenario(sc, target_index)
+    plan = None
+    if motion_aware and env is not None and env.obstacles.amplitude.any():
+        robust = problem.with_environment(motion=motion_from_environment(env, 0.0, sc.needle.speed))
+        plan = plan_static(robust, params, rng)
+        plan.info["motion_aware"] = True
+    if plan is None or plan.best_trajectory is None:
+        plan = plan_static(problem, params, rng)
+        plan.info["motion_aware"] = False
+    if plan.best_trajectory is None:
+        raise UserError(
+            f"no feasible trajectory to target {target_index} of scenario '{sc.name}' "
+            f"(planner status {plan.status.name}, {len(plan.trajectories)} trees of {params.max_iterations} "
+            "iterations): move the target or obstacles, or raise [planner] trees_static / max_iterations"
+        )
+    return problem, plan
+
+
+def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environment,
+                        rng: np.random.Generator) -> ChainedTracker:
+    """Case I (``preop``) or II (``intraop``): the preoperative plan (drawn from ``rng``) and its tracker."""
+    if case not in ("preop", "intraop"):
+        raise ValueError(f"case must be 'preop' or 'intraop', got {case!r}")
+    ctrl = sc.controller
+    try:
+        check_speed(ctrl.gains, sc.needle.speed)
+    except ValueError as exc:
+        raise UserError(f"{sc.source}: [controller] / [needle].speed: {exc}") from None
+    problem, plan = preoperative_plan(sc, target_index, rng, sc.planner, env, ctrl.replan.motion_aware)
+    return ChainedTracker(env, problem, plan, case, ctrl, sc.planner, rng,
+                          k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt)

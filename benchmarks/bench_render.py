@@ -20,7 +20,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from ccs_mj.render.hud import draw_hud, hud_lines, run_title  # noqa: E402
-from ccs_mj.render.renderer import RunReplay, frame_times, load_run  # noqa: E402
+from ccs_mj.render.replay import RunReplay, frame_times  # noqa: E402
+from ccs_mj.render.rundata import load_run  # noqa: E402
 from ccs_mj.render.synthetic import write_synthetic_run  # noqa: E402
 from ccs_mj.render.video import FrameSink, render_run  # noqa: E402
 

@@ -19,9 +19,14 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from ccs_mj.errors import UserError  # noqa: E402
-from ccs_mj.render import gl  # noqa: E402
+from ccs_mj.render import (  # noqa: E402
+    OffscreenRenderer,
+    RunData,
+    RunReplay,
+    Style,
+    gl,  # noqa: E402
+)
 from ccs_mj.render.figures import arc_points, figure_errors, figure_fig8, figure_fig9, trajectory_points  # noqa: E402
-from ccs_mj.render.renderer import OffscreenRenderer, RunData, RunReplay, Style  # noqa: E402
 from ccs_mj.render.synthetic import synthetic_log, write_synthetic_run  # noqa: E402
 from ccs_mj.render.video import render_run  # noqa: E402
 
@@ -268,7 +273,7 @@ def _segment(rho: float, L: float, phi: float) -> dict:
 
 def test_trajectories_json_loaded(tmp_path):
     """The closed loop's trajectories.json: tracked list (by switch time) and preop candidates."""
-    from ccs_mj.render.renderer import load_trajectories
+    from ccs_mj.render.paths import load_trajectories
 
     d = {"tracked": [{"t_switch": 5.0, "segments": [_segment(0.004, 100.0, 1.0)]},
                      {"t_switch": 0.0, "segments": [_segment(0.002, 100.0, 0.0)]}],

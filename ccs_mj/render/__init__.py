@@ -26,13 +26,10 @@ _gl.check_backend_importable()
 if "mujoco" not in __import__("sys").modules and _gl.backend_candidates() == ["osmesa"]:
     os.environ["MUJOCO_GL"] = "osmesa"  # no libEGL: let mujoco's own default agree with ours
 
-from ccs_mj.render.renderer import (  # noqa: E402
-    CAMERAS,
-    OffscreenRenderer,
-    RunData,
-    RunReplay,
-    Style,
-    load_run,
-)
+from ccs_mj.render.cameras import CAMERAS  # noqa: E402
+from ccs_mj.render.decorations import Style  # noqa: E402
+from ccs_mj.render.offscreen import OffscreenRenderer  # noqa: E402
+from ccs_mj.render.replay import RunReplay  # noqa: E402
+from ccs_mj.render.rundata import RunData, load_run  # noqa: E402
 
 __all__ = ["CAMERAS", "OffscreenRenderer", "RunData", "RunReplay", "Style", "load_run"]

@@ -6,7 +6,8 @@ import argparse
 from pathlib import Path
 
 from ccs_mj.errors import UserError
-from ccs_mj.render.renderer import CAMERAS, Style
+from ccs_mj.render.cameras import CAMERAS
+from ccs_mj.render.decorations import Style
 from ccs_mj.render.video import FORMATS
 
 FIGURES = ("fig8", "fig9", "errors")

@@ -12,7 +12,7 @@ from functools import lru_cache
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from ccs_mj.render.renderer import RunData
+from ccs_mj.render.rundata import RunData
 
 
 @lru_cache(maxsize=8)

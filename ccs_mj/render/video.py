@@ -26,18 +26,12 @@ from typing import Any
 import numpy as np
 
 from ccs_mj.errors import UserError
+from ccs_mj.render.cameras import check_camera
+from ccs_mj.render.decorations import Style
 from ccs_mj.render.hud import draw_hud, hud_lines, run_title
-from ccs_mj.render.renderer import (
-    RunData,
-    RunReplay,
-    Style,
-    Tracked,
-    check_camera,
-    frame_times,
-    load_run,
-    load_trajectories,
-    n_frames_for,
-)
+from ccs_mj.render.paths import Tracked, load_trajectories
+from ccs_mj.render.replay import RunReplay, frame_times, n_frames_for
+from ccs_mj.render.rundata import RunData, load_run
 
 FORMATS = ("mp4", "gif", "png")
 GIF_MAX_BYTES = 1 << 30  # GIF frames are kept (RGB) until the palette is built

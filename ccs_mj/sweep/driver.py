@@ -1,0 +1,274 @@
+"""Running a sweep: validate, skip what is done, run the rest on an executor, keep every row.
+
+:func:`run` is the API (``ccs_mj.sweep.run``). Resume semantics: a job whose key already has
+a row made by the same code version is skipped (``keep_old`` also keeps rows of other
+versions; ``retry_errors`` reruns error rows). A run that fails is an error row. Ctrl-C or
+SIGTERM stops the executor at once and consolidates the table (running jobs are lost and rerun
+next time); a worker process that dies breaks the local pool, which is restarted with the
+lost jobs resubmitted (a job that was running when workers died three times becomes an error
+row). A SIGKILL of this process loses nothing finished either: every row is on disk as soon as
+its job ends (see :mod:`ccs_mj.sweep.table`).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import datetime
+import json
+import signal
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Iterator
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from ccs_mj.sweep import spec
+from ccs_mj.sweep.executors import SweepExecutor, make, wrap
+from ccs_mj.sweep.jobs import Job, error_row, execute, expand
+from ccs_mj.sweep.progress import Progress
+from ccs_mj.sweep.project import (
+    UserError,
+    atomic_write_json,
+    code_version,
+    git_revision,
+    package_version,
+    scenario_type,
+)
+from ccs_mj.sweep.rows import SCHEMA_VERSION
+from ccs_mj.sweep.table import ResultsStore
+
+MAX_ATTEMPTS = 3  # a job in flight when its pool broke this many times becomes an error row
+
+
+def as_sweep(sweep: Any) -> spec.Sweep:
+    """A Sweep, a sweep file path or shipped name, a parsed sweep dict, or Scenario object(s)."""
+    if isinstance(sweep, spec.Sweep):
+        return sweep
+    if isinstance(sweep, str | Path):
+        return spec.load(sweep)
+    if isinstance(sweep, dict):
+        return spec.from_dict(sweep, source="<memory>", text=json.dumps(sweep, default=str, sort_keys=True))
+    items = sweep if isinstance(sweep, list | tuple) else [sweep]
+    if items and all(isinstance(s, scenario_type()) for s in items):
+        return spec.make(list(items))
+    raise TypeError(f"sweep must be a Sweep, a path, a dict or Scenario objects, got {type(sweep).__name__}")
+
+
+def select(jobs: list[Job], rows: dict[str, dict[str, Any]], version: str, keep_old: bool,
+           retry_errors: bool) -> tuple[list[Job], int, int]:
+    """(jobs to run, rows kept, stale rows to recompute) given the rows already in the folder."""
+    todo, kept, stale = [], 0, 0
+    for job in jobs:
+        row = rows.get(job.key)
+        if row is None:
+            todo.append(job)
+        elif row.get("status") == "error" and retry_errors:
+            todo.append(job)
+        elif row.get("code_version") != version and not keep_old:
+            todo.append(job)
+            stale += 1
+        else:
+            kept += 1
+    return todo, kept, stale
+
+
+def _check_unique(sweep: spec.Sweep, jobs: list[Job]) -> None:
+    seen: dict[str, Job] = {}
+    for j in jobs:
+        if j.key in seen:
+            a = dict(seen[j.key].params)
+            raise UserError(f"{sweep.source}: jobs {seen[j.key].job} ({a}) and {j.job} ({dict(j.params)}) are the "
+                            "same run (same resolved scenario, case, target and seed): remove the repeated value")
+        seen[j.key] = j
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt in the main thread, so it stops a sweep like Ctrl-C."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt("SIGTERM")
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+class _Loop:
+    """The submit/collect loop over one executor."""
+
+    def __init__(self, ex: SweepExecutor, store: ResultsStore, progress: Progress, order: list[str],
+                 flush_s: float) -> None:
+        self.ex, self.store, self.progress, self.order, self.flush_s = ex, store, progress, order, flush_s
+        self.inflight: dict[cf.Future, Job] = {}
+        self.attempts: Counter[str] = Counter()
+        self.last_flush = time.perf_counter()
+
+    def record(self, row: dict[str, Any]) -> None:
+        self.store.add(row)
+        self.progress.update(row.get("status") == "ok")
+
+    def maybe_flush(self) -> None:
+        due = max(self.flush_s, 10 * self.store.last_flush_s)
+        if time.perf_counter() - self.last_flush >= due:
+            self.store.flush(self.order)
+            self.last_flush = time.perf_counter()
+
+    def collect(self, fut: cf.Future, job: Job, lost: list[Job]) -> None:
+        try:
+            row = fut.result()
+        except BrokenProcessPool:
+            lost.append(job)
+            return
+        except cf.CancelledError:
+            raise UserError("the executor cancelled the sweep's jobs (Dask scheduler or client gone?); the "
+                            "finished rows are kept: rerun the same command to resume") from None
+        except Exception as exc:  # the executor could not run the job (e.g. Dask's KilledWorker)
+            row = error_row(job, f"the executor failed to run this job: {type(exc).__name__}: {exc}")
+        self.record(row)
+
+    def recover(self, pending: deque[Job], lost: list[Job]) -> None:
+        """A worker died: finish what the broken pool still reports, restart it, resubmit the lost jobs."""
+        for fut in list(self.inflight):
+            self.collect(fut, self.inflight.pop(fut), lost)
+        retry = []
+        for job in lost:
+            self.attempts[job.key] += 1
+            if self.attempts[job.key] >= MAX_ATTEMPTS:
+                self.record(error_row(job, f"a worker process died while this job ran ({MAX_ATTEMPTS} times); "
+                                      "it may crash its process (out of memory, a native-code fault)"))
+            else:
+                retry.append(job)
+        if not self.ex.can_restart:
+            raise UserError("a worker process of the executor died and the executor cannot be restarted; the "
+                            "finished rows are kept: rerun the same command to resume")
+        self.progress.print(f"sweep: a worker process died; restarting the pool and resubmitting {len(retry)} "
+                            "job(s)")
+        self.ex.restart()
+        pending.extendleft(reversed(retry))
+
+    def run(self, todo: list[Job]) -> None:
+        pending = deque(todo)
+        while pending or self.inflight:
+            while pending and len(self.inflight) < self.ex.capacity():
+                job = pending.popleft()
+                self.inflight[self.ex.submit(execute, job)] = job
+            done, _ = cf.wait(list(self.inflight), timeout=1.0, return_when=cf.FIRST_COMPLETED)
+            lost: list[Job] = []
+            for fut in done:
+                self.collect(fut, self.inflight.pop(fut), lost)
+            if lost:
+                self.recover(pending, lost)
+            self.progress.tick()
+            self.maybe_flush()
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+
+
+def _write_scenarios(out: Path, jobs: list[Job]) -> None:
+    seen = set()
+    for j in jobs:
+        if j.scenario_hash in seen:
+            continue
+        seen.add(j.scenario_hash)
+        path = out / "scenarios" / f"{j.scenario_hash}.json"
+        if not path.is_file():
+            atomic_write_json(path, {"hash": j.scenario_hash, "name": j.scenario.name, "source": j.scenario.source,
+                                     "raw": j.scenario.raw})
+
+
+def _describe(sweep: spec.Sweep, jobs: list[Job], options: dict[str, Any] | None, executor: str,
+              session: dict[str, Any], previous: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "schema_version": SCHEMA_VERSION, "sweep": sweep.name, "description": sweep.description,
+        "source": sweep.source, "sweep_file": sweep.text, "kind": sweep.kind,
+        "parameters": list(sweep.parameter_names), "jobs": len(jobs),
+        "scenarios": {j.scenario_hash: j.scenario.name for j in jobs},
+        "ccs_mj_version": package_version(), "code_version": code_version(), "git_rev": git_revision(),
+        "options": options or {}, "executor": executor,
+        "sessions": [*previous.get("sessions", []), session],
+    }
+
+
+def run(sweep: Any, executor: Any = None, out_dir: str | Path | None = None, *, workers: int = 1,
+        dask: str | None = None, save_runs: bool = False, keep_old: bool = False, retry_errors: bool = False,
+        progress: str | None = None, options: dict[str, Any] | None = None, flush_s: float = 5.0) -> Any:
+    """Run ``sweep`` and return its results table (a pandas DataFrame, one row per job, in job order).
+
+    ``sweep``: a :class:`~ccs_mj.sweep.spec.Sweep`, a sweep file or shipped name, a parsed
+    sweep dict, or Scenario object(s). ``executor``: a concurrent.futures.Executor, a
+    ``distributed.Client`` or a SweepExecutor (not closed here); default: ``workers`` local
+    processes (1 = this process) or ``dask`` (``"local"`` or a scheduler address).
+    ``out_dir``: the sweep folder (results, resume); None keeps everything in memory.
+    ``progress``: "bar", "lines", "off" or None (bar on a terminal). ``options`` are recorded
+    in ``sweep.json`` (the CLI passes its arguments).
+    """
+    sw = as_sweep(sweep)
+    jobs = expand(sw)  # every scenario validated: errors before any work
+    _check_unique(sw, jobs)
+    out = Path(out_dir) if out_dir is not None else None
+    store = ResultsStore(out, sw.parameter_names)
+    try:
+        todo, kept, stale = select(jobs, store.rows, code_version(), keep_old, retry_errors)
+        if save_runs and out is not None:
+            todo = [replace(j, save_dir=str((out / "runs" / j.key).resolve())) for j in todo]
+        order = [j.key for j in jobs]
+        _run_todo(sw, jobs, todo, kept, stale, store, out, order, executor, workers, dask, progress, options,
+                  flush_s)
+        df = store.frame(order)
+    finally:
+        store.close()
+    keys = set(order)
+    return df[df["key"].isin(keys)].reset_index(drop=True) if len(df) else df
+
+
+def _run_todo(sw: spec.Sweep, jobs: list[Job], todo: list[Job], kept: int, stale: int, store: ResultsStore,
+              out: Path | None, order: list[str], executor: Any, workers: int, dask: str | None,
+              progress: str | None, options: dict[str, Any] | None, flush_s: float) -> None:
+    prog = Progress(sw.name, len(jobs), kept, mode=progress)
+    ex = wrap(executor) if executor is not None else (make(workers, dask) if todo else None)
+    session = {"started_at": _now(), "executor": ex.description if ex else "none", "to_run": len(todo),
+               "kept": kept, "recomputed_other_version": stale, "status": "running"}
+    previous: dict[str, Any] = {}
+    if out is not None:
+        with contextlib.suppress(OSError, json.JSONDecodeError):
+            previous = json.loads((out / "sweep.json").read_text())
+        _write_scenarios(out, jobs)
+        doc = _describe(sw, jobs, options, session["executor"], session, previous)
+        atomic_write_json(out / "sweep.json", doc)
+    if stale:
+        prog.print(f"sweep {sw.name}: {stale} row(s) made by another code version are recomputed "
+                   "(--keep-old keeps them)")
+    t0 = time.perf_counter()
+    try:
+        if ex is not None and todo:
+            with _sigterm_as_interrupt():
+                _Loop(ex, store, prog, order, flush_s).run(todo)
+    except BaseException as exc:
+        session["status"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed: {exc}"
+        if ex is not None:
+            ex.stop()
+        raise
+    else:
+        session["status"] = "complete"
+        if ex is not None:
+            ex.close()
+    finally:
+        store.flush(order)
+        prog.close()
+        if out is not None:
+            session.update(finished_at=_now(), wall_time_s=time.perf_counter() - t0, ran=prog.done,
+                           errors=prog.errors)
+            atomic_write_json(out / "sweep.json", _describe(sw, jobs, options, session["executor"], session,
+                                                            previous))

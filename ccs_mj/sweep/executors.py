@@ -1,0 +1,221 @@
+"""Where jobs run: in this process, on a local process pool, or on a Dask cluster.
+
+All three are a :class:`concurrent.futures.Executor` (Dask's through
+``distributed.Client.get_executor``), wrapped in :class:`SweepExecutor`, which adds what the
+sweep driver needs: how many jobs to keep in flight, a restart after a worker process died,
+and a hard stop on interruption.
+
+A process that runs jobs has :data:`~ccs_mj.sweep.jobs.WORKER_ENV` set (and a Dask worker
+is recognised as such): a sweep started there runs its jobs inline and never starts a pool
+of its own, so the machine's cores are not oversubscribed.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+from ccs_mj.sweep.jobs import WORKER_ENV
+from ccs_mj.sweep.project import UserError
+
+DASK_MISSING = ("--dask needs Dask distributed, which is not installed: pip install 'ccs-mj[dask]' "
+                "(or pip install 'dask[distributed]')")
+
+
+class InlineExecutor(cf.Executor):
+    """Runs each job at submission, in this process (``workers = 1``); Ctrl-C interrupts the job."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> cf.Future:
+        fut: cf.Future = cf.Future()
+        fut.set_running_or_notify_cancel()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # KeyboardInterrupt and SystemExit propagate to the driver
+            fut.set_exception(exc)
+        return fut
+
+
+def in_worker() -> bool:
+    """True inside a process that runs sweep jobs (our pool, a Dask worker)."""
+    if os.environ.get(WORKER_ENV):
+        return True
+    if "distributed" in sys.modules:
+        try:
+            from distributed import get_worker
+
+            get_worker()
+            return True
+        except (ValueError, ImportError):
+            return False
+    return False
+
+
+def init_worker() -> None:
+    """Pool worker initializer: mark the process, leave Ctrl-C to the parent (it stops the pool)."""
+    os.environ[WORKER_ENV] = "1"
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class SweepExecutor:
+    """An executor with its in-flight capacity, ownership (close it or not) and restart/stop hooks."""
+
+    def __init__(self, executor: cf.Executor, description: str, capacity: Callable[[], int], *, owned: bool,
+                 restart: Callable[[], cf.Executor] | None = None, stop: Callable[[], None] | None = None,
+                 close: Callable[[], None] | None = None) -> None:
+        self.executor = executor
+        self.description = description
+        self._capacity = capacity
+        self._cap_cache: tuple[float, int] = (-1e9, 1)
+        self.owned = owned
+        self._restart = restart
+        self._stop = stop
+        self._close = close
+
+    def capacity(self) -> int:
+        """How many jobs to keep submitted (re-read every 5 s: a cluster may grow)."""
+        t, n = self._cap_cache
+        if time.monotonic() - t > 5.0:
+            n = max(1, int(self._capacity()))
+            self._cap_cache = (time.monotonic(), n)
+        return n
+
+    @property
+    def can_restart(self) -> bool:
+        return self._restart is not None
+
+    def restart(self) -> None:
+        """A fresh pool after a worker died (the old one is broken for good)."""
+        if self._restart is None:
+            raise RuntimeError("this executor cannot be restarted")
+        self.executor = self._restart()
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
+        return self.executor.submit(fn, *args)
+
+    def stop(self) -> None:
+        """Interrupted: drop queued jobs and end running ones now (their rows are not written)."""
+        if self._stop is not None:
+            self._stop()
+        elif self.owned:
+            self.executor.shutdown(wait=False, cancel_futures=True)
+
+    def close(self) -> None:
+        """Normal end: release what this object started (never a user's own executor)."""
+        if not self.owned:
+            return
+        if self._close is not None:
+            self._close()
+        else:
+            self.executor.shutdown(wait=True)
+
+    def __enter__(self) -> SweepExecutor:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def inline() -> SweepExecutor:
+    return SweepExecutor(InlineExecutor(), "in-process (1 worker)", lambda: 1, owned=True)
+
+
+def process_pool(workers: int) -> SweepExecutor:
+    """``workers`` local processes (``concurrent.futures.ProcessPoolExecutor``)."""
+    def new() -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(max_workers=workers, initializer=init_worker)
+
+    holder = SweepExecutor(new(), f"process pool ({workers} workers)", lambda: 2 * workers, owned=True,
+                           restart=new)
+
+    def stop() -> None:
+        pool = holder.executor
+        procs = list(getattr(pool, "_processes", {}).values())  # private, but the only way to end them now
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+
+    holder._stop = stop
+    return holder
+
+
+def _distributed() -> Any:
+    try:
+        import distributed
+    except ImportError:
+        raise UserError(DASK_MISSING) from None
+    return distributed
+
+
+def dask(address: str, workers: int = 2) -> SweepExecutor:
+    """A Dask cluster: ``local`` starts a LocalCluster of ``workers`` single-threaded processes."""
+    distributed = _distributed()
+    cluster = None
+    try:
+        if address == "local":
+            cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                               dashboard_address=None)
+            client = distributed.Client(cluster)
+        else:
+            client = distributed.Client(address, timeout="20s")
+    except OSError as exc:
+        raise UserError(f"--dask {address}: cannot connect to a Dask scheduler ({exc}). Start one with "
+                        "'dask scheduler' and workers with 'dask worker tcp://HOST:8786 --nthreads 1', or use "
+                        "--dask local") from None
+    where = f"Dask LocalCluster ({workers} workers)" if cluster else f"Dask scheduler {address}"
+    return from_client(client, where, owned_cluster=cluster, owned_client=True)
+
+
+def from_client(client: Any, description: str = "Dask client", *, owned_cluster: Any = None,
+                owned_client: bool = False) -> SweepExecutor:
+    """A ``distributed.Client`` as a sweep executor (in flight: twice the cluster's threads)."""
+    ex = client.get_executor(pure=False)
+
+    def capacity() -> int:
+        return max(4, 2 * sum(client.nthreads().values()))
+
+    def close() -> None:
+        ex.shutdown(wait=False)
+        if owned_client:
+            client.close()
+        if owned_cluster is not None:
+            owned_cluster.close()
+
+    def stop() -> None:
+        ex.shutdown(wait=False)  # cancels the submitted futures
+        close()
+
+    owned = owned_client or owned_cluster is not None
+    return SweepExecutor(ex, description, capacity, owned=owned, stop=stop if owned else None,
+                         close=close if owned else None)
+
+
+def wrap(executor: Any) -> SweepExecutor:
+    """A user's executor: a SweepExecutor as is, a ``distributed.Client``, or any concurrent.futures.Executor."""
+    if isinstance(executor, SweepExecutor):
+        return executor
+    if hasattr(executor, "get_executor") and hasattr(executor, "nthreads"):
+        return from_client(executor)
+    if isinstance(executor, cf.Executor):
+        n = int(getattr(executor, "_max_workers", None) or os.cpu_count() or 2)
+        return SweepExecutor(executor, type(executor).__name__, lambda: 2 * n, owned=False)
+    raise TypeError(f"executor must be a concurrent.futures.Executor or a distributed.Client, got {executor!r}")
+
+
+def make(workers: int = 1, dask_address: str | None = None) -> SweepExecutor:
+    """The executor of ``--workers N`` / ``--dask ADDRESS|local``; inline inside a worker."""
+    if workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    if in_worker():
+        if workers > 1 or dask_address:
+            print("ccs-mj sweep: running inside a sweep worker, so the jobs run in this process "
+                  "(no nested pool)", file=sys.stderr)
+        return inline()
+    if dask_address:
+        return dask(dask_address, workers)
+    return inline() if workers == 1 else process_pool(workers)

@@ -1,0 +1,253 @@
+"""Jobs: a sweep expanded into independent, self-contained units of work, and how one runs.
+
+Each :class:`Job` carries its resolved scenario as data (TOML document, name, source), so a
+worker needs only the installed package. Its ``key`` is a hash of everything that decides
+the result: the resolved scenario (canonical JSON), kind, case, target, seed, the run
+options, and for plan jobs the variant, the number of trees and the job index (the plan's
+random stream is ``numpy.random.default_rng([seed, index])``, as in ``ccs-mj experiment``).
+
+:func:`expand` validates every resolved scenario before anything runs; :func:`execute` runs
+one job and always returns a row (a failure is a row with ``status = "error"``).
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime
+import hashlib
+import json
+import os
+import socket
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ccs_mj.sweep import overrides as ov
+from ccs_mj.sweep.project import (
+    ScenarioError,
+    UserError,
+    atomic_write_json,
+    code_version,
+    git_revision,
+    package_version,
+    plan_case,
+    run_case,
+)
+from ccs_mj.sweep.rows import SCHEMA_VERSION, scalar, summary_columns
+from ccs_mj.sweep.spec import BaseScenario, RunOptions, Sweep
+
+WORKER_ENV = "CCS_MJ_SWEEP_WORKER"  # set in every process that runs jobs: a sweep there runs inline
+KEY_VERSION = 1  # bump when the key document changes
+
+
+def canonical_json(obj: Any) -> str:
+    """Sorted keys, no spaces, ASCII, shortest float repr; NaN/inf refused (not JSON)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+
+
+def digest(obj: Any, n: int = 16) -> str:
+    """First ``n`` hex digits of the SHA-256 of ``obj``'s canonical JSON."""
+    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:n]
+
+
+def scenario_hash(sc: BaseScenario) -> str:
+    """Content hash of a resolved scenario (its document and name; not where the file was)."""
+    return digest({"name": sc.name, "raw": sc.raw})
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run (``kind = "run"``) or one static plan (``kind = "plan"``) of a sweep."""
+
+    key: str
+    job: int  # position in the sweep's expansion (plan jobs: the rng index)
+    sweep: str
+    kind: str
+    scenario: BaseScenario  # resolved: base + [set] + this job's parameters
+    scenario_hash: str
+    params: tuple[tuple[str, Any], ...]  # swept dotted names and this job's values
+    case: str  # intraop | preop | open-loop | plan
+    target: int  # 1-based
+    seed: int
+    run: RunOptions | None = None  # run jobs
+    variant: str | None = None  # plan jobs
+    trees: int | None = None  # plan jobs
+    repeat: int | None = None  # plan jobs
+    save_dir: str | None = None  # --save-runs: the per-run folder (not part of the key)
+
+
+def run_key(scenario_digest: str, kind: str, case: str, target: int, seed: int, run: RunOptions | None,
+            variant: str | None, trees: int | None, index: int | None) -> str:
+    """The job's identity: equal keys give equal results (with the same code version)."""
+    doc: dict[str, Any] = {"v": KEY_VERSION, "scenario": scenario_digest, "kind": kind, "case": case,
+                           "target": target, "seed": seed}
+    if kind == "run":
+        assert run is not None
+        doc["run"] = {"static": run.static, "disturbances": run.disturbances, "open_loop": run.open_loop,
+                      "length": run.length}
+    else:
+        doc["plan"] = {"variant": variant, "trees": trees, "index": index}
+    return digest(doc, 20)
+
+
+# --- expansion ---------------------------------------------------------------------------------------
+
+
+def _resolve(sweep: Sweep, base: BaseScenario, params: dict[str, Any]) -> tuple[BaseScenario, Any]:
+    """Base + [set] + params → the resolved document and its validated Scenario."""
+    raw = copy.deepcopy(base.raw)
+    for name, value in (*sweep.fixed, *params.items()):
+        ov.set_in_place(raw, name, value)
+    try:
+        sc = ov.check_scenario(copy.deepcopy(raw), base.source, base.name)
+    except ScenarioError as exc:
+        what = ", ".join(f"{k} = {v!r}" for k, v in params.items()) or "the [set] values"
+        raise UserError(f"{sweep.source}: [overrides] the combination {what} is not a valid scenario "
+                        f"'{base.name}': {exc}. Change the values (or use mode = \"zip\").") from None
+    try:
+        canonical_json(raw)
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"{sweep.source}: scenario '{base.name}' has a value that is not plain data ({exc}); "
+                        "sweep scenarios must be TOML-like (numbers, strings, booleans, lists, tables)") from None
+    return BaseScenario(raw, base.name, base.source), sc
+
+
+def _targets_of(sweep: Sweep, sc: Any, name: str) -> tuple[int, ...]:
+    n = len(sc.targets)
+    if sweep.targets is None:
+        return tuple(range(1, n + 1))
+    bad = [t for t in sweep.targets if t > n]
+    if bad:
+        raise UserError(f"{sweep.source}: [targets] target {bad[0]} does not exist in scenario '{name}', which "
+                        f"has {n} target(s): use 1..{n} or targets = \"all\"")
+    return sweep.targets
+
+
+def _check_open_loop(sweep: Sweep, sc: Any, name: str) -> None:
+    if "open-loop" in sweep.cases and sweep.run.open_loop is None and not sc.sim.program:
+        raise UserError(f"{sweep.source}: [run] case open-loop needs open_loop = \"DELTA_MM,THETA_DEG\" in [run] "
+                        f"or a [sim].program in scenario '{name}' (e.g. [set] \"sim.program\" = [...])")
+
+
+def expand(sweep: Sweep) -> list[Job]:
+    """Every job of ``sweep`` in a fixed order, each scenario validated; UserError before any work.
+
+    Order: scenarios, then (plan: variants,) override combinations, targets, seeds, and
+    innermost the cases (run) or repeats (plan). For a plan sweep with one scenario, target and
+    seed this is the task order of ``ccs-mj experiment planners|max-iteration|goal-bias``.
+    """
+    for base in sweep.scenarios:
+        for name, value in sweep.fixed:
+            ov.validate_override(sweep.source, "set", base.raw, base.source, base.name, name, (value,))
+        for o in sweep.overrides:
+            ov.validate_override(sweep.source, "overrides", base.raw, base.source, base.name, o.name, o.values)
+    combos = ov.combine(sweep.overrides, sweep.mode)
+    variants: tuple[str | None, ...] = sweep.plan.variants if sweep.kind == "plan" else (None,)
+    jobs: list[Job] = []
+    for base in sweep.scenarios:
+        resolved = [_resolve(sweep, base, p) for p in combos]
+        for variant in variants:
+            for params, (doc, sc) in zip(combos, resolved, strict=True):
+                if sweep.kind == "run":
+                    _check_open_loop(sweep, sc, base.name)
+                h = scenario_hash(doc)
+                for target in _targets_of(sweep, sc, base.name):
+                    for seed in sweep.seeds:
+                        inner = sweep.cases if sweep.kind == "run" else range(sweep.plan.repeats)
+                        for item in inner:
+                            jobs.append(_job(sweep, len(jobs), doc, h, params, target, seed, variant, item))
+    return jobs
+
+
+def _job(sweep: Sweep, index: int, doc: BaseScenario, h: str, params: dict[str, Any], target: int, seed: int,
+         variant: str | None, item: Any) -> Job:
+    common = dict(job=index, sweep=sweep.name, kind=sweep.kind, scenario=doc, scenario_hash=h,
+                  params=tuple(params.items()), target=target, seed=seed)
+    if sweep.kind == "run":
+        key = run_key(h, "run", item, target, seed, sweep.run, None, None, None)
+        return Job(key=key, case=item, run=sweep.run, **common)
+    key = run_key(h, "plan", "plan", target, seed, None, variant, sweep.plan.trees, index)
+    return Job(key=key, case="plan", variant=variant, trees=sweep.plan.trees, repeat=int(item), **common)
+
+
+# --- execution (in the worker) ------------------------------------------------------------------------
+
+
+def identity(job: Job) -> dict[str, Any]:
+    """The row's identity and parameter columns."""
+    row: dict[str, Any] = {"key": job.key, "job": job.job, "sweep": job.sweep, "kind": job.kind,
+                           "scenario": job.scenario.name, "scenario_hash": job.scenario_hash, "case": job.case,
+                           "target": job.target, "seed": job.seed}
+    if job.run is not None:
+        row.update({"run.static": job.run.static, "run.disturbances": job.run.disturbances,
+                    "run.open_loop": job.run.open_loop, "run.length": job.run.length})
+    else:
+        row.update({"variant": job.variant, "trees": job.trees, "repeat": job.repeat})
+    row.update({name: scalar(v) for name, v in job.params})
+    return row
+
+
+def _plan_summary(job: Job, sc: Any) -> dict[str, Any]:
+    """The Fig. 6-7 metrics of one plan (as ``ccs-mj experiment`` computes them per task)."""
+    import numpy as np
+
+    assert job.variant is not None and job.trees is not None
+    res, dt = plan_case(sc, job.target, np.random.default_rng([job.seed, job.job]), variant=job.variant,
+                        trees=job.trees)
+    valid = [t for t in res.trajectories if t.valid]
+    if job.save_dir:
+        atomic_write_json(Path(job.save_dir) / "plan.json", {**res.to_json(), "key": job.key})
+    costs = [t.cost for t in valid]
+
+    def mean(xs: list[float]) -> float | None:
+        return float(np.mean(xs)) if xs else None
+
+    return {"plan_status": res.status.value, "trajectories": len(res.trajectories), "valid_trees": len(valid),
+            "success_rate": len(valid) / max(1, len(res.trajectories)), "nodes": mean([t.nodes for t in valid]),
+            "cost": mean(costs), "best_cost": float(min(costs)) if costs else None,
+            "iterations": mean([t.iterations for t in valid]), "time_s": dt,
+            "rewires": int(res.info.get("rewires", 0))}
+
+
+def _run_summary(job: Job, sc: Any) -> dict[str, Any]:
+    assert job.run is not None
+    out = Path(job.save_dir) if job.save_dir else None
+    return run_case(sc, job.target, job.seed, job.case, open_loop=job.run.open_loop, length=job.run.length,
+                    static=job.run.static, disturbances=job.run.disturbances, out_dir=out)
+
+
+def _error_text(exc: BaseException) -> str:
+    tb = traceback.extract_tb(exc.__traceback__)
+    where = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
+    return " ".join(f"{type(exc).__name__}: {exc}".split()) + where
+
+
+def meta(status: str, error: str | None, wall: float) -> dict[str, Any]:
+    """Status, timing and provenance columns of a row produced in this process."""
+    return {"status": status, "error": error, "job_wall_s": wall, "worker": f"{socket.gethostname()}:{os.getpid()}",
+            "finished_at": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "code_version": code_version(), "ccs_mj_version": package_version(), "git_rev": git_revision(),
+            "schema_version": SCHEMA_VERSION}
+
+
+def execute(job: Job) -> dict[str, Any]:
+    """Run one job; always returns its row (``status`` "ok", or "error" with the message)."""
+    os.environ[WORKER_ENV] = "1"
+    t0 = time.perf_counter()
+    row = identity(job)
+    try:
+        sc = ov.check_scenario(copy.deepcopy(job.scenario.raw), job.scenario.source, job.scenario.name)
+        summary = _run_summary(job, sc) if job.kind == "run" else _plan_summary(job, sc)
+        row.update(summary_columns(summary))
+        status, error = "ok", None
+    except Exception as exc:  # a failed run is a row, not a crashed sweep
+        status, error = "error", _error_text(exc)
+    row.update(meta(status, error, time.perf_counter() - t0))
+    return row
+
+
+def error_row(job: Job, message: str) -> dict[str, Any]:
+    """The row of a job that could not run at all (its worker died, the executor lost it)."""
+    return {**identity(job), **meta("error", message, 0.0)}

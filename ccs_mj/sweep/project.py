@@ -1,0 +1,163 @@
+"""The rest of ccs-mj as the sweep package sees it: every import of another ccs_mj module is here.
+
+The sweep package uses only a small, stable part of the project (scenarios, the runner, the
+static planner, atomic writes, the version). Imports are lazy (inside functions) so that a
+module moved by a refactor is a one-line fix in this file, and so that importing
+:mod:`ccs_mj.sweep` stays cheap (no MuJoCo until a job runs).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import subprocess
+from pathlib import Path
+from typing import Any
+
+from ccs_mj.errors import UserError
+from ccs_mj.scenario import ScenarioError
+
+__all__ = ["UserError", "ScenarioError", "scenario_from_dict", "load_scenario_file", "resolve_scenario",
+           "builtin_scenarios", "run_case", "plan_case", "atomic_write_bytes", "atomic_write_json",
+           "package_version", "git_revision", "code_version", "package_data_dir"]
+
+
+# --- scenarios ------------------------------------------------------------------------------------
+
+
+def scenario_from_dict(raw: dict, source: str, name: str) -> Any:
+    """Validate a parsed scenario document (:func:`ccs_mj.scenario.from_dict`); raises ScenarioError."""
+    from ccs_mj.scenario import from_dict
+
+    return from_dict(raw, source=source, name=name)
+
+
+def load_scenario_file(name_or_path: str | Path) -> Any:
+    """A built-in scenario name or a path → a validated Scenario (with ``.raw``)."""
+    from ccs_mj.scenario import load
+
+    return load(name_or_path)
+
+
+def resolve_scenario(name_or_path: str | Path) -> Path:
+    """A built-in scenario name or a path → the TOML file's path; raises ScenarioError."""
+    from ccs_mj.scenario import resolve
+
+    return resolve(name_or_path)
+
+
+def builtin_scenarios() -> list[str]:
+    from ccs_mj.scenario import builtin_scenarios as names
+
+    return names()
+
+
+def scenario_type() -> type:
+    from ccs_mj.scenario import Scenario
+
+    return Scenario
+
+
+# --- jobs -------------------------------------------------------------------------------------------
+
+
+def run_case(sc: Any, target: int, seed: int, case: str, *, open_loop: str | None, length: float | None,
+             static: bool, disturbances: bool, out_dir: Path | None) -> dict[str, Any]:
+    """One co-simulation (:func:`ccs_mj.runner.run`); returns its ``summary.json`` content."""
+    from ccs_mj.runner import run
+
+    res = run(sc, target, seed, case, open_loop=open_loop, length=length, static=static,
+              disturbances=disturbances, out_dir=out_dir)
+    return dict(res.summary)
+
+
+def _problem_from_scenario() -> Any:
+    try:
+        from ccs_mj.runner import problem_from_scenario
+    except ImportError:  # the refactor moves it; the function is the same
+        try:
+            from ccs_mj.assembly import problem_from_scenario
+        except ImportError:
+            from ccs_mj.planning.problem import problem_from_scenario
+    return problem_from_scenario
+
+
+def plan_case(sc: Any, target: int, rng: Any, *, variant: str, trees: int) -> tuple[Any, float]:
+    """One static plan (:func:`ccs_mj.planning.rrtstar.plan_static`) of ``trees`` trees.
+
+    Uses the scenario's ``[planner]`` parameters (defaults when absent). Returns the
+    PlanResult and the wall time of the call [s].
+    """
+    import time
+
+    from ccs_mj.planning.params import PlannerParams
+    from ccs_mj.planning.rrtstar import plan_static
+
+    params = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
+    prob = _problem_from_scenario()(sc, target)
+    t0 = time.perf_counter()
+    res = plan_static(prob, params, rng, variant=variant, trees=trees)
+    return res, time.perf_counter() - t0
+
+
+def planner_param_names() -> list[str]:
+    """The keys of a scenario's ``[planner]`` section (for "did you mean" suggestions)."""
+    from dataclasses import fields
+
+    from ccs_mj.planning.params import PlannerParams
+
+    return [f.name for f in fields(PlannerParams)]
+
+
+# --- outputs and versions -----------------------------------------------------------------------------
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    from ccs_mj.runlog import atomic_write_bytes as write
+
+    write(path, data)
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    """Indented JSON, written atomically; NaN/inf become null."""
+    from ccs_mj.runlog import atomic_write_json as write
+
+    write(path, obj)
+
+
+def package_version() -> str:
+    from ccs_mj import __version__
+
+    return str(__version__)
+
+
+def package_data_dir(name: str) -> Path:
+    """A data folder shipped inside the ``ccs_mj`` package (e.g. ``sweeps``)."""
+    import importlib.resources
+
+    return Path(str(importlib.resources.files("ccs_mj").joinpath(name)))
+
+
+@functools.cache
+def git_revision() -> str | None:
+    """The git commit of the checkout the package runs from, or None (not a checkout, no git)."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        return None
+    try:
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=10, env={**os.environ, "GIT_OPTIONAL_LOCKS": "0"})
+    except (OSError, subprocess.SubprocessError):
+        return None
+    rev = out.stdout.strip()
+    return rev if out.returncode == 0 and rev else None
+
+
+@functools.cache
+def code_version() -> str:
+    """``<version>+g<12 hex of the commit>`` (or just the version outside a git checkout).
+
+    Uncommitted edits are not part of it: the rows record the code that was committed.
+    """
+    rev = git_revision()
+    return package_version() + (f"+g{rev[:12]}" if rev else "")

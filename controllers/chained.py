@@ -87,11 +87,19 @@ def chained_state(q: np.ndarray, k: float) -> np.ndarray:
     """
     q = np.asarray(q, dtype=float)
     beta, gamma, d_in, d_off = _angles_offsets(q)
-    cb, cg = np.cos(beta), np.cos(gamma)
-    tb, tg = np.tan(beta), np.tan(gamma)
+    cb, sb, cg, sg = np.cos(beta), np.sin(beta), np.cos(gamma), np.sin(gamma)
+    return np.stack(chained_components(q[..., 0], q[..., 1], q[..., 2], cb, sb, cg, sg, d_in, d_off, k), axis=-1)
+
+
+def chained_components(x, y, z, cb, sb, cg, sg, d_in, d_off, k: float) -> tuple:
+    """The seven components of ξ = M(q) from (x, y, z), cos/sin of β and γ, and the offsets.
+
+    Arithmetic only, so it evaluates Python floats (the per-tick path) and NumPy arrays alike.
+    """
+    tb, tg = sb / cb, sg / cg
     xi2 = k * d_off / (cg**3 * cb)
     xi5 = -k / (cg**2 * cb) * (d_in / cb**2 + d_off * tb * tg)
-    return np.stack([q[..., 0], xi2, tg, q[..., 1], xi5, -tb / cg, q[..., 2]], axis=-1)
+    return x, xi2, tg, y, xi5, -tb / cg, z
 
 
 def state_from_chained(xi: np.ndarray, k: float) -> np.ndarray:
@@ -157,14 +165,8 @@ def input_map_N(q: np.ndarray, k: float) -> np.ndarray:
     """
     beta, gamma, d_in, d_off = _angles_offsets(q)
     cb, sb, cg, sg = np.cos(beta), np.sin(beta), np.cos(gamma), np.sin(gamma)
-    tb, tg = sb / cb, sg / cg
     zero = np.zeros_like(cb)
-    n11 = 1.0 / (cg * cb)
-    n21 = -k * (3.0 * d_in**2 * tb + 3.0 * d_in * d_off * tg + d_off**2 * sb * cb) / (cb * cg)
-    n22 = -sb * cb**2 * sg * cg**2 / k
-    n23 = -(cb**3) * cg**2 / k
-    n31 = -k * d_off * (d_in * tb + 3.0 * d_off * tg) / (cb * cg)
-    n32 = cb * cg**3 / k
+    n11, n21, n22, n23, n31, n32 = input_map_N_entries(cb, sb, cg, sg, d_in, d_off, k)
     return np.stack(
         [
             np.stack([n11, zero, zero], axis=-1),
@@ -173,6 +175,21 @@ def input_map_N(q: np.ndarray, k: float) -> np.ndarray:
         ],
         axis=-2,
     )
+
+
+def input_map_N_entries(cb, sb, cg, sg, d_in, d_off, k: float) -> tuple:
+    """The six nonzero entries (N11, N21, N22, N23, N31, N32) of N(q); N12 = N13 = N33 = 0.
+
+    Arithmetic only (floats or arrays), like :func:`chained_components`.
+    """
+    tb, tg = sb / cb, sg / cg
+    n11 = 1.0 / (cg * cb)
+    n21 = -k * (3.0 * d_in**2 * tb + 3.0 * d_in * d_off * tg + d_off**2 * sb * cb) / (cb * cg)
+    n22 = -sb * cb**2 * sg * cg**2 / k
+    n23 = -(cb**3) * cg**2 / k
+    n31 = -k * d_off * (d_in * tb + 3.0 * d_off * tg) / (cb * cg)
+    n32 = cb * cg**3 / k
+    return n11, n21, n22, n23, n31, n32
 
 
 def jacobian_M(q: np.ndarray, k: float, h: float = 1e-6) -> np.ndarray:
@@ -370,15 +387,20 @@ def closed_loop_poles(gains: ChainedGains, V: float) -> np.ndarray:
 def error_input(e: np.ndarray, u_d1: np.ndarray, gains: ChainedGains) -> np.ndarray:
     """Compensating input e_u (..., 3) from the chained error e = ξ_d − ξ (..., 7) and u_d1 (mm/s)."""
     e = np.asarray(e, dtype=float)
-    g1, c2, c3, c4, c5, c6, c7 = _feedback_coefficients(gains, u_d1)
-    return np.stack(
-        [
-            g1 * e[..., 0],
-            c2 * e[..., 1] + c3 * e[..., 2] + c4 * e[..., 3],
-            c5 * e[..., 4] + c6 * e[..., 5] + c7 * e[..., 6],
-        ],
-        axis=-1,
-    )
+    return np.stack(error_input_components(*(e[..., i] for i in range(CHAINED_DIM)), np.asarray(u_d1, float),
+                                           gains), axis=-1)
+
+
+def error_input_components(e1, e2, e3, e4, e5, e6, e7, V, gains: ChainedGains) -> tuple:
+    """(e_u1, e_u2, e_u3) from the seven error components and u_d1 = V (floats or arrays).
+
+    Standard law: (k1e1, k2e2 + k3Ve3 + k4V²e4, k5e5 + k6Ve6 + k7V²e7); normalised: V times
+    (k1e1, k2e2 + k3e3 + k4e4, k5e5 + k6e6 + k7e7) (see :class:`ChainedGains`).
+    """
+    g = gains
+    if g.normalised:
+        return (V * g.k1 * e1, V * (g.k2 * e2 + g.k3 * e3 + g.k4 * e4), V * (g.k5 * e5 + g.k6 * e6 + g.k7 * e7))
+    return (g.k1 * e1, g.k2 * e2 + g.k3 * V * e3 + g.k4 * V * V * e4, g.k5 * e5 + g.k6 * V * e6 + g.k7 * V * V * e7)
 
 
 def feedback(xi: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray, gains: ChainedGains) -> np.ndarray:
@@ -391,8 +413,29 @@ def feedback(xi: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray, gains: ChainedGa
 
 def control(q: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray, gains: ChainedGains, k: float) -> np.ndarray:
     """High-level law: kinematic input v = N(q)·(u_d + e_u) = [v_x, ω_y, ω_z] (mm/s) (..., 3)."""
-    u = feedback(chained_state(q, k), xi_d, u_d, gains)
-    return np.einsum("...ij,...j->...i", input_map_N(q, k), u)
+    q = np.asarray(q, dtype=float)
+    xi_d, u_d = np.asarray(xi_d, dtype=float), np.asarray(u_d, dtype=float)
+    _angles_offsets(q)
+    return np.stack(control_components(*(q[..., i] for i in range(STATE_DIM)),
+                                       tuple(xi_d[..., i] for i in range(CHAINED_DIM)),
+                                       tuple(u_d[..., i] for i in range(3)), gains, k, np), axis=-1)
+
+
+def control_components(x, y, z, beta, gamma, d_in, d_off, xi_d: tuple, u_d: tuple, gains: ChainedGains, k: float,
+                       trig: Any = math) -> tuple:
+    """v = N(q)·(u_d + e_u(ξ_d − M(q))) as (v_x, ω_y, ω_z), on components (EQUATIONS §2-§5).
+
+    The one implementation of the law: ``trig`` is :mod:`math` for Python floats (the 100 Hz
+    per-tick path, where NumPy's per-call overhead on 7-vectors would dominate) or :mod:`numpy`
+    for arrays (:func:`control`).
+    """
+    cb, sb, cg, sg = trig.cos(beta), trig.sin(beta), trig.cos(gamma), trig.sin(gamma)
+    xi = chained_components(x, y, z, cb, sb, cg, sg, d_in, d_off, k)
+    e = [a - b for a, b in zip(xi_d, xi, strict=True)]
+    eu1, eu2, eu3 = error_input_components(*e, u_d[0], gains)
+    u1, u2, u3 = u_d[0] + eu1, u_d[1] + eu2, u_d[2] + eu3
+    n11, n21, n22, n23, n31, n32 = input_map_N_entries(cb, sb, cg, sg, d_in, d_off, k)
+    return n11 * u1, n21 * u1 + n22 * u2 + n23 * u3, n31 * u1 + n32 * u2
 
 
 def desired_from_derivatives(
@@ -409,19 +452,26 @@ def desired_from_derivatives(
     the same ξ_d; u_d is then d/d(parameter), i.e. only time derivatives give u_d in /s.
     """
     p, dp, ddp, dddp = (np.asarray(a, dtype=float) for a in (p, dp, ddp, dddp))
-    x1, x2, x3 = dp[..., 0], ddp[..., 0], dddp[..., 0]
+    xi_d, u_d = desired_components(tuple(p[..., i] for i in range(3)), tuple(dp[..., i] for i in range(3)),
+                                   tuple(ddp[..., i] for i in range(3)), tuple(dddp[..., i] for i in range(3)))
+    return np.stack(xi_d, axis=-1), np.stack(u_d, axis=-1)
 
-    def chain(j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        w1, w2, w3 = dp[..., j], ddp[..., j], dddp[..., j]
-        curv = (x1 * w2 - x2 * w1) / x1**3
-        rate = (x1 * w3 - x3 * w1) / x1**3 - 3.0 * x2 * (x1 * w2 - x2 * w1) / x1**4
-        return curv, w1 / x1, rate
+
+def desired_components(p: tuple, dp: tuple, ddp: tuple, dddp: tuple) -> tuple[tuple, tuple]:
+    """(ξ_d, u_d) as tuples of components from (x, y, z) components of p and its time derivatives.
+
+    The one implementation of :func:`desired_from_derivatives`: arithmetic only (floats or arrays).
+    """
+    x1, x2, x3 = dp[0], ddp[0], dddp[0]
+
+    def chain(j: int) -> tuple:
+        w1, w2, w3 = dp[j], ddp[j], dddp[j]
+        cr = x1 * w2 - x2 * w1
+        return cr / x1**3, w1 / x1, (x1 * w3 - x3 * w1) / x1**3 - 3.0 * x2 * cr / x1**4
 
     y_xx, y_x, u2 = chain(1)
     z_xx, z_x, u3 = chain(2)
-    xi_d = np.stack([p[..., 0], y_xx, y_x, p[..., 1], z_xx, z_x, p[..., 2]], axis=-1)
-    u_d = np.stack([x1, u2, u3], axis=-1)
-    return xi_d, u_d
+    return (p[0], y_xx, y_x, p[1], z_xx, z_x, p[2]), (x1, u2, u3)
 
 
 def lateral_error(q: np.ndarray, xi_d: np.ndarray, k: float) -> np.ndarray:

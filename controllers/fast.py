@@ -14,7 +14,7 @@ from __future__ import annotations
 import bisect
 import math
 
-from ccs_mj.controllers.chained import ChainedGains
+from ccs_mj.controllers.chained import ChainedGains, control_components, desired_components
 from ccs_mj.controllers.reference import ArcReference
 
 
@@ -59,45 +59,12 @@ class ArcSampler:
 
 def track(q: list[float] | tuple, sampler: ArcSampler, t: float, t0: float, v_d: float, gains: ChainedGains,
           k: float) -> tuple[tuple[float, float, float], list[float]]:
-    """One tick of the law: returns v = (v_x, ω_y, ω_z) and the desired point p_d (mm).
+    """One tick of the law on floats: returns v = (v_x, ω_y, ω_z) and the desired point p_d (mm).
 
     ``q`` = [x, y, z, β, γ, δ_in, δ_off]; the reference is at σ = v_d (t − t0) ("arc" timing).
     """
     p, d1, d2, d3 = sampler.sample(v_d * (t - t0))
     # time derivatives at constant path speed v_d
-    x1, x2, x3 = v_d * d1[0], v_d**2 * d2[0], v_d**3 * d3[0]
-
-    def chain(j: int) -> tuple[float, float, float]:
-        w1, w2, w3 = v_d * d1[j], v_d**2 * d2[j], v_d**3 * d3[j]
-        cr = x1 * w2 - x2 * w1
-        return cr / x1**3, w1 / x1, (x1 * w3 - x3 * w1) / x1**3 - 3.0 * x2 * cr / x1**4
-
-    yd2, yd3, ud2 = chain(1)
-    zd2, zd3, ud3 = chain(2)
-    ud1 = x1
-    x, y, z, beta, gamma, d_in, d_off = (float(v) for v in q)
-    cb, sb, cg, sg = math.cos(beta), math.sin(beta), math.cos(gamma), math.sin(gamma)
-    tb, tg = sb / cb, sg / cg
-    xi2 = k * d_off / (cg**3 * cb)
-    xi5 = -k / (cg**2 * cb) * (d_in / cb**2 + d_off * tb * tg)
-    xi6 = -tb / cg
-    e1, e2, e3, e4 = p[0] - x, yd2 - xi2, yd3 - tg, p[1] - y
-    e5, e6, e7 = zd2 - xi5, zd3 - xi6, p[2] - z
-    V = ud1
-    g = gains
-    if g.normalised:
-        eu1 = V * g.k1 * e1
-        eu2 = V * (g.k2 * e2 + g.k3 * e3 + g.k4 * e4)
-        eu3 = V * (g.k5 * e5 + g.k6 * e6 + g.k7 * e7)
-    else:
-        eu1 = g.k1 * e1
-        eu2 = g.k2 * e2 + g.k3 * V * e3 + g.k4 * V * V * e4
-        eu3 = g.k5 * e5 + g.k6 * V * e6 + g.k7 * V * V * e7
-    u1, u2, u3 = ud1 + eu1, ud2 + eu2, ud3 + eu3
-    n11 = 1.0 / (cg * cb)
-    n21 = -k * (3.0 * d_in**2 * tb + 3.0 * d_in * d_off * tg + d_off**2 * sb * cb) / (cb * cg)
-    n22 = -sb * cb**2 * sg * cg**2 / k
-    n23 = -(cb**3) * cg**2 / k
-    n31 = -k * d_off * (d_in * tb + 3.0 * d_off * tg) / (cb * cg)
-    n32 = cb * cg**3 / k
-    return (n11 * u1, n21 * u1 + n22 * u2 + n23 * u3, n31 * u1 + n32 * u2), p
+    v2, v3 = v_d**2, v_d**3
+    xi_d, u_d = desired_components(p, [v_d * a for a in d1], [v2 * a for a in d2], [v3 * a for a in d3])
+    return control_components(*(float(v) for v in q), xi_d, u_d, gains, k), p

@@ -5,9 +5,9 @@ a row made by the same code version is skipped (``keep_old`` also keeps rows of 
 versions; ``retry_errors`` reruns error rows). A run that fails is an error row. Ctrl-C or
 SIGTERM stops the executor at once and consolidates the table (running jobs are lost and rerun
 next time); a worker process that dies breaks the local pool, which is restarted with the
-lost jobs resubmitted (a job that was running when workers died three times becomes an error
-row). A SIGKILL of this process loses nothing finished either: every row is on disk as soon as
-its job ends (see :mod:`ccs_mj.sweep.table`).
+lost jobs resubmitted one at a time, so that the job that kills its worker is found (one that
+does so twice, running alone, becomes an error row). A SIGKILL of this process loses nothing
+finished either: every row is on disk as soon as its job ends (see :mod:`ccs_mj.sweep.table`).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from ccs_mj.sweep.project import (
 from ccs_mj.sweep.rows import SCHEMA_VERSION
 from ccs_mj.sweep.table import ResultsStore
 
-MAX_ATTEMPTS = 3  # a job in flight when its pool broke this many times becomes an error row
+MAX_DEATHS = 2  # a job that ran alone when its worker died this many times becomes an error row
 
 
 def as_sweep(sweep: Any) -> spec.Sweep:
@@ -110,7 +110,10 @@ class _Loop:
                  flush_s: float) -> None:
         self.ex, self.store, self.progress, self.order, self.flush_s = ex, store, progress, order, flush_s
         self.inflight: dict[cf.Future, Job] = {}
-        self.attempts: Counter[str] = Counter()
+        self.deaths: Counter[str] = Counter()
+        self.suspects: deque[Job] = deque()  # jobs lost with a broken pool: rerun one at a time
+        self.isolated: str | None = None  # key of the suspect running alone
+        self.broken = False  # a submission found the pool broken
         self.last_flush = time.perf_counter()
 
     def record(self, row: dict[str, Any]) -> None:
@@ -136,38 +139,60 @@ class _Loop:
             row = error_row(job, f"the executor failed to run this job: {type(exc).__name__}: {exc}")
         self.record(row)
 
-    def recover(self, pending: deque[Job], lost: list[Job]) -> None:
-        """A worker died: finish what the broken pool still reports, restart it, resubmit the lost jobs."""
+    def recover(self, lost: list[Job]) -> None:
+        """A worker died: finish what the broken pool still reports, restart it, requeue the lost jobs.
+
+        The lost jobs then run one at a time: a job that dies alone is the one that kills its worker.
+        """
         for fut in list(self.inflight):
             self.collect(fut, self.inflight.pop(fut), lost)
-        retry = []
-        for job in lost:
-            self.attempts[job.key] += 1
-            if self.attempts[job.key] >= MAX_ATTEMPTS:
-                self.record(error_row(job, f"a worker process died while this job ran ({MAX_ATTEMPTS} times); "
-                                      "it may crash its process (out of memory, a native-code fault)"))
-            else:
-                retry.append(job)
+        if len(lost) == 1 and lost[0].key == self.isolated:
+            job = lost[0]
+            self.deaths[job.key] += 1
+            if self.deaths[job.key] >= MAX_DEATHS:
+                self.record(error_row(job, f"its worker process died each time it ran alone ({MAX_DEATHS} "
+                                      "times): out of memory or a native-code crash?"))
+                lost = []
         if not self.ex.can_restart:
             raise UserError("a worker process of the executor died and the executor cannot be restarted; the "
                             "finished rows are kept: rerun the same command to resume")
-        self.progress.print(f"sweep: a worker process died; restarting the pool and resubmitting {len(retry)} "
-                            "job(s)")
+        self.progress.print(f"sweep: a worker process died; restarting the pool, rerunning {len(lost)} job(s) "
+                            "one at a time")
         self.ex.restart()
-        pending.extendleft(reversed(retry))
+        self.broken = False
+        self.suspects.extend(lost)
+
+    def _submit_one(self, job: Job, queue: deque[Job]) -> bool:
+        try:
+            fut = self.ex.submit(execute, job)
+        except BrokenProcessPool:  # the pool broke since the last look: requeue, recover first
+            queue.appendleft(job)
+            self.broken = True
+            return False
+        self.inflight[fut] = job
+        return True
+
+    def _submit(self, pending: deque[Job]) -> None:
+        if self.suspects:
+            if not self.inflight:
+                job = self.suspects.popleft()
+                self.isolated = job.key
+                self._submit_one(job, self.suspects)
+            return
+        self.isolated = None
+        while pending and len(self.inflight) < self.ex.capacity() and self._submit_one(pending.popleft(), pending):
+            pass
 
     def run(self, todo: list[Job]) -> None:
         pending = deque(todo)
-        while pending or self.inflight:
-            while pending and len(self.inflight) < self.ex.capacity():
-                job = pending.popleft()
-                self.inflight[self.ex.submit(execute, job)] = job
+        while pending or self.inflight or self.suspects:
+            self._submit(pending)
             done, _ = cf.wait(list(self.inflight), timeout=1.0, return_when=cf.FIRST_COMPLETED)
             lost: list[Job] = []
             for fut in done:
                 self.collect(fut, self.inflight.pop(fut), lost)
-            if lost:
-                self.recover(pending, lost)
+            if lost or self.broken:
+                self.recover(lost)
             self.progress.tick()
             self.maybe_flush()
 

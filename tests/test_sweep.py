@@ -1,0 +1,311 @@
+"""Sweeps without processes: sweep-file validation, grid/zip expansion, run keys, rows, aggregation."""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+import ccs_mj.sweep as sweep
+from ccs_mj.errors import UserError
+from ccs_mj.scenario import load
+from ccs_mj.sweep import aggregate, executors, jobs, spec
+from ccs_mj.sweep.jobs import expand, run_key, scenario_hash
+from ccs_mj.sweep.rows import flatten
+from ccs_mj.sweep.spec import BaseScenario, RunOptions
+
+FAST_RUN = {"sim.max_time": 4.0, "planner.trees_static": 20}  # a few seconds of Case I/II, small preop plan
+
+
+def write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def error_of(tmp_path: Path, text: str) -> str:
+    path = write(tmp_path, 'scenario = "paper"\n' + text)
+    with pytest.raises(UserError) as info:
+        expand(spec.load(path))
+    msg = str(info.value)
+    assert str(path) in msg, msg  # every message names the sweep file
+    return msg
+
+
+# --- validation -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("key,suggestion", [
+    ("needle.kk", "needle.k"),
+    ("neddle.k", "needle.k"),
+    ("controller.k22", "controller.k2"),  # a section the paper scenario does not have
+    ("planner.max_iter", "planner.max_iterations"),
+    ("obstacles[0].radus", "obstacles[0].radius"),
+    ("joints.canula_translation.kp", "joints.cannula_translation.kp"),
+    ("tissue.cutting_force", "tissue.cutting_force_n"),
+])
+def test_unknown_dotted_key_names_file_key_and_suggestion(tmp_path: Path, key: str, suggestion: str) -> None:
+    msg = error_of(tmp_path, f'[overrides]\n"{key}" = [1.0]\n')
+    assert f"'{key}'" in msg and f"did you mean '{suggestion}'?" in msg and "[overrides]" in msg
+
+
+def test_bad_values_are_refused_before_any_run(tmp_path: Path) -> None:
+    msg = error_of(tmp_path, '[overrides]\n"needle.k" = [3e-3, -1.0]\n')
+    assert "'needle.k' = -1.0" in msg and "must be > 0" in msg
+    msg = error_of(tmp_path, '[set]\n"sim.control_dt" = 0.0015\n')
+    assert "[set]" in msg and "whole number of physics steps" in msg
+    msg = error_of(tmp_path, '[overrides]\n"obstacles[7].radius" = [1.0]\n')
+    assert "5 entries" in msg
+    # each value alone is valid, one combination is not: named with its values
+    msg = error_of(tmp_path, '[overrides]\n"needle.delta_min" = [1.0, 5.0]\n"needle.delta_max" = [4.0, 6.0]\n')
+    assert "combination" in msg and "needle.delta_min = 5.0" in msg
+    msg = error_of(tmp_path, 'targets = [4]\n')
+    assert "target 4" in msg and "1..3" in msg
+    msg = error_of(tmp_path, 'cases = ["open-loop"]\n')
+    assert "open_loop" in msg
+
+
+def test_no_output_before_validation(tmp_path: Path) -> None:
+    path = write(tmp_path, 'scenario = "paper"\n[overrides]\n"needle.kk" = [1.0]\n')
+    with pytest.raises(UserError):
+        sweep.run(path, out_dir=tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("text,needle", [
+    ('case = ["intraop"]', "did you mean 'cases'?"),
+    ('cases = ["intraop", "preopp"]', "did you mean 'preop'?"),
+    ('mode = "product"', "'grid'"),
+    ('kind = "plans"', "run, plan"),
+    ('seeds = { start = 0, cnt = 3 }', "start = S, count = N"),
+    ('seeds = [-1]', "integers >= 0"),
+    ('mode = "zip"\n[overrides]\n"needle.k" = [1e-3, 2e-3]\n"needle.speed" = [1.0]', "same length"),
+    ('[overrides]\n"needle.k" = 3e-3', "non-empty list"),
+    ('[run]\nopen_lop = "1,0"', "did you mean 'open_loop'?"),
+    ('kind = "plan"\n[plan]\nvariant = "fast"', "proposed or conventional"),
+    ('kind = "plan"\n[run]\nstatic = true', "only applies"),
+])
+def test_sweep_keys_are_validated(tmp_path: Path, text: str, needle: str) -> None:
+    assert needle in error_of(tmp_path, text + "\n")
+
+
+def test_unknown_shipped_name_suggests() -> None:
+    with pytest.raises(UserError, match="did you mean 'table2'"):
+        spec.load("tabel2")
+
+
+def test_changed_scenario_object_is_refused() -> None:
+    sc = load("paper")
+    with pytest.raises(UserError, match="differs from its .raw"):
+        spec.make(sc.with_sim(max_time=1.0))
+    assert spec.make(sc).scenarios[0].raw == sc.raw
+
+
+# --- expansion ------------------------------------------------------------------------------------
+
+
+def test_grid_and_zip_expansion() -> None:
+    ov = {"needle.k": [2.5e-3, 3e-3], "controller.k2": [0.7, 0.8]}
+    grid = expand(spec.make("paper", cases=["preop", "intraop"], targets=[1, 3], seeds={"start": 5, "count": 2},
+                            overrides=ov))
+    assert len(grid) == 4 * 2 * 2 * 2
+    assert [dict(j.params) for j in grid[::8]] == [{"needle.k": a, "controller.k2": b}
+                                                   for a in (2.5e-3, 3e-3) for b in (0.7, 0.8)]
+    assert [(j.target, j.seed, j.case) for j in grid[:8]] == [(t, s, c) for t in (1, 3) for s in (5, 6)
+                                                              for c in ("preop", "intraop")]
+    assert [j.job for j in grid] == list(range(len(grid)))
+    zipped = expand(spec.make("paper", targets=[1], overrides=ov, mode="zip"))
+    assert [dict(j.params) for j in zipped] == [{"needle.k": 2.5e-3, "controller.k2": 0.7},
+                                                {"needle.k": 3e-3, "controller.k2": 0.8}]
+    j = zipped[1]
+    assert j.scenario.raw["needle"]["k"] == 3e-3 and j.scenario.raw["controller"] == {"k2": 0.8}
+    assert load("paper").raw["needle"]["k"] == 3e-3  # the base document is not modified
+    assert len({x.key for x in grid}) == len(grid)
+
+
+def test_suite_folder_and_fixed_values(tmp_path: Path) -> None:
+    suite = tmp_path / "suite"
+    suite.mkdir()
+    paper = load("paper").raw
+    for name, k in (("a", 2e-3), ("b", 3e-3)):
+        raw = copy.deepcopy(paper)
+        raw["name"], raw["needle"]["k"] = name, k
+        raw.pop("description", None)
+        (suite / f"{name}.toml").write_text(_toml(raw))
+    path = write(tmp_path, 'scenario = "suite"\ntargets = [1]\n[set]\n"sim.max_time" = 7.0\n')
+    js = expand(spec.load(path))  # relative to the sweep file's folder
+    assert [(j.scenario.name, j.scenario.raw["sim"]["max_time"]) for j in js] == [("a", 7.0), ("b", 7.0)]
+
+
+def _toml(raw: dict) -> str:
+    """A tiny TOML writer for the test's scenarios (tables, arrays of tables, inline motion tables)."""
+    def val(v: object) -> str:
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {val(x)}" for k, x in v.items()) + " }"
+        return json.dumps(v)
+
+    lines = [f"{k} = {val(v)}" for k, v in raw.items() if not isinstance(v, dict | list)]
+    for k, v in raw.items():
+        if isinstance(v, list):
+            for item in v:
+                lines += [f"[[{k}]]"] + [f"{a} = {val(b)}" for a, b in item.items()]
+        elif isinstance(v, dict):
+            flat = {a: b for a, b in v.items() if not isinstance(b, dict)}
+            lines += [f"[{k}]"] + [f"{a} = {val(b)}" for a, b in flat.items()]
+            for a, b in v.items():
+                if isinstance(b, dict):
+                    lines += [f"[{k}.{a}]"] + [f"{c} = {val(d)}" for c, d in b.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _experiments_module() -> object:
+    for name in ("ccs_mj.planner_experiments", "ccs_mj.planning.experiments"):
+        try:
+            return importlib.import_module(name)
+        except ImportError:
+            continue
+    pytest.skip("the planner experiments module (build_tasks, run_experiment) is not found")
+
+
+@pytest.mark.parametrize("name", ["planners", "max-iteration", "goal-bias"])
+def test_plan_sweeps_are_the_experiments_tasks(name: str) -> None:
+    """Same settings, same order, same rng index as ``ccs-mj experiment NAME``."""
+    ex = _experiments_module()
+    sw = spec.load(name)
+    tasks = ex.build_tasks(name, "paper", 1, 0, sw.plan.repeats, sw.plan.trees)
+    js = expand(sw)
+    assert len(js) == len(tasks)
+    for j, t in zip(js, tasks, strict=True):
+        assert (j.variant, j.repeat, j.job, j.seed, j.target, j.trees) == (
+            t["variant"], t["repeat"], t["index"], t["seed"], t["target"], t["trees"])
+        for key, value in t["overrides"].items():
+            assert dict(j.params)[f"planner.{key}"] == value
+
+
+def test_table2_sweep_is_the_experiments_runs() -> None:
+    js = expand(spec.load("table2"))
+    assert sorted((j.target, j.seed, j.case) for j in js) == sorted(
+        (t, s, c) for t in (1, 2, 3) for s in (0, 1, 2) for c in ("preop", "intraop"))
+    assert all(j.run == RunOptions() and j.scenario.raw == load("paper").raw for j in js)
+
+
+# --- keys and rows ------------------------------------------------------------------------------------
+
+
+def test_run_key_is_stable_and_content_based() -> None:
+    a = BaseScenario({"needle": {"k": 3e-3, "speed": 1.0}, "targets": [{"position": [1, 2, 3]}]}, "x", "a.toml")
+    b = BaseScenario({"targets": [{"position": [1, 2, 3]}], "needle": {"speed": 1.0, "k": 3e-3}}, "x", "/else/b.toml")
+    assert scenario_hash(a) == scenario_hash(b) == "b66021efa83b5697"  # key order and file location do not count
+    k = run_key(scenario_hash(a), "run", "intraop", 1, 0, RunOptions(), None, None, None)
+    assert k == "d61a3c4d8931bf0d7194"  # pinned: a change here invalidates every sweep folder (bump KEY_VERSION)
+    others = {run_key(scenario_hash(a), "run", c, t, s, o, None, None, None)
+              for c, t, s, o in [("preop", 1, 0, RunOptions()), ("intraop", 2, 0, RunOptions()),
+                                 ("intraop", 1, 1, RunOptions()), ("intraop", 1, 0, RunOptions(static=True))]}
+    assert k not in others and len(others) == 4
+    c = BaseScenario({**a.raw, "needle": {"k": 3.1e-3, "speed": 1.0}}, "x", "a.toml")
+    assert scenario_hash(c) != scenario_hash(a)
+    assert [j.key for j in expand(spec.load("table2"))] == [j.key for j in expand(spec.load("table2"))]
+
+
+def test_flatten_summary() -> None:
+    s = {"a": {"b": 1, "c": {"d": 2.5}}, "tip": [1.0, float("nan")], "none": None, "empty": {}, "f": float("inf")}
+    assert flatten(s) == {"a.b": 1, "a.c.d": 2.5, "tip": "[1.0,null]", "none": None, "f": None}
+
+
+def test_sweep_in_a_worker_runs_inline(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(jobs.WORKER_ENV, "1")
+    assert executors.in_worker()
+    assert executors.make(workers=2).description.startswith("in-process")
+    monkeypatch.delenv(jobs.WORKER_ENV)
+    assert not executors.in_worker()
+
+
+def test_missing_dask_is_a_user_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    import builtins
+
+    real = builtins.__import__
+
+    def no_dask(name: str, *a: object, **kw: object) -> object:
+        if name == "distributed" or name.startswith("distributed."):
+            raise ImportError("no dask here")
+        return real(name, *a, **kw)
+
+    monkeypatch.setattr(builtins, "__import__", no_dask)
+    with pytest.raises(UserError, match=r"pip install 'ccs-mj\[dask\]'"):
+        executors.make(workers=2, dask_address="local")
+
+
+# --- runs in this process ---------------------------------------------------------------------------
+
+
+def test_failed_run_is_an_error_row(tmp_path: Path) -> None:
+    """needle.speed = 3 mm/s passes the scenario loader but the controller refuses it at run time."""
+    sw = spec.make("paper", cases=["intraop"], targets=[1], set=FAST_RUN, overrides={"needle.speed": [1.0, 3.0]})
+    df = sweep.run(sw, out_dir=tmp_path, progress="off")
+    assert list(df["status"]) == ["ok", "error"]
+    assert "unstable" in df["error"].iloc[1] and df["needle.speed"].tolist() == [1.0, 3.0]
+    assert df["tracking_error_mm.mean"].notna().tolist() == [True, False]
+    again = sweep.run(sw, out_dir=tmp_path, progress="off")  # finished (also failed) rows are not rerun
+    assert json.loads((tmp_path / "sweep.json").read_text())["sessions"][-1]["to_run"] == 0
+    assert again.drop(columns=["error"]).equals(df.drop(columns=["error"]))
+
+
+def test_table2_aggregation_equals_experiments_aggregate(tmp_path: Path) -> None:
+    """Same numbers as ccs_mj.experiments.aggregate over the runs' own summary.json files."""
+    from ccs_mj.experiments import aggregate as reference
+
+    sw = spec.make("paper", cases=["preop", "intraop"], targets=[1, 2], seeds=[0, 1], set=FAST_RUN)
+    df = sweep.run(sw, out_dir=tmp_path, save_runs=True, progress="off")
+    summaries = [json.loads((tmp_path / "runs" / k / "summary.json").read_text()) for k in df["key"]]
+    assert aggregate.table2_rows(df) == reference(summaries, 2)
+    md = aggregate.table2_markdown(df)
+    assert md.count("\n| overall |") == 3 and " ± " in md  # Table 2 row, then preop and intraop
+
+
+def test_planner_aggregation_equals_experiment() -> None:
+    ex = _experiments_module()
+    ref = ex.run_experiment("max-iteration", repeats=2, trees=8)
+    sw = spec.make("paper", kind="plan", targets=[1], plan={"trees": 8, "repeats": 2},
+                   overrides={"planner.max_iterations": list(range(10, 101, 10))})
+    mine = aggregate.planner_rows(sweep.run(sw, progress="off"))
+    keys = ("success_rate", "nodes", "cost", "best_cost", "iterations", "rewires")
+    assert [{k: r[k] for k in keys} for r in mine] == [{k: r[k] for k in keys} for r in ref["rows"]]
+    assert [r["planner.max_iterations"] for r in mine] == [r["setting"] for r in ref["rows"]]
+
+
+def test_estimate_is_a_t_interval() -> None:
+    e = aggregate.estimate([1.0, 2.0, 3.0])
+    assert e.mean == 2.0 and abs(e.ci95 - 4.302652729749464 / 3 ** 0.5) < 1e-9 and e.n == 3
+    assert aggregate.estimate([1.0]).format() == "1.000"
+
+
+def test_cli_dry_run_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from ccs_mj.sweep.cli import main
+
+    assert main(["table2", "--dry-run", "--out", str(tmp_path)]) == 0
+    assert "18 jobs" in capsys.readouterr().out
+    bad = write(tmp_path, 'scenario = "paper"\n[overrides]\n"needle.kk" = [1.0]\n')
+    assert main([str(bad)]) == 2
+    assert "did you mean 'needle.k'" in capsys.readouterr().err
+    assert main(["table2", "--dask", "tcp://x:1", "--workers", "2"]) == 2
+
+
+def test_cli_runs_and_prints_the_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from ccs_mj.sweep.cli import main
+
+    path = write(tmp_path, 'name = "t"\nscenario = "paper"\ncases = ["preop"]\ntargets = [1]\n[set]\n'
+                 + "\n".join(f'"{k}" = {v}' for k, v in FAST_RUN.items()) + "\n")
+    out = tmp_path / "out"
+    assert main([str(path), "--out", str(out), "--workers", "1", "--progress", "lines"]) == 0
+    text = capsys.readouterr()
+    assert "| overall |" in text.out and "sweep t: 1/1 runs" in text.err
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta["sweep_file"] == path.read_text() and meta["options"]["workers"] == 1
+    assert meta["schema_version"] == 1 and meta["ccs_mj_version"] and (out / "results.md").is_file()
+    (h,) = meta["scenarios"]
+    assert json.loads((out / "scenarios" / f"{h}.json").read_text())["raw"]["sim"]["max_time"] == 4.0
+    assert os.listdir(out / "parts") == []

@@ -1,0 +1,143 @@
+"""Sweeps across processes: SIGKILL and resume, SIGTERM, a worker that dies, a real Dask LocalCluster."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+import ccs_mj.sweep as sweep
+from ccs_mj.sweep import jobs, spec
+from ccs_mj.sweep.rows import VOLATILE
+from ccs_mj.sweep.table import load_rows
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# 12 open-loop insertions of 40 mm (≈ 0.3 s each): three targets, two seeds, two curvature gains.
+OPEN_LOOP_SWEEP = """
+name = "resume-test"
+scenario = "paper"
+cases = ["open-loop"]
+targets = "all"
+seeds = [0, 1]
+
+[run]
+open_loop = "2.0,90"
+length = 40.0
+
+[overrides]
+"needle.k" = [2.5e-3, 3.0e-3]
+"""
+N_JOBS = 12
+
+
+def stable(df: pd.DataFrame) -> pd.DataFrame:
+    """The table without the columns that differ between two runs of the same jobs (timings, where, when)."""
+    return df.drop(columns=[c for c in VOLATILE if c in df.columns]).reset_index(drop=True)
+
+
+def start(path: Path, out: Path, *options: str) -> subprocess.Popen:
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    return subprocess.Popen([sys.executable, "-m", "ccs_mj.sweep", str(path), "--out", str(out), "--progress",
+                             "lines", *options], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def wait_rows(proc: subprocess.Popen, out: Path, n: int, timeout: float = 60.0) -> int:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        have = len(load_rows(out)[0]) if out.is_dir() else 0
+        if have >= n:
+            return have
+        if proc.poll() is not None:
+            pytest.fail(f"the sweep ended early ({proc.returncode}): {proc.stderr.read() if proc.stderr else ''}")
+        time.sleep(0.05)
+    proc.kill()
+    pytest.fail(f"fewer than {n} rows after {timeout} s")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, pd.DataFrame]:
+    """The sweep file and its uninterrupted table (2 local processes)."""
+    d = tmp_path_factory.mktemp("ref")
+    path = d / "open-loop.toml"
+    path.write_text(OPEN_LOOP_SWEEP)
+    return path, sweep.run(path, out_dir=d / "out", workers=2, progress="off")
+
+
+def test_sigkill_of_the_parent_then_resume(reference: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
+    path, ref = reference
+    out = tmp_path / "out"
+    proc = start(path, out, "--workers", "1")
+    wait_rows(proc, out, 4)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    kept = len(load_rows(out)[0])
+    assert 4 <= kept < N_JOBS, kept
+    df = sweep.run(path, out_dir=out, workers=2, progress="off")
+    sessions = json.loads((out / "sweep.json").read_text())["sessions"]
+    assert sessions[0]["status"] == "running"  # the killed session never got to say more
+    assert sessions[-1]["to_run"] == N_JOBS - kept and sessions[-1]["kept"] == kept
+    assert sessions[-1]["status"] == "complete"
+    pd.testing.assert_frame_equal(stable(df), stable(ref))
+    on_disk = pd.read_parquet(out / "results.parquet")
+    pd.testing.assert_frame_equal(stable(on_disk), stable(ref))
+    assert pd.read_csv(out / "results.csv").shape == ref.shape
+    assert not list((out / "parts").glob("*.json"))
+    again = sweep.run(path, out_dir=out, workers=2, progress="off")  # idempotent: nothing left to run
+    assert json.loads((out / "sweep.json").read_text())["sessions"][-1]["to_run"] == 0
+    pd.testing.assert_frame_equal(again, df)
+
+
+def test_sigterm_stops_the_pool_and_keeps_the_rows(reference: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
+    path, ref = reference
+    out = tmp_path / "out"
+    proc = start(path, out, "--workers", "2")
+    wait_rows(proc, out, 2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert "rerun the same command to resume" in err
+    on_disk = pd.read_parquet(out / "results.parquet")  # consolidated on the way out
+    assert 2 <= len(on_disk) <= N_JOBS and not list((out / "parts").glob("*.json"))
+    assert json.loads((out / "sweep.json").read_text())["sessions"][-1]["status"] == "interrupted"
+    ref_rows = stable(ref).set_index("key").loc[on_disk["key"]].reset_index()
+    pd.testing.assert_frame_equal(stable(on_disk), ref_rows[stable(on_disk).columns], check_dtype=False)
+
+
+@pytest.mark.skipif(multiprocessing.get_start_method() != "fork",
+                    reason="the fake job is patched in this process and reaches the pool workers only by fork")
+def test_a_worker_that_dies_is_retried_alone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    marker = tmp_path / "died-once"
+
+    def fake_run_case(sc: object, target: int, seed: int, case: str, **kw: object) -> dict:
+        if seed == 1 and not marker.exists():  # dies the first time only
+            marker.touch()
+            os.kill(os.getpid(), signal.SIGKILL)
+        if seed == 2:  # dies every time
+            os.kill(os.getpid(), signal.SIGKILL)
+        return {"value": 10 * seed}
+
+    monkeypatch.setattr(jobs, "run_case", fake_run_case)
+    sw = spec.make("paper", cases=["open-loop"], targets=[1], seeds=[0, 1, 2, 3, 4], run={"open_loop": "1,0"})
+    df = sweep.run(sw, out_dir=tmp_path / "out", workers=2, progress="off")
+    assert df["status"].tolist() == ["ok", "ok", "error", "ok", "ok"]
+    assert df["value"].tolist()[:2] == [0, 10] and df["value"].tolist()[3:] == [30, 40]
+    assert "died each time it ran" in df["error"].iloc[2]
+
+
+def test_dask_local_cluster_equals_the_process_pool(reference: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
+    pytest.importorskip("distributed", reason="Dask distributed is not installed (pip install 'ccs-mj[dask]')")
+    path, ref = reference
+    df = sweep.run(path, out_dir=tmp_path / "out", dask="local", workers=2, progress="off")
+    pd.testing.assert_frame_equal(stable(df), stable(ref))
+    pids = {w.rsplit(":", 1)[1] for w in df["worker"]}
+    assert str(os.getpid()) not in pids and len(pids) == 2  # both cluster workers ran jobs, not this process

@@ -180,7 +180,8 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     # 1 mm of slack: at the entry point the tip sits on the workspace boundary
     ws_lo, ws_hi = [v - 1.0 for v in setup.workspace_min], [v + 1.0 for v in setup.workspace_max]
     stylet, cannula = sim.limits.stylet_mm, sim.limits.cannula_mm
-    io = plant.TickIO(sim, setup.tissue)
+    io = plant.tick_io(sim)
+    tissue = setup.tissue
     next_dist_depth = dist.depths[0] if dist.depths else math.inf
     times = np.arange(max_ticks + 1) * dt
     obs_all = env.obstacles.at_many(times)
@@ -223,7 +224,7 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
             return
         if i == max_ticks:
             return
-        io.write(cmd.q_ref, cmd.qd_ref, jl[0], q)
+        io.write(cmd.q_ref, cmd.qd_ref, jl[0], q, tissue)
         if moving or i == 0:
             io.write_scene(obs, tgt_now)
         plant.step(sim, n_sub)

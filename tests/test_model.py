@@ -179,34 +179,33 @@ def test_per_tick_python_overhead(sim):
     assert best < 50e-6, f"{best * 1e6:.1f} us per tick"
 
 
-def test_tick_io_equals_the_per_call_functions():
-    """The fused per-tick path writes exactly what the documented functions write."""
+def test_tick_io_writes_what_the_generic_servo_and_load_functions_write():
+    """The per-tick float path (TickIO) against the NumPy SI functions of robot.servo and robot.loads."""
+    from ccs_mj.controllers.pd import unwrap_near
+
+    from ccs_mj.robot import loads, servo
     from ccs_mj.robot import plant as mjm
-    from ccs_mj.tissue import TissueParams
+    from ccs_mj.tissue import TissueParams, tissue_load
 
     tissue = TissueParams()
-    runs = []
-    for fused in (False, True):
-        sim = mjm.build_model([((50.0, 0.0, 0.0), 5.0)], (150.0, 0, 0), 1.0, 0.432)
-        io = mjm.TickIO(sim, tissue)
-        out = []
-        for i in range(300):
-            t = i * 0.01
-            q_ref = np.array([t, 2.0 + np.sin(t), 3.0 * t + 2 * np.pi * (i % 3)])
-            qd_ref = np.array([1.0, np.cos(t), 3.0])
-            tip = np.array([t, 0.1 * t, -0.2 * t])
-            obs = np.array([[50.0 + t, 0.0, -t]])
-            tgt = np.array([150.0, t, 0.0])
-            if fused:
-                q, qd = io.read()
-                io.write(q_ref, qd_ref, q[0], tip)
-                io.write_scene(obs, tgt)
-            else:
-                q, qd = mjm.read_joints(sim)
-                mjm.set_joint_reference(sim, q_ref, qd_ref)
-                mjm.apply_tissue_load(sim, tissue, q[0])
-                mjm.set_mocap(sim, tip_mm=tip, obstacles_mm=obs, target_mm=tgt)
-            out.append(np.concatenate([q, qd, sim.data.mocap_pos.ravel(), sim.model.dof_frictionloss]))
-            mjm.step(sim, 10)
-        runs.append(np.array(out))
-    np.testing.assert_array_equal(runs[0], runs[1])
+    a = mjm.build_model([((50.0, 0.0, 0.0), 5.0)], (150.0, 0, 0), 1.0, 0.432)
+    b = mjm.build_model([((50.0, 0.0, 0.0), 5.0)], (150.0, 0, 0), 1.0, 0.432)
+    io = mjm.tick_io(a)
+    for i in range(300):
+        t = i * 0.01
+        q_ref = np.array([t, 2.0 + np.sin(t), 3.0 * t + 2 * np.pi * (i % 3)])
+        qd_ref = np.array([1.0, np.cos(t), 3.0])
+        q, _ = io.read()
+        io.write(q_ref, qd_ref, q[0], np.array([t, 0.1 * t, -0.2 * t]), tissue)
+        q_si = mjm.to_si(q_ref)
+        q_si[2] = unwrap_near(q_si[2], b.data.qpos[b.qpos_adr[2]])
+        servo.set_reference(b.model, b.data, q_si, mjm.to_si(qd_ref), b.gains)
+        loads.apply_tissue(b.model, tissue_load(tissue, mjm.read_joints(b)[0][0]), b.dof_ids,
+                           b.base_frictionloss, b.base_damping)
+        np.testing.assert_allclose(a.data.act, b.data.act, rtol=1e-15, atol=0)
+        np.testing.assert_array_equal(a.data.ctrl, b.data.ctrl)
+        np.testing.assert_allclose(a.model.dof_frictionloss, b.model.dof_frictionloss, rtol=1e-15)
+        np.testing.assert_allclose(a.model.dof_damping, b.model.dof_damping, rtol=1e-15)
+        mjm.step(a, 10)
+        mjm.step(b, 10)
+

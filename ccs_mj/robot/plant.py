@@ -22,6 +22,7 @@ from __future__ import annotations
 import functools
 import importlib.resources
 import math
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -31,7 +32,7 @@ import numpy as np
 from ccs_mj import units
 from ccs_mj.controllers import pd
 from ccs_mj.robot import servo
-from ccs_mj.robot.loads import apply_tissue, remember_base
+from ccs_mj.robot.loads import remember_base
 from ccs_mj.tissue import TissueParams, tissue_load
 
 JOINT_NAMES = pd.JOINT_NAMES
@@ -236,8 +237,8 @@ def reset(sim: SimModel, key: str = "home") -> None:
 
 def read_joints(sim: SimModel) -> tuple[np.ndarray, np.ndarray]:
     """Joint positions ``[s mm, delta mm, theta rad]`` and rates ``[mm/s, mm/s, rad/s]``."""
-    d = sim.data
-    return d.qpos[sim.qpos_adr] * _TO_NEEDLE, d.qvel[sim.dof_ids] * _TO_NEEDLE
+    q, qd = tick_io(sim).read()
+    return np.array(q), np.array(qd)
 
 
 def to_si(q_needle) -> np.ndarray:
@@ -255,10 +256,7 @@ def set_joint_reference(sim: SimModel, q_ref, qd_ref) -> None:
 
     theta is unwrapped next to the current stylet angle so the servo takes the short way.
     """
-    q = np.asarray(q_ref, dtype=float) * _TO_SI
-    q[2] = pd.unwrap_near(float(q[2]), float(sim.data.qpos[sim.qpos_adr[2]]))
-    servo.set_reference(sim.model, sim.data, q, np.asarray(qd_ref, dtype=float) * _TO_SI, sim.gains,
-                     sim.act_ids, sim.act_adr)
+    tick_io(sim).set_reference(q_ref, qd_ref)
 
 
 def joint_forces(sim: SimModel) -> np.ndarray:
@@ -268,16 +266,16 @@ def joint_forces(sim: SimModel) -> np.ndarray:
 
 def set_mocap(sim: SimModel, tip_mm=None, obstacles_mm=None, target_mm=None) -> None:
     """Move the ``tip`` / ``obstacle_i`` / ``target`` markers (mm; ``None`` leaves one as is)."""
-    mp = sim.data.mocap_pos
+    io = tick_io(sim)
     if tip_mm is not None:
-        mp[sim.tip_mocap] = np.asarray(tip_mm, dtype=float) * units.M_PER_MM
+        io.set_tip(tip_mm)
     if obstacles_mm is not None:
         obs = np.asarray(obstacles_mm, dtype=float).reshape(-1, 3)
         if obs.shape[0] != sim.n_obstacles:
             raise ValueError(f"expected {sim.n_obstacles} obstacle centers, got {obs.shape[0]}")
-        mp[sim.obstacle_mocap] = obs * units.M_PER_MM
+        io.set_obstacles(obs)
     if target_mm is not None:
-        mp[sim.target_mocap] = np.asarray(target_mm, dtype=float) * units.M_PER_MM
+        io.set_target(target_mm)
 
 
 def set_path(sim: SimModel, points_mm) -> None:
@@ -297,8 +295,7 @@ def set_path(sim: SimModel, points_mm) -> None:
 
 def apply_tissue_load(sim: SimModel, params: TissueParams, inserted_mm: float) -> None:
     """Set the tissue friction/damping for the current inserted length [mm]."""
-    apply_tissue(sim.model, tissue_load(params, inserted_mm), sim.dof_ids,
-                 sim.base_frictionloss, sim.base_damping)
+    tick_io(sim).set_tissue(params, inserted_mm)
 
 
 def step(sim: SimModel, nstep: int = 1) -> None:
@@ -316,17 +313,15 @@ def warnings(sim: SimModel) -> dict[str, int]:
 
 
 class TickIO:
-    """The per-tick I/O of :func:`read_joints`, :func:`set_joint_reference`,
-    :func:`apply_tissue_load` and :func:`set_mocap` (tip only), fused on Python floats.
+    """The MuJoCo reads and writes of a control tick, on Python floats: the one implementation behind
+    :func:`read_joints`, :func:`set_joint_reference`, :func:`apply_tissue_load` and :func:`set_mocap`.
 
-    Same arithmetic as those functions (``tests/test_model.py`` checks the trajectories are
-    identical); it exists because NumPy's per-call overhead on 3-vectors dominates a 100 Hz
-    loop. Needle units at the interface, like the functions it replaces.
+    NumPy's per-call overhead on 3-vectors would dominate a 100 Hz loop, so the unit conversion,
+    the θ unwrap and the servo write are done per component here. Needle units at the interface.
     """
 
-    def __init__(self, sim: SimModel, tissue: TissueParams) -> None:
+    def __init__(self, sim: SimModel) -> None:
         m, d = sim.model, sim.data
-        self._sim = sim
         self._qpos, self._qvel, self._act, self._ctrl = d.qpos, d.qvel, d.act, d.ctrl
         self._mocap = d.mocap_pos
         self._qadr = [int(i) for i in sim.qpos_adr]
@@ -337,7 +332,6 @@ class TickIO:
         self._fl, self._dm = m.dof_frictionloss, m.dof_damping
         self._base_fl = [float(v) for v in sim.base_frictionloss]
         self._base_dm = [float(v) for v in sim.base_damping]
-        self._tissue = tissue
         self._tip = int(sim.tip_mocap)
         self._obs = sim.obstacle_mocap
         self._tgt = int(sim.target_mocap)
@@ -350,27 +344,55 @@ class TickIO:
         return ([qp[a[0]] * k, qp[a[1]] * k, float(qp[a[2]])],
                 [qv[dof[0]] * k, qv[dof[1]] * k, float(qv[dof[2]])])
 
-    def write(self, q_ref, qd_ref, inserted_mm: float, tip_mm) -> None:
-        """Servo references (θ unwrapped near the measured angle), tissue load, tip marker."""
+    def set_reference(self, q_ref, qd_ref) -> None:
+        """Servo references (θ unwrapped near the measured angle): ``act = q + (Kd/Kp) q̇``, ``ctrl = q̇``."""
         s = units.M_PER_MM
-        th = float(q_ref[2])
-        th -= pd.TWO_PI * math.floor((th - self._qpos[self._qadr[2]]) / pd.TWO_PI + 0.5)  # pd.unwrap_near
+        th = pd.unwrap_near(float(q_ref[2]), float(self._qpos[self._qadr[2]]))
         qr = (q_ref[0] * s, q_ref[1] * s, th)
         qd = (qd_ref[0] * s, qd_ref[1] * s, float(qd_ref[2]))
         for i in range(3):
             self._act[self._aadr[i]] = qr[i] + self._kdkp[i] * qd[i]
             self._ctrl[self._aid[i]] = qd[i]
-        load = tissue_load(self._tissue, inserted_mm)
+
+    def set_tissue(self, tissue: TissueParams, inserted_mm: float) -> None:
+        """Joint friction and damping = the joints' own + the tissue load at ``inserted_mm``."""
+        load = tissue_load(tissue, inserted_mm)
         for i in range(3):
             self._fl[self._dof[i]] = self._base_fl[i] + load.frictionloss[i]
             self._dm[self._dof[i]] = self._base_dm[i] + load.damping[i]
+
+    def set_tip(self, tip_mm) -> None:
+        s = units.M_PER_MM
         mp = self._mocap[self._tip]
         mp[0], mp[1], mp[2] = tip_mm[0] * s, tip_mm[1] * s, tip_mm[2] * s
 
-    def write_scene(self, obstacles_mm: np.ndarray, target_mm: np.ndarray) -> None:
-        """Obstacle and target markers (mm), as :func:`set_mocap` does, without its checks."""
-        s = units.M_PER_MM
+    def set_obstacles(self, obstacles_mm: np.ndarray) -> None:
         if self._obs.size:
-            self._mocap[self._obs] = obstacles_mm * s
+            self._mocap[self._obs] = obstacles_mm * units.M_PER_MM
+
+    def set_target(self, target_mm) -> None:
+        s = units.M_PER_MM
         mp = self._mocap[self._tgt]
         mp[0], mp[1], mp[2] = target_mm[0] * s, target_mm[1] * s, target_mm[2] * s
+
+    def write(self, q_ref, qd_ref, inserted_mm: float, tip_mm, tissue: TissueParams) -> None:
+        """One tick's writes: servo references, tissue load, tip marker."""
+        self.set_reference(q_ref, qd_ref)
+        self.set_tissue(tissue, inserted_mm)
+        self.set_tip(tip_mm)
+
+    def write_scene(self, obstacles_mm: np.ndarray, target_mm) -> None:
+        """Obstacle and target markers (mm), as :func:`set_mocap` does, without its checks."""
+        self.set_obstacles(obstacles_mm)
+        self.set_target(target_mm)
+
+
+_IO: weakref.WeakKeyDictionary[SimModel, TickIO] = weakref.WeakKeyDictionary()
+
+
+def tick_io(sim: SimModel) -> TickIO:
+    """The :class:`TickIO` of ``sim`` (made once per model)."""
+    io = _IO.get(sim)
+    if io is None:
+        io = _IO[sim] = TickIO(sim)
+    return io

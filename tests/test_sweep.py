@@ -53,20 +53,19 @@ def test_unknown_dotted_key_names_file_key_and_suggestion(tmp_path: Path, key: s
     assert f"'{key}'" in msg and f"did you mean '{suggestion}'?" in msg and "[overrides]" in msg
 
 
-def test_bad_values_are_refused_before_any_run(tmp_path: Path) -> None:
-    msg = error_of(tmp_path, '[overrides]\n"needle.k" = [3e-3, -1.0]\n')
-    assert "'needle.k' = -1.0" in msg and "must be > 0" in msg
-    msg = error_of(tmp_path, '[set]\n"sim.control_dt" = 0.0015\n')
-    assert "[set]" in msg and "whole number of physics steps" in msg
-    msg = error_of(tmp_path, '[overrides]\n"obstacles[7].radius" = [1.0]\n')
-    assert "5 entries" in msg
+@pytest.mark.parametrize("text,needles", [
+    ('[overrides]\n"needle.k" = [3e-3, -1.0]', ("'needle.k' = -1.0", "must be > 0")),
+    ('[set]\n"sim.control_dt" = 0.0015', ("[set]", "whole number of physics steps")),
+    ('[overrides]\n"obstacles[7].radius" = [1.0]', ("5 entries",)),
     # each value alone is valid, one combination is not: named with its values
-    msg = error_of(tmp_path, '[overrides]\n"needle.delta_min" = [1.0, 5.0]\n"needle.delta_max" = [4.0, 6.0]\n')
-    assert "combination" in msg and "needle.delta_min = 5.0" in msg
-    msg = error_of(tmp_path, 'targets = [4]\n')
-    assert "target 4" in msg and "1..3" in msg
-    msg = error_of(tmp_path, 'cases = ["open-loop"]\n')
-    assert "open_loop" in msg
+    ('[overrides]\n"needle.delta_min" = [1.0, 5.0]\n"needle.delta_max" = [4.0, 6.0]',
+     ("combination", "needle.delta_min = 5.0")),
+    ("targets = [4]", ("target 4", "1..3")),
+    ('cases = ["open-loop"]', ("open_loop",)),
+])
+def test_bad_values_are_refused_before_any_run(tmp_path: Path, text: str, needles: tuple[str, ...]) -> None:
+    msg = error_of(tmp_path, text + "\n")
+    assert all(n in msg for n in needles), msg
 
 
 def test_no_output_before_validation(tmp_path: Path) -> None:

@@ -51,6 +51,14 @@ def start(path: Path, out: Path, *options: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
+def interrupt(path: Path, out: Path, workers: int, rows: int, sig: signal.Signals) -> subprocess.Popen:
+    """Start the sweep CLI in a subprocess and send it ``sig`` once ``rows`` rows are on disk."""
+    proc = start(path, out, "--workers", str(workers))
+    wait_rows(proc, out, rows)
+    proc.send_signal(sig)
+    return proc
+
+
 def wait_rows(proc: subprocess.Popen, out: Path, n: int, timeout: float = 60.0) -> int:
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
@@ -76,10 +84,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, pd.DataFr
 def test_sigkill_of_the_parent_then_resume(reference: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
     path, ref = reference
     out = tmp_path / "out"
-    proc = start(path, out, "--workers", "1")
-    wait_rows(proc, out, 4)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=30)
+    interrupt(path, out, 1, 4, signal.SIGKILL).wait(timeout=30)
     kept = len(load_rows(out)[0])
     assert 4 <= kept < N_JOBS, kept
     df = sweep.run(path, out_dir=out, workers=2, progress="off")
@@ -100,9 +105,7 @@ def test_sigkill_of_the_parent_then_resume(reference: tuple[Path, pd.DataFrame],
 def test_sigterm_stops_the_pool_and_keeps_the_rows(reference: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
     path, ref = reference
     out = tmp_path / "out"
-    proc = start(path, out, "--workers", "2")
-    wait_rows(proc, out, 2)
-    proc.send_signal(signal.SIGTERM)
+    proc = interrupt(path, out, 2, 2, signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
     assert "rerun the same command to resume" in err

@@ -27,21 +27,11 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
 def add_sweep_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``ccs-mj sweep``."""
     shipped = ", ".join(spec.shipped_sweeps()) or "none"
     p.add_argument("sweep", metavar="SWEEP", help=f"sweep file (.toml) or a shipped sweep: {shipped}")
-    p.add_argument("--workers", type=_positive, default=None,
+    p.add_argument("--workers", type=int, default=None,
                    help=f"local worker processes (default: the cores available, {default_workers()}; 1 runs "
                         "in this process); with --dask local, the LocalCluster's workers")
     p.add_argument("--dask", metavar="ADDRESS", default=None,
@@ -98,7 +88,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out = args.out or Path("renders") / f"sweep-{sw.name}"
     if args.dry_run:
         return _dry_run(sw, out, args)
-    workers = args.workers or default_workers()
+    workers = default_workers() if args.workers is None else args.workers
     try:
         df = run(sw, out_dir=out, workers=workers, dask=args.dask, save_runs=args.save_runs,
                  keep_old=args.keep_old, retry_errors=args.retry_errors, progress=args.progress,

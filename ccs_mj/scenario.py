@@ -241,6 +241,24 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     _table(ctx, "top level", raw, _SECTIONS)
     name = str(raw.get("name", name))
 
+    needle = _parse_needle(ctx, raw)
+    entry = _parse_entry(ctx, raw)
+    ws = _parse_workspace(ctx, raw, entry)
+    targets = _parse_targets(ctx, raw, entry, ws)
+    obstacles = _parse_obstacles(ctx, raw, needle, entry, targets)
+    dist = _parse_disturbance(ctx, raw)
+    sim = _parse_sim(ctx, raw)
+    planner = _delegated(ctx, "planner", raw.get("planner", {}), PlannerParams.from_dict)
+    controller = _delegated(ctx, "controller", raw.get("controller", {}), TrackerParams.from_dict)
+    joints = _delegated(ctx, "joints", raw.get("joints", {}), PDGains.from_dict)
+    tissue = _delegated(ctx, "tissue", raw.get("tissue", {}), TissueParams.from_dict)
+
+    return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
+                    targets=targets, obstacles=obstacles, disturbance=dist, sim=sim,
+                    planner=planner, controller=controller, joints=joints, tissue=tissue, raw=raw)
+
+
+def _parse_needle(ctx: _Ctx, raw: dict) -> Needle:
     d = _table(ctx, "needle", raw.get("needle", {}), {"k", "delta_min", "delta_max", "diameter", "speed"})
     base = Needle()
     needle = Needle(
@@ -252,7 +270,10 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     )
     if needle.delta_min >= needle.delta_max:
         raise ctx.fail("needle.delta_min", f"must be < delta_max ({needle.delta_max}), got {needle.delta_min}")
+    return needle
 
+
+def _parse_entry(ctx: _Ctx, raw: dict) -> Entry:
     d = _table(ctx, "entry", raw.get("entry", {}), {"position", "angles_deg"})
     entry = Entry(
         position=_vec(ctx, "entry.position", d.get("position", [0, 0, 0]), 3),
@@ -260,7 +281,10 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     )
     if any(abs(a) >= 90 for a in entry.angles_deg):
         raise ctx.fail("entry.angles_deg", f"|beta|, |gamma| must be < 90 deg, got {list(entry.angles_deg)}")
+    return entry
 
+
+def _parse_workspace(ctx: _Ctx, raw: dict, entry: Entry) -> Workspace:
     d = _table(ctx, "workspace", raw.get("workspace", {}), {"min", "max"})
     ws = Workspace(_vec(ctx, "workspace.min", d.get("min", list(Workspace.min)), 3),
                    _vec(ctx, "workspace.max", d.get("max", list(Workspace.max)), 3))
@@ -269,7 +293,10 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     if not ws.contains(np.array(entry.position)):
         raise ctx.fail("entry.position", f"{list(entry.position)} is outside the workspace "
                        f"{list(ws.min)}..{list(ws.max)}")
+    return ws
 
+
+def _parse_targets(ctx: _Ctx, raw: dict, entry: Entry, ws: Workspace) -> tuple[Target, ...]:
     tl = raw.get("targets", [])
     if not isinstance(tl, list) or not tl:
         raise ctx.fail("targets", "needs at least one [[targets]] entry with a position")
@@ -291,7 +318,11 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
             raise ctx.fail(f"{key}.position", f"must lie deeper (larger x) than the entry point "
                            f"{list(entry.position)}: the needle only moves forward")
         targets.append(tgt)
+    return tuple(targets)
 
+
+def _parse_obstacles(ctx: _Ctx, raw: dict, needle: Needle, entry: Entry,
+                     targets: tuple[Target, ...]) -> tuple[Obstacle, ...]:
     ol = raw.get("obstacles", [])
     if not isinstance(ol, list):
         raise ctx.fail("obstacles", "must be an array of tables [[obstacles]]")
@@ -318,14 +349,20 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
                 raise ctx.fail(f"{key}.center", f"target {j + 1} at {list(tgt.position)} lies inside this "
                                f"obstacle (distance {dist:.2f} mm <= radius {ob.radius} mm)")
         obstacles.append(ob)
+    return tuple(obstacles)
 
+
+def _parse_disturbance(ctx: _Ctx, raw: dict) -> Disturbance:
     d = _table(ctx, "disturbance", raw.get("disturbance", {}), {"depths", "magnitude"})
     depths = d.get("depths", [])
     if not isinstance(depths, list):
         raise ctx.fail("disturbance.depths", f"must be a list of depths in mm, got {depths!r}")
     dist = Disturbance(tuple(_num(ctx, "disturbance.depths", x, lo=0.0) for x in depths),
                        _num(ctx, "disturbance.magnitude", d.get("magnitude", 0.0), lo=0.0))
+    return dist
 
+
+def _parse_sim(ctx: _Ctx, raw: dict) -> Sim:
     d = _table(ctx, "sim", raw.get("sim", {}), {"physics_dt", "control_dt", "max_time", "program"})
     program = []
     for i, st in enumerate(d.get("program", [])):
@@ -347,12 +384,4 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
         raise ctx.fail("sim.control_dt", f"{sim.control_dt} s must be a whole number of physics steps "
                        f"({sim.physics_dt} s); e.g. control_dt = {max(1, round(ratio)) * sim.physics_dt:g}")
-
-    planner = _delegated(ctx, "planner", raw.get("planner", {}), PlannerParams.from_dict)
-    controller = _delegated(ctx, "controller", raw.get("controller", {}), TrackerParams.from_dict)
-    joints = _delegated(ctx, "joints", raw.get("joints", {}), PDGains.from_dict)
-    tissue = _delegated(ctx, "tissue", raw.get("tissue", {}), TissueParams.from_dict)
-
-    return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
-                    targets=tuple(targets), obstacles=tuple(obstacles), disturbance=dist, sim=sim,
-                    planner=planner, controller=controller, joints=joints, tissue=tissue, raw=raw)
+    return sim

@@ -18,12 +18,15 @@ At a junction σ = σ_{i+1} the later arc is used (right-continuous curvature).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from ccs_mj.controllers.chained import desired_from_derivatives, state_from_chained
 
-__all__ = ["ArcReference", "arc_point", "rotate_normal", "reference_chained", "state_on_reference"]
+__all__ = ["ArcReference", "arc_offsets", "arc_point", "arc_position", "arc_tangent", "rotate_normal",
+           "reference_chained", "state_on_reference"]
 
 _TOL_UNIT = 1e-6
 _TOL_END_MM = 1e-6
@@ -57,6 +60,37 @@ def arc_point(
     vers = 2.0 * half * np.sin(0.5 * a)  # (1 − cos κs)/κ
     ca, sa = np.cos(a), np.sin(a)
     return p + sinc * t + vers * n, ca * t + sa * n, -sa * t + ca * n
+
+
+def arc_offsets(kappa: float, s: Any, trig: Any = math) -> tuple[Any, Any]:
+    """(S, V) of one arc of curvature κ after arc length ``s`` (mm): p(s) = p + S t + V n (EQUATIONS §6).
+
+    S = sin(κs)/κ and V = (1 − cos κs)/κ, written 2 sin²(κs/2)/κ so that it does not cancel for
+    small κs; κ = 0 (a straight segment) gives (s, 0). ``kappa`` is a number (one arc; negative bends
+    away from n); ``s`` is a Python float with ``trig`` = :mod:`math` (the per-call scalar path, no
+    NumPy overhead) or an array with ``trig`` = :mod:`numpy` (elementwise, any shape).
+    """
+    if kappa == 0.0:
+        return s, 0.0 * s
+    a = kappa * s
+    return trig.sin(a) / kappa, 2.0 * trig.sin(0.5 * a) ** 2 / kappa
+
+
+def arc_position(p: Any, t: Any, n: Any, kappa: float, s: Any, trig: Any = math) -> Any:
+    """Point p(s) = p + S t + V n on the arc (p, t, n, κ) after arc length ``s`` (mm), S, V from :func:`arc_offsets`.
+
+    The one implementation of the arc point: ``p``, ``t``, ``n`` are Python floats (one component) or
+    arrays, and everything broadcasts: (3,) vectors with a float ``s`` give (3,), with an (m, 1)
+    column of arc lengths (m, 3), and (3, 1) columns with an (m,) row (3, m).
+    """
+    S, V = arc_offsets(kappa, s, trig)
+    return p + S * t + V * n
+
+
+def arc_tangent(t: Any, n: Any, kappa: float, s: Any, trig: Any = math) -> Any:
+    """Unit tangent t(s) = cos(κs) t + sin(κs) n after arc length ``s``; broadcasts like :func:`arc_position`."""
+    a = kappa * s
+    return trig.cos(a) * t + trig.sin(a) * n
 
 
 def rotate_normal(n: np.ndarray, t: np.ndarray, angle: float) -> np.ndarray:

@@ -1,9 +1,20 @@
 """Arc-chain reference (EQUATIONS.md §4, §6) and its chained-form feed-forward."""
 
+import math
+
 import numpy as np
 import pytest
 from ccs_mj.controllers import chained as ch
-from ccs_mj.controllers.reference import ArcReference, arc_point, reference_chained, rotate_normal, state_on_reference
+from ccs_mj.controllers.reference import (
+    ArcReference,
+    arc_offsets,
+    arc_point,
+    arc_position,
+    arc_tangent,
+    reference_chained,
+    rotate_normal,
+    state_on_reference,
+)
 
 from ccs_mj import kinematics as kin
 
@@ -205,3 +216,62 @@ def test_reference_is_immutable():
     ref = _chain()
     with pytest.raises(ValueError):
         ref.curvatures[0] = 1.0
+
+
+def _frames(rng, n):
+    """n random orthonormal (t, n) pairs and start points."""
+    t = rng.normal(size=(n, 3))
+    t /= np.linalg.norm(t, axis=1)[:, None]
+    w = rng.normal(size=(n, 3))
+    w -= np.sum(w * t, axis=1)[:, None] * t
+    return rng.uniform(-50, 50, (n, 3)), t, w / np.linalg.norm(w, axis=1)[:, None]
+
+
+def test_arc_position_and_tangent_are_the_circle():
+    # explicit circle: centre c = p + n/κ, radius 1/κ, p(s) = c + (sin κs t − cos κs n)/κ
+    rng = np.random.default_rng(0)
+    P, T, N = _frames(rng, 200)
+    for p, t, n, kap in zip(P, T, N, 10 ** rng.uniform(-4, -1, 200), strict=True):
+        s = rng.uniform(0, min(200.0, 3.0 / kap), 7)
+        c = p + n / kap
+        want = c + (np.sin(kap * s)[:, None] * t - np.cos(kap * s)[:, None] * n) / kap
+        got = arc_position(p, t, n, kap, s[:, None], np)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 / kap)
+        tan = arc_tangent(t, n, kap, s[:, None], np)
+        np.testing.assert_allclose(np.linalg.norm(tan, axis=1), 1.0, atol=1e-14)
+        np.testing.assert_allclose(np.sum(tan * (got - c), axis=1), 0.0, atol=1e-9 / kap)  # tangent ⊥ radius
+        h = 1e-4  # t(s) = dp/ds
+        fd = (arc_position(p, t, n, kap, s[:, None] + h, np) - arc_position(p, t, n, kap, s[:, None] - h, np)) / (2 * h)
+        np.testing.assert_allclose(fd, tan, atol=1e-7)
+        np.testing.assert_allclose(got, arc_point(p, t, n, kap, s)[0], atol=1e-12 * max(1.0, s.max()))
+
+
+def test_arc_formula_float_path_equals_array_path():
+    # the scalar path (math, Python floats) and the array path (numpy) are one formula
+    rng = np.random.default_rng(1)
+    P, T, N = _frames(rng, 50)
+    for p, t, n in zip(P, T, N, strict=True):
+        for kap in (0.0, 1e-12, 1.5e-3, 0.02, -0.01):
+            s = rng.uniform(0, 150, 9)
+            col = arc_position(p, t, n, kap, s[:, None], np)
+            row = arc_position(p[:, None], t[:, None], n[:, None], kap, s, np)
+            np.testing.assert_array_equal(col, row.T)
+            one = np.array([arc_position(p, t, n, kap, float(si)) for si in s])
+            comp = np.array([[arc_position(float(p[j]), float(t[j]), float(n[j]), kap, float(si)) for j in range(3)]
+                             for si in s])
+            np.testing.assert_allclose(one, col, rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(one, comp)
+            tans = np.array([arc_tangent(t, n, kap, float(si)) for si in s])
+            np.testing.assert_allclose(tans, arc_tangent(t, n, kap, s[:, None], np), rtol=0, atol=1e-15)
+
+
+def test_arc_offsets_are_accurate_for_small_and_zero_curvature():
+    for s in (1e-3, 0.5, 30.0, 200.0):
+        assert arc_offsets(0.0, s) == (s, 0.0)
+        for kap in (1e-15, 1e-9, 1e-6):  # series: S = s − κ²s³/6, V = κs²/2 − κ³s⁴/24
+            S, V = arc_offsets(kap, s)
+            assert math.isclose(S, s - kap**2 * s**3 / 6, rel_tol=1e-15)
+            assert math.isclose(V, kap * s**2 / 2 - kap**3 * s**4 / 24, rel_tol=1e-14)
+    S, V = arc_offsets(0.0, np.array([0.0, 2.0]), np)
+    np.testing.assert_array_equal(S, [0.0, 2.0])
+    np.testing.assert_array_equal(V, [0.0, 0.0])

@@ -17,6 +17,7 @@ All functions are pure and broadcast over leading axes.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -46,12 +47,20 @@ def rk4_step(q: np.ndarray, v: np.ndarray, k: float, dt: float) -> np.ndarray:
     return q + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def _sinc_int(c0: float | np.ndarray, w: float | np.ndarray, h: float) -> tuple:
-    """∫₀ʰ cos(c0 + w t) dt and ∫₀ʰ sin(c0 + w t) dt, exact and stable as w → 0."""
+def _sinc_int(c0: float | np.ndarray, w: float | np.ndarray, h: float, trig: Any = np) -> tuple:
+    """∫₀ʰ cos(c0 + w t) dt and ∫₀ʰ sin(c0 + w t) dt = h sinc(a)·(cos, sin)(c0 + a) with a = wh/2.
+
+    Exact, and stable as w → 0. The one implementation: arrays with ``trig`` = :mod:`numpy`
+    (:func:`exact_step`), Python floats with ``trig`` = :mod:`math` (the OMPL peer's per-step
+    propagator, no NumPy overhead).
+    """
     a = 0.5 * w * h
-    sinc = np.sinc(a / np.pi)  # sin(a)/a
+    if trig is np:
+        sinc = np.sinc(a / np.pi)  # sin(a)/a
+    else:
+        sinc = math.sin(a) / a if a else 1.0
     mid = c0 + a
-    return h * sinc * np.cos(mid), h * sinc * np.sin(mid)
+    return h * sinc * trig.cos(mid), h * sinc * trig.sin(mid)
 
 
 def exact_step(q: np.ndarray, v_x: float, k: float, dt: float) -> np.ndarray:

@@ -4,8 +4,8 @@ The pieces that do not need OMPL are plain functions (tested without it):
 
 * :func:`propagate_tip` — the CCS tip model (eq. 6, :mod:`ccs_mj.kinematics`) under a constant
   stylet control (δ, θ) for ``length`` mm of insertion: with ω = 0 the offsets are constant and
-  eq. 6 integrates in closed form (the same formulas as :func:`ccs_mj.kinematics.exact_step`,
-  scalar and in pure Python because OMPL calls it once per 0.5 mm propagation step);
+  eq. 6 integrates in closed form (the integrals of :func:`ccs_mj.kinematics.exact_step`, evaluated
+  on Python floats because OMPL calls it once per 0.5 mm propagation step);
 * :func:`controls_cost` — our eq. 9 cost of a control sequence, computed from the propagated
   states: f_L = kδ/ρ_min (= δ/δ_min), f_R = |Δψ| between the bending planes at each junction
   (plane normal b = t × n, n the model's curvature direction k(δ_off cosβ y_t − δ_in z_t),
@@ -38,23 +38,15 @@ from ccs_mj.planning.validity import Validator
 STEP_MM = 0.5  # OMPL propagation step = validity-check spacing (same as our sample_spacing_mm)
 
 
-def _sinc_int(c0: float, w: float, h: float) -> tuple[float, float]:
-    """∫₀ʰ cos(c0 + w t) dt, ∫₀ʰ sin(c0 + w t) dt (stable as w → 0)."""
-    a = 0.5 * w * h
-    sinc = math.sin(a) / a if abs(a) > 1e-8 else 1.0 - a * a / 6.0
-    mid = c0 + a
-    return h * sinc * math.cos(mid), h * sinc * math.sin(mid)
-
-
 def propagate_tip(x: tuple[float, ...] | np.ndarray, delta: float, theta: float, length: float,
                   k: float) -> tuple[float, float, float, float, float]:
     """(x, y, z, β, γ) after ``length`` mm of insertion with constant stylet (δ, θ) (exact, eq. 6)."""
     px, py, pz, beta, gamma = (float(v) for v in x[:5])
     d_in, d_off = delta * math.cos(theta), delta * math.sin(theta)
     wb, wg = k * d_in, k * d_off  # dβ/ds, dγ/ds
-    cp, sp = _sinc_int(gamma + beta, wg + wb, length)
-    cm, sm = _sinc_int(gamma - beta, wg - wb, length)
-    _, sb = _sinc_int(beta, wb, length)
+    cp, sp = kin._sinc_int(gamma + beta, wg + wb, length, math)  # ∫cos(γ+β), ∫sin(γ+β) ds
+    cm, sm = kin._sinc_int(gamma - beta, wg - wb, length, math)
+    _, sb = kin._sinc_int(beta, wb, length, math)
     return (px + 0.5 * (cp + cm), py + 0.5 * (sp + sm), pz - sb, beta + wb * length, gamma + wg * length)
 
 

@@ -1,5 +1,7 @@
 """Tip model (eq. 6-8) against closed forms and EQUATIONS.md §1, §7."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -145,3 +147,21 @@ def test_rotation_columns_and_angles_round_trip():
     b2, g2 = kin.angles_from_tangent(kin.tangent(b, g))
     np.testing.assert_allclose(b2, b, atol=1e-12)
     np.testing.assert_allclose(g2, g, atol=1e-12)
+
+
+def test_sinc_integrals_closed_form_float_and_array_paths_agree():
+    # ∫₀ʰ (cos, sin)(c0 + w t) dt: closed form (w ≠ 0), h (cos, sin) c0 (w = 0); floats (math) = arrays (numpy)
+    rng = np.random.default_rng(0)
+    c0, h = rng.uniform(-3, 3, 300), rng.uniform(0.1, 40, 300)
+    w = np.concatenate([rng.uniform(-0.05, 0.05, 200), [0.0] * 50, 10 ** rng.uniform(-14, -7, 50)])
+    ci, si = kin._sinc_int(c0, w, h)
+    safe = np.where(w == 0, 1.0, w)
+    want_c = np.where(w == 0, h * np.cos(c0), (np.sin(c0 + w * h) - np.sin(c0)) / safe)
+    want_s = np.where(w == 0, h * np.sin(c0), (np.cos(c0) - np.cos(c0 + w * h)) / safe)
+    big = np.abs(w * h) > 1e-4  # the closed form cancels for small wh; there compare with the limit
+    np.testing.assert_allclose(ci[big], want_c[big], atol=1e-10)
+    np.testing.assert_allclose(si[big], want_s[big], atol=1e-10)
+    np.testing.assert_allclose(ci[~big], (h * np.cos(c0 + 0.5 * w * h))[~big], atol=1e-12)
+    scalar = np.array([kin._sinc_int(float(a), float(b), float(c), math) for a, b, c in zip(c0, w, h, strict=True)])
+    np.testing.assert_allclose(scalar[:, 0], ci, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(scalar[:, 1], si, rtol=0, atol=1e-13)

@@ -1,7 +1,7 @@
 """The ``ccs-mj`` command line (also ``python -m ccs_mj``).
 
 Subcommands: ``run``, ``plan``, ``experiment NAME``, ``render``, ``figure``, ``tune-pd``,
-``bench``, ``scenarios``. Each is implemented in the module that owns the concept; this
+``sweep``, ``bench``, ``scenarios``. Each is implemented in the module that owns the concept; this
 file only parses arguments and turns expected errors into one-paragraph messages.
 """
 
@@ -29,6 +29,8 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
                "make the paper's figures (fig8, fig9, errors)"),
     "tune-pd": ("ccs_mj.tuning.command", "add_tune_arguments", "cmd_tune",
                 "test and tune the joint PD gains in the MuJoCo model"),
+    "sweep": ("ccs_mj.sweep.cli", "add_sweep_arguments", "cmd_sweep",
+              "run a sweep (scenario × cases × targets × seeds × overrides) on a process pool or Dask"),
     "bench": ("ccs_mj.bench", "add_bench_arguments", "cmd_bench",
               "measure the speed of every stage and print a table"),
 }

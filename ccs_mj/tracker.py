@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 
 from ccs_mj import kinematics as kin
-from ccs_mj.controllers import fast
+from ccs_mj.controllers import chained
 from ccs_mj.controllers.chained import ChainedGains
 from ccs_mj.controllers.pd import JOINT_NAMES
-from ccs_mj.controllers.reference import ArcReference
+from ccs_mj.controllers.reference import ArcReference, ArcSampler
 from ccs_mj.cosim import Command, Tick
 from ccs_mj.environment import Environment
 from ccs_mj.planning.intraop import plan_intraop
@@ -141,7 +141,7 @@ class ChainedTracker:
         self.k, self.v_d, self.dt = k, v_d, dt
         self.trajectory: Trajectory | None = plan.best_trajectory if plan is not None else None
         self.reference = reference if reference is not None else reference_from_trajectory(self.trajectory)
-        self.sampler = fast.ArcSampler(self.reference)
+        self.sampler = ArcSampler(self.reference)
         self.t0 = 0.0
         self.trajectories: list[tuple[float, Trajectory]] = [(0.0, self.trajectory)] if self.trajectory else []
         self.pending: tuple[int, Trajectory, ArcReference] | None = None
@@ -181,7 +181,7 @@ class ChainedTracker:
         q = tick.tip
         if self.pending is not None and tick.index >= self.pending[0]:
             _, self.trajectory, self.reference = self.pending
-            self.sampler = fast.ArcSampler(self.reference)
+            self.sampler = ArcSampler(self.reference)
             self.t0 = tick.t
             self.pending = None
             self.stats.replan_t.append(tick.t)
@@ -191,8 +191,8 @@ class ChainedTracker:
         sigma = self.v_d * (tick.t - self.t0)
         if self.case == "preop" and sigma > self.reference.total_length + 2.0:
             return self._hold(tick, "trajectory_end")
-        # v = N(q)(u_d + e_u): the scalar fast path of chained.control (tests/test_fast.py)
-        (vx, wy, wz), p = fast.track(q.tolist(), self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
+        # v = N(q)(u_d + e_u) on floats: chained.track is chained.control on components (tests/test_fast.py)
+        (vx, wy, wz), p = chained.track(q.tolist(), self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
         if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
             return self._hold(tick, "controller_singular")
         if self.case == "intraop" and self.pending is None and tick.target[0] - q[0] > self.ctrl.replan.stop_replan_mm:

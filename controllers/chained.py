@@ -474,6 +474,19 @@ def desired_components(p: tuple, dp: tuple, ddp: tuple, dddp: tuple) -> tuple[tu
     return (p[0], y_xx, y_x, p[1], z_xx, z_x, p[2]), (x1, u2, u3)
 
 
+def track(q: list[float] | tuple, sampler: Any, t: float, t0: float, v_d: float, gains: ChainedGains,
+          k: float) -> tuple[tuple[float, float, float], list[float]]:
+    """One tick of the law on floats: returns v = (v_x, ω_y, ω_z) and the desired point p_d (mm).
+
+    ``q`` = [x, y, z, β, γ, δ_in, δ_off]; the reference is at σ = v_d (t − t0) ("arc" timing).
+    """
+    p, d1, d2, d3 = sampler.sample(v_d * (t - t0))
+    # time derivatives at constant path speed v_d
+    v2, v3 = v_d**2, v_d**3
+    xi_d, u_d = desired_components(p, [v_d * a for a in d1], [v2 * a for a in d2], [v3 * a for a in d3])
+    return control_components(*(float(v) for v in q), xi_d, u_d, gains, k), p
+
+
 def lateral_error(q: np.ndarray, xi_d: np.ndarray, k: float) -> np.ndarray:
     """Lateral tracking error √(e4² + e7²) (mm) with e = ξ_d − M(q); ``q``, ``xi_d`` (..., 7).
 

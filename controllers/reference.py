@@ -18,6 +18,7 @@ At a junction σ = σ_{i+1} the later arc is used (right-continuous curvature).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -391,3 +392,42 @@ def state_on_reference(ref: ArcReference, sigma: float | np.ndarray, k: float) -
     """
     xi_d, _ = desired_from_derivatives(*ref.sample(sigma))
     return state_from_chained(xi_d, k)
+
+
+class ArcSampler:
+    """(p, p', p'', p''') of an :class:`ArcReference` at arc length σ on Python floats (the per-tick path).
+
+    Equal to :meth:`ArcReference.sample` to round-off (``tests/test_fast.py``), through the same
+    arc formula (:func:`arc_offsets`), without NumPy's per-call overhead on 3-vectors.
+    """
+
+    def __init__(self, ref: ArcReference) -> None:
+        self.starts = ref.starts.tolist()
+        self.tangents = ref.tangents.tolist()
+        self.normals = ref.normals.tolist()
+        self.kappa = ref.curvatures.tolist()
+        self.sigma = ref.sigma_starts.tolist()
+        self.total = float(ref.total_length)
+        end_p = ref.end_point
+        end_t = ref.end_tangent
+        self.end_p = [float(v) for v in end_p]
+        self.end_t = [float(v) for v in end_t]
+
+    def sample(self, sigma: float) -> tuple[list[float], list[float], list[float], list[float]]:
+        if sigma > self.total:
+            past = sigma - self.total
+            return ([self.end_p[j] + past * self.end_t[j] for j in range(3)], list(self.end_t), [0.0] * 3, [0.0] * 3)
+        if sigma < 0.0:
+            t0 = self.tangents[0]
+            return ([self.starts[0][j] + sigma * t0[j] for j in range(3)], list(t0), [0.0] * 3, [0.0] * 3)
+        i = min(bisect.bisect_right(self.sigma, sigma) - 1, len(self.kappa) - 1)
+        s = sigma - self.sigma[i]
+        kap = self.kappa[i]
+        p0, t0, n0 = self.starts[i], self.tangents[i], self.normals[i]
+        a = kap * s
+        ca, sa = math.cos(a), math.sin(a)
+        c1, c2 = arc_offsets(kap, s) if kap > 0.0 else (s, 0.0)
+        p = [p0[j] + c1 * t0[j] + c2 * n0[j] for j in range(3)]
+        t = [ca * t0[j] + sa * n0[j] for j in range(3)]
+        n = [-sa * t0[j] + ca * n0[j] for j in range(3)]
+        return p, t, [kap * n[j] for j in range(3)], [-kap * kap * t[j] for j in range(3)]

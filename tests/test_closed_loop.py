@@ -4,9 +4,8 @@ import math
 
 import numpy as np
 import pytest
-from ccs_mj.controllers import fast
-from ccs_mj.controllers.chained import ChainedGains
-from ccs_mj.controllers.reference import ArcReference
+from ccs_mj.controllers.chained import ChainedGains, track
+from ccs_mj.controllers.reference import ArcReference, ArcSampler
 
 from ccs_mj import kinematics as kin
 from ccs_mj import scenario as S
@@ -35,10 +34,10 @@ def test_static_environment_reaches_the_target_within_tolerance(paper):
 def _kinematic_loop(ref, cap, t_end, dt=0.01):
     """The tracker's law without physics: ZOH at the control tick, offsets capped at ``cap``."""
     q, d, out = np.zeros(7), (0.0, 0.0), []
-    sampler = fast.ArcSampler(ref)
+    sampler = ArcSampler(ref)
     for i in range(int(round(t_end / dt))):
         out.append(q.copy())
-        (vx, wy, wz), _ = fast.track(q.tolist(), sampler, i * dt, 0.0, 1.0, ChainedGains(), K)
+        (vx, wy, wz), _ = track(q.tolist(), sampler, i * dt, 0.0, 1.0, ChainedGains(), K)
         dn = (d[0] + wy * dt, d[1] + wz * dt)
         m = math.hypot(*dn)
         if m > cap:

@@ -1,10 +1,9 @@
-"""The scalar fast path equals the vectorised chained-form law."""
+"""The float per-tick path (ArcSampler, chained.track) equals the vectorised chained-form law."""
 
 import numpy as np
 from ccs_mj.controllers import chained
-from ccs_mj.controllers.chained import ChainedGains
-from ccs_mj.controllers.fast import ArcSampler, track
-from ccs_mj.controllers.reference import ArcReference, arc_point, rotate_normal
+from ccs_mj.controllers.chained import ChainedGains, track
+from ccs_mj.controllers.reference import ArcReference, ArcSampler, arc_point, rotate_normal
 
 K = 3e-3
 

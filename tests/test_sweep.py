@@ -308,3 +308,11 @@ def test_cli_runs_and_prints_the_table(tmp_path: Path, capsys: pytest.CaptureFix
     (h,) = meta["scenarios"]
     assert json.loads((out / "scenarios" / f"{h}.json").read_text())["raw"]["sim"]["max_time"] == 4.0
     assert os.listdir(out / "parts") == []
+
+
+def test_an_inline_sweep_does_not_mark_this_process_as_a_worker(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen = []
+    monkeypatch.setattr(jobs, "run_case", lambda *a, **kw: seen.append(executors.in_worker()) or {"x": 1})
+    monkeypatch.delenv(jobs.WORKER_ENV, raising=False)
+    sweep.run(spec.make("paper", cases=["open-loop"], targets=[1], run={"open_loop": "1,0"}), progress="off")
+    assert seen == [True] and not executors.in_worker()  # marked while the job ran, not after

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pandas as pd
@@ -16,6 +17,7 @@ import pytest
 
 import ccs_mj.sweep as sweep
 from ccs_mj.sweep import jobs, spec
+from ccs_mj.sweep.project import CODE_VERSION_ENV
 from ccs_mj.sweep.rows import VOLATILE
 from ccs_mj.sweep.table import load_rows
 
@@ -72,6 +74,18 @@ def wait_rows(proc: subprocess.Popen, out: Path, n: int, timeout: float = 60.0) 
     pytest.fail(f"fewer than {n} rows after {timeout} s")
 
 
+@pytest.fixture(scope="module", autouse=True)
+def pinned_code_version() -> Iterator[None]:
+    """Others commit to this checkout while the tests run: pin the version rows are made by."""
+    old = os.environ.get(CODE_VERSION_ENV)
+    os.environ[CODE_VERSION_ENV] = "test-version"
+    yield
+    if old is None:
+        del os.environ[CODE_VERSION_ENV]
+    else:
+        os.environ[CODE_VERSION_ENV] = old
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, pd.DataFrame]:
     """The sweep file and its uninterrupted table (2 local processes)."""
@@ -121,12 +135,19 @@ def test_sigterm_stops_the_pool_and_keeps_the_rows(reference: tuple[Path, pd.Dat
 def test_a_worker_that_dies_is_retried_alone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     marker = tmp_path / "died-once"
 
+    test_process = os.getpid()
+
+    def die() -> None:
+        if os.getpid() == test_process:  # a job run inline must never take pytest down with it
+            raise RuntimeError("the job ran in the test process, not in a pool worker")
+        os.kill(os.getpid(), signal.SIGKILL)
+
     def fake_run_case(sc: object, target: int, seed: int, case: str, **kw: object) -> dict:
         if seed == 1 and not marker.exists():  # dies the first time only
             marker.touch()
-            os.kill(os.getpid(), signal.SIGKILL)
+            die()
         if seed == 2:  # dies every time
-            os.kill(os.getpid(), signal.SIGKILL)
+            die()
         return {"value": 10 * seed}
 
     monkeypatch.setattr(jobs, "run_case", fake_run_case)

@@ -12,6 +12,7 @@ one job and always returns a row (a failure is a row with ``status = "error"``).
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import datetime
 import hashlib
@@ -20,6 +21,7 @@ import os
 import socket
 import time
 import traceback
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -232,14 +234,28 @@ def meta(status: str, error: str | None, wall: float) -> dict[str, Any]:
             "schema_version": SCHEMA_VERSION}
 
 
+@contextlib.contextmanager
+def _marked_as_worker() -> Iterator[None]:
+    """While a job runs, its process (and what it starts) counts as a sweep worker: no nested pools."""
+    old = os.environ.get(WORKER_ENV)
+    os.environ[WORKER_ENV] = "1"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(WORKER_ENV, None)
+        else:
+            os.environ[WORKER_ENV] = old
+
+
 def execute(job: Job) -> dict[str, Any]:
     """Run one job; always returns its row (``status`` "ok", or "error" with the message)."""
-    os.environ[WORKER_ENV] = "1"
     t0 = time.perf_counter()
     row = identity(job)
     try:
-        sc = ov.check_scenario(copy.deepcopy(job.scenario.raw), job.scenario.source, job.scenario.name)
-        summary = _run_summary(job, sc) if job.kind == "run" else _plan_summary(job, sc)
+        with _marked_as_worker():
+            sc = ov.check_scenario(copy.deepcopy(job.scenario.raw), job.scenario.source, job.scenario.name)
+            summary = _run_summary(job, sc) if job.kind == "run" else _plan_summary(job, sc)
         row.update(summary_columns(summary))
         status, error = "ok", None
     except Exception as exc:  # a failed run is a row, not a crashed sweep

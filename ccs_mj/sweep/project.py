@@ -153,11 +153,22 @@ def git_revision() -> str | None:
     return rev if out.returncode == 0 and rev else None
 
 
-@functools.cache
-def code_version() -> str:
-    """``<version>+g<12 hex of the commit>`` (or just the version outside a git checkout).
+CODE_VERSION_ENV = "CCS_MJ_CODE_VERSION"  # if set, the code version, verbatim
 
-    Uncommitted edits are not part of it: the rows record the code that was committed.
+
+def code_version() -> str:
+    """The version that rows are made by: ``<version>+g<12 hex of the commit>`` (just ``<version>``
+    outside a git checkout), or ``$CCS_MJ_CODE_VERSION`` when set.
+
+    Uncommitted edits are not part of it: a row records the code that was committed. The
+    variable pins the version, e.g. for workers that run the same release from checkouts at
+    different commits.
     """
+    pinned = os.environ.get(CODE_VERSION_ENV)
+    return pinned if pinned else _code_version()
+
+
+@functools.cache
+def _code_version() -> str:
     rev = git_revision()
     return package_version() + (f"+g{rev[:12]}" if rev else "")

@@ -146,14 +146,6 @@ def start_state_vector(problem: Problem) -> np.ndarray:
 # --- OMPL ---------------------------------------------------------------------------------------
 
 
-def ompl_available() -> bool:
-    try:
-        from ompl import base, control  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def sampling_box(problem: Problem, params: PlannerParams) -> tuple[np.ndarray, np.ndarray]:
     """The position box our planner samples (ccs_mj.planning.space.Sampler), given to OMPL as bounds."""
     root, goal, m = problem.start.position, problem.goal, params.sample_margin_mm

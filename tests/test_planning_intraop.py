@@ -57,7 +57,8 @@ def test_best_selection_only_offers_deeper_nodes():
     tree.add(0, np.array([50.0, 3.0, 0]), tq, b, rho, n, L, rot, pl.seg_cost(rho, rot, dmin), dmin)
     nodes = np.array([[30.0, 1.0, 0], [45.0, 2.0, 0], [90.0, 4.0, 0], [130.0, 3.0, 0]])
     av = available_nodes(nodes, tree)
-    assert np.all(av[:, 0] > 50.0) and len(av) == 2
+    assert av.tolist() == [2, 3] and np.all(nodes[av, 0] > 50.0)
+    assert available_nodes(np.zeros((0, 3)), tree).size == 0
     f = best_selection_sampler(nodes, pl, Sampler(prob, PRM, np.random.default_rng(0)))
     q, direct, pre = f(tree)
     assert direct and pre is not None and q[0] > 50.0 and np.array_equal(q, nodes[2])

@@ -11,7 +11,7 @@ from ccs_mj.assembly import environment_from_scenario, problem_from_scenario
 from ccs_mj.environment import Environment
 from ccs_mj.planning.checker import check_trajectory
 from ccs_mj.planning.intraop import direct_trajectory, plan_intraop
-from ccs_mj.planning.motion import ObstacleMotion, _abs_sin_max, _sin_range
+from ccs_mj.planning.motion import ObstacleMotion, _abs_sin_max, _abs_sin_peak, _capsule_gap
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import StartState, make_problem, random_problem
 from ccs_mj.planning.rrtstar import Planner, plan_static
@@ -115,15 +115,35 @@ def test_start_validity_uses_the_obstacles_now():
     assert not direct_trajectory(pl).valid
 
 
-def test_sin_range_helpers_match_brute_force():
+def test_abs_sin_helpers_match_brute_force():
     rng = np.random.default_rng(0)
     x1 = rng.uniform(-10, 10, 500)
     x2 = x1 + rng.uniform(0, 5, 500)
     xs = x1[:, None] + (x2 - x1)[:, None] * np.linspace(0, 1, 4001)[None, :]
-    lo, hi = _sin_range(x1, x2)
-    assert np.allclose(lo, np.sin(xs).min(axis=1), atol=1e-6)
-    assert np.allclose(hi, np.sin(xs).max(axis=1), atol=1e-6)
     assert np.allclose(_abs_sin_max(x1, x2), np.abs(np.sin(xs)).max(axis=1), atol=1e-6)
+    peak = _abs_sin_peak(x1, x2)
+    assert np.array_equal(peak, np.abs(np.sin(xs)).max(axis=1) > 1 - 1e-6)
+    assert np.array_equal(_abs_sin_max(x1, x2, peak), _abs_sin_max(x1, x2))
+
+
+def test_capsule_gap_is_the_distance_to_the_swept_segment():
+    # known part of one half period [hπ, (h+1)π): the centre p0 + A sin(x)·d sweeps a segment of the line
+    rng = np.random.default_rng(4)
+    for h in range(4):
+        xc = (h + 1) * math.pi
+        sign = 1.0 if h % 2 == 0 else -1.0
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        A = float(rng.uniform(0.5, 8))
+        rel = rng.uniform(-12, 12, (300, 3))  # point − p0
+        x1 = h * math.pi + rng.uniform(0, math.pi, 300)
+        xk = np.minimum(x1 + rng.uniform(0, 3, 300), xc)
+        g = _capsule_gap(np.sum(rel * rel, axis=1), rel @ (sign * d), A, x1, xk, xc)
+        xs = x1[:, None] + (xk - x1)[:, None] * np.linspace(0, 1, 2001)[None, :]
+        cen = (A * np.sin(xs))[..., None] * d  # (n, T, 3)
+        brute = np.linalg.norm(rel[:, None, :] - cen, axis=2).min(axis=1)
+        assert np.all(g <= brute + 1e-9)
+        assert np.allclose(g, brute, atol=1e-3)
 
 
 def test_gaps_are_the_exact_worst_case_over_the_window():
@@ -261,7 +281,7 @@ def test_blocked_agrees_with_the_full_gaps_row_by_row(horizon):
 def test_time_aware_motion_check_matches_the_gaps_of_every_sample(seed):
     # Validator.motion with a motion model: None iff some sample's worst-case gap is negative
     # (given the exact geometric checks pass), else the min sample distance to the centres now
-    from ccs_mj.planning.geometry import steer1
+    from ccs_mj.planning.geometry import steer
     from ccs_mj.planning.validity import Validator
 
     prob = _moving_problem(seed)
@@ -277,10 +297,11 @@ def test_time_aware_motion_check_matches_the_gaps_of_every_sample(seed):
     seen = {True: 0, False: 0}
     for _ in range(150):
         q = np.array([rng.uniform(20, prob.goal[0]), *rng.uniform(-30, 30, 2)])
-        arc = steer1(p, t, q)
+        arc = steer(p.tolist(), t.tolist(), q.tolist())
         if arc is None:
             continue
         rho, phi, L, td, n, _b, _tq = arc
+        n = np.array(n)
         if static.motion(p, t, n, rho, phi, L, td) is None:
             continue
         m = max(2, int(math.ceil(L / PRM.sample_spacing_mm)) + 1)

@@ -7,7 +7,7 @@ import pytest
 
 from ccs_mj.assembly import problem_from_scenario
 from ccs_mj.planning.checker import check_trajectory
-from ccs_mj.planning.geometry import steer1
+from ccs_mj.planning.geometry import steer
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import StartState, make_problem, random_problem
 from ccs_mj.planning.result import Status
@@ -132,9 +132,10 @@ def test_rewired_trees_keep_every_edge_tangent_continuous_and_feasible():
             for i in range(1, tree.n):
                 par = int(tree.parent[i])
                 assert i in tree.children[par]
-                a = steer1(tree.P[par], tree.T[par], tree.P[i])
+                a = steer(tree.P[par].tolist(), tree.T[par].tolist(), tree.P[i].tolist())
                 assert a is not None
                 rho, phi, L, td, n, b, tq = a
+                n, tq = np.array(n), np.array(tq)
                 assert np.linalg.norm(tq - tree.T[i]) < 1e-9, (seed, i)
                 assert math.isclose(rho, tree.seg_rho[i], rel_tol=1e-9)
                 assert pl.val.motion(tree.P[par], tree.T[par], n, rho, phi, L, td) is not None
@@ -160,8 +161,8 @@ def test_paper_scenario_proposed_fewer_nodes_and_lower_cost():
     assert seg.normal.shape == (3,) and abs(np.linalg.norm(seg.normal) - 1) < 1e-12
 
 
-def test_nearest_matches_the_arc_metric_argmin():
-    from ccs_mj.planning.geometry import arc_metric
+def test_nearest_is_the_argmin_of_the_steered_arc_length():
+    # NearestNode: among nodes behind q that see it ahead with ρ_min ≤ ρ ≤ ρ_max, the shortest arc of steer
     from ccs_mj.planning.space import nearest
 
     rng = np.random.default_rng(3)
@@ -172,9 +173,12 @@ def test_nearest_matches_the_arc_metric_argmin():
         T_ = np.column_stack([np.ones(n), rng.uniform(-0.5, 0.5, (n, 2))])
         T_ /= np.linalg.norm(T_, axis=1)[:, None]
         q = np.array([rng.uniform(0, 150), *rng.uniform(-30, 30, 2)])
-        rho, td, length = arc_metric(P_, T_, q)
-        ok = (P_[:, 0] < q[0]) & (td > 0.0) & (rho >= rho_min) & (rho <= rho_max)
-        want = int(np.argmin(np.where(ok, length, np.inf))) if ok.any() else None
+        lengths = []
+        for p, t in zip(P_, T_, strict=True):
+            a = steer(p.tolist(), t.tolist(), q.tolist())
+            ok = a is not None and p[0] < q[0] and a[3] > 0.0 and rho_min <= a[0] <= rho_max
+            lengths.append(a[2] if ok else np.inf)
+        want = int(np.argmin(lengths)) if np.isfinite(lengths).any() else None
         assert nearest(P_, T_, q, rho_min, rho_max) == want
 
 

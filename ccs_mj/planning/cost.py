@@ -33,7 +33,11 @@ def proximity_term(d_min: float, params: PlannerParams) -> float:
 
 
 def segment_cost(rho: float, rotation: float, d_min: float, rho_min: float, params: PlannerParams) -> float:
-    """c_S for curvature ``rho`` [1/mm], rotation ``rotation`` [rad], centre distance ``d_min`` [mm]."""
+    """c_S for curvature ``rho`` [1/mm], rotation ``rotation`` [rad], centre distance ``d_min`` [mm].
+
+    The one implementation (planner, lower bounds, OMPL peer); ``rho`` and ``rotation`` may be
+    arrays (one c_S per element) with a number ``d_min``.
+    """
     f_l = rho / rho_min
     f_r = abs(rotation)
     f_c = proximity_term(d_min, params)

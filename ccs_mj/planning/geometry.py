@@ -1,8 +1,10 @@
 """Circular-arc geometry of planner segments (EQUATIONS.md §6).
 
 All lengths in mm, curvature in 1/mm, angles in rad, vectors in the world frame W
-(origin at the entry point, x = insertion depth). Every function broadcasts over leading
-axes so that the planner can steer from many tree nodes to one point in a single call.
+(origin at the entry point, x = insertion depth). :func:`steer` and :func:`rotation_angle`
+are written once on components: Python floats for the planner's per-arc calls, arrays to steer
+from many tree nodes to one point in a single call. The arc point p(s) and tangent t(s) are
+:func:`~ccs_mj.controllers.reference.arc_position` / :func:`~ccs_mj.controllers.reference.arc_tangent`.
 
 A segment starts at ``p`` with unit tangent ``t`` and reaches the point ``q``:
 
@@ -14,18 +16,14 @@ A segment starts at ``p`` with unit tangent ``t`` and reaches the point ``q``:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from ccs_mj.controllers.reference import arc_position, arc_tangent
+
 _EPS = 1e-12
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b over the last axis (faster than ``np.cross`` for small arrays)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+_TWO_PI = 2.0 * np.pi
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -33,111 +31,71 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
-@dataclass(frozen=True, eq=False)
-class Arcs:
-    """Arcs from N start states to one point (arrays with leading shape N).
+def steer(p: Any, t: Any, q: Any, trig: Any = math) -> tuple | None:
+    """The arc tangent to ``t`` at ``p`` that passes through ``q`` (EQUATIONS §6), on components.
 
-    ``rho`` [1/mm], ``phi`` [rad], ``length`` [mm], ``td`` = t·d [mm] (forward iff > 0),
-    ``normal`` (N,3) principal normal at the start, ``binormal`` (N,3) = t × n,
-    ``end_tangent`` (N,3). Straight (t×d = 0) arcs have ρ = 0 and an arbitrary normal.
+    ``p``, ``t``, ``q`` are 3-sequences (x, y, z) of Python floats with ``trig`` = :mod:`math` (one
+    arc: the per-call path of the planner) or of arrays with ``trig`` = :mod:`numpy` (one arc per
+    element, e.g. ``P.T`` for N nodes (N, 3), and ``q`` a point). Returns (ρ, φ, L, t·d, n, b, t_q):
+    ``n`` the principal normal at p, ``b`` = t × n and ``t_q`` the end tangent as 3-tuples of
+    components. A straight or degenerate arc (|t × d| ≤ ε or |d|² ≤ ε) has no curvature: with floats
+    the result is None, with arrays such elements have ρ ≈ 0 and an arbitrary n (callers keep
+    ρ ≥ ρ_min > 0 only). Forward iff t·d > 0.
     """
-
-    rho: np.ndarray
-    phi: np.ndarray
-    length: np.ndarray
-    td: np.ndarray
-    normal: np.ndarray
-    binormal: np.ndarray
-    end_tangent: np.ndarray
-
-
-def steer(p: np.ndarray, t: np.ndarray, q: np.ndarray) -> Arcs:
-    """The arcs tangent to ``t`` at ``p`` (…,3) that pass through ``q`` (…,3) (EQUATIONS §6)."""
-    d = q - p
-    dd = dot(d, d)
-    td = dot(t, d)
-    perp = d - td[..., None] * t
-    s = np.sqrt(dot(perp, perp))  # = |t × d|
-    safe = np.maximum(s, _EPS)
-    rho = 2.0 * s / np.maximum(dd, _EPS)
-    half = np.arctan2(s, td)
-    phi = 2.0 * half
-    length = np.where(s > _EPS, dd * half / safe, np.sqrt(dd))
-    n = perp / safe[..., None]
-    b = cross(t, n)
-    dhat = d / np.sqrt(np.maximum(dd, _EPS))[..., None]
-    tq = 2.0 * dot(t, dhat)[..., None] * dhat - t
-    return Arcs(rho, phi, length, td, n, b, tq)
-
-
-def arc_metric(P: np.ndarray, T: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(ρ, t·d, L) of the arcs from nodes (N,3) to ``q`` — the cheap part of :func:`steer`."""
-    d = q - P
-    dd = dot(d, d)
-    td = dot(T, d)
-    s = np.sqrt(np.maximum(dd - td * td, 0.0))  # |t × d| for unit t
-    rho = 2.0 * s / np.maximum(dd, _EPS)
-    length = np.where(s > _EPS, dd * np.arctan2(s, td) / np.maximum(s, _EPS), np.sqrt(dd))
-    return rho, td, length
-
-
-def steer1(p: np.ndarray, t: np.ndarray, q: np.ndarray) -> tuple | None:
-    """Scalar :func:`steer` for one arc: (ρ, φ, L, t·d, n, b, t_q), or None if straight/degenerate."""
-    px, py, pz = p.tolist()
-    tx, ty, tz = t.tolist()
-    qx, qy, qz = q.tolist()
+    px, py, pz = p
+    tx, ty, tz = t
+    qx, qy, qz = q
     dx, dy, dz = qx - px, qy - py, qz - pz
     dd = dx * dx + dy * dy + dz * dz
     td = tx * dx + ty * dy + tz * dz
-    ex, ey, ez = dx - td * tx, dy - td * ty, dz - td * tz
-    s = math.sqrt(ex * ex + ey * ey + ez * ez)
-    if s <= _EPS or dd <= _EPS:
-        return None
-    rho = 2.0 * s / dd
-    half = math.atan2(s, td)
-    ex, ey, ez = ex / s, ey / s, ez / s
-    b = (ty * ez - tz * ey, tz * ex - tx * ez, tx * ey - ty * ex)
-    k = 2.0 * td / dd
-    tq = (k * dx - tx, k * dy - ty, k * dz - tz)
-    return rho, 2.0 * half, dd * half / s, td, np.array((ex, ey, ez)), np.array(b), np.array(tq)
-
-
-def arc_points(p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, s: np.ndarray) -> np.ndarray:
-    """Points p(s) (M,3) of one arc at arc lengths ``s`` (M,) [mm]."""
-    a = rho * s
-    if rho > _EPS:
-        c1, c2 = np.sin(a) / rho, (1.0 - np.cos(a)) / rho
+    ex, ey, ez = dx - td * tx, dy - td * ty, dz - td * tz  # d − (t·d)t
+    s = trig.sqrt(ex * ex + ey * ey + ez * ez)  # |t × d|
+    if trig is math:
+        if s <= _EPS or dd <= _EPS:
+            return None
+        safe, atan2 = s, math.atan2
     else:
-        c1, c2 = s, np.zeros_like(s)
-    return p + c1[:, None] * t + c2[:, None] * n
+        safe, atan2 = np.maximum(s, _EPS), np.arctan2
+    rho = 2.0 * s / dd
+    half = atan2(s, td)
+    ex, ey, ez = ex / safe, ey / safe, ez / safe
+    b = (ty * ez - tz * ey, tz * ex - tx * ez, tx * ey - ty * ex)
+    k = 2.0 * td / dd  # t_q = reflection of −t about the chord
+    tq = (k * dx - tx, k * dy - ty, k * dz - tz)
+    return rho, 2.0 * half, dd * half / safe, td, (ex, ey, ez), b, tq
 
 
 def arc_end(p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(position, unit tangent) at arc length ``s`` [mm] along one arc."""
-    a = rho * s
-    if rho > _EPS:
-        pos = p + (np.sin(a) / rho) * t + ((1.0 - np.cos(a)) / rho) * n
-    else:
-        pos = p + s * t
-    tan = np.cos(a) * t + np.sin(a) * n
-    return pos, tan / np.linalg.norm(tan)
+    """(position, unit tangent) at arc length ``s`` [mm] along one arc (the arc formula of
+    :mod:`ccs_mj.controllers.reference`; the tangent renormalised)."""
+    tan = arc_tangent(t, n, rho, s)
+    return arc_position(p, t, n, rho, s), tan / np.linalg.norm(tan)
 
 
-def sinusoid_max(A: np.ndarray, B: np.ndarray, phi: np.ndarray) -> np.ndarray:
+def sinusoid_max(A: np.ndarray, B: np.ndarray, phi: float | np.ndarray) -> np.ndarray:
     """Exact max of A·cos(a) + B·sin(a) over a ∈ [0, φ] (φ ≤ 2π); broadcasts.
 
     Every linear functional u·t(s) of the tangent and every coordinate of p(s) has this
-    form, so angle and workspace bounds are checked exactly, not by sampling.
+    form, so angle and workspace bounds are checked exactly, not by sampling. A float ``phi``
+    (one arc, many functionals: the validator's hot path) takes its cos/sin from :mod:`math`.
     """
-    end = A * np.cos(phi) + B * np.sin(phi)
-    m = np.maximum(A, end)
-    astar = np.mod(np.arctan2(B, A), 2.0 * np.pi)
-    return np.where(astar <= phi, np.hypot(A, B), m)
+    trig = math if isinstance(phi, float) else np
+    end = A * trig.cos(phi) + B * trig.sin(phi)
+    return np.where(np.mod(np.arctan2(B, A), _TWO_PI) <= phi, np.hypot(A, B), np.maximum(A, end))
 
 
-def rotation_angle(b1: np.ndarray, b2: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Needle rotation Δψ = atan2(t·(b1×b2), b1·b2) [rad] from plane b1 to plane b2 about t."""
-    return np.arctan2(dot(t, cross(b1, b2)), dot(b1, b2))
+def rotation_angle(b1: Any, b2: Any, t: Any, trig: Any = math) -> Any:
+    """Needle rotation Δψ = atan2(t·(b1×b2), b1·b2) [rad] from plane b1 to plane b2 about t.
+
+    On components, like :func:`steer`: 3-sequences of floats (``trig`` = :mod:`math`) or of
+    arrays (``trig`` = :mod:`numpy`, e.g. ``B.T`` for N planes (N, 3)).
+    """
+    x1, y1, z1 = b1
+    x2, y2, z2 = b2
+    tx, ty, tz = t
+    cx, cy, cz = y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2
+    atan2 = math.atan2 if trig is math else np.arctan2
+    return atan2(tx * cx + ty * cy + tz * cz, x1 * x2 + y1 * y2 + z1 * z2)
 
 
 def tip_axes(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -23,8 +23,8 @@ import numpy as np
 
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
-from ccs_mj.planning.result import PlanResult, Status, Trajectory
-from ccs_mj.planning.rrtstar import Planner, SampleFn, Tree, random_sampler, select_best
+from ccs_mj.planning.result import PlanResult, Trajectory
+from ccs_mj.planning.rrtstar import Planner, SampleFn, Tree, plan_result, random_sampler
 from ccs_mj.planning.space import Sampler, nearest
 
 
@@ -43,11 +43,8 @@ def best_nodes(previous: Trajectory | None, planner: Planner) -> np.ndarray:
 
 
 def available_nodes(nodes: np.ndarray, tree: Tree) -> np.ndarray:
-    """AvailableNodes: the nodes deeper (larger x) than the tree's latest node."""
-    if nodes.size == 0:
-        return nodes
-    latest_x = tree.P[tree.n - 1, 0]
-    return nodes[nodes[:, 0] > latest_x]
+    """AvailableNodes: row indices of the ``nodes`` (M,3) deeper (larger x) than the tree's latest node."""
+    return np.flatnonzero(nodes[:, 0] > tree.P[tree.n - 1, 0])
 
 
 def best_selection_sampler(nodes: np.ndarray, planner: Planner, sampler: Sampler) -> SampleFn:
@@ -59,24 +56,23 @@ def best_selection_sampler(nodes: np.ndarray, planner: Planner, sampler: Sampler
     """
     failed: dict[int, tuple[int, int]] = {}  # node row → tree state (n, rewires) when it failed
     seen: list[Tree | None] = [None]  # the tree the cache belongs to
+    random_sample = random_sampler(sampler)
 
     def f(tree: Tree) -> tuple[np.ndarray, bool, tuple | None]:
         if seen[0] is not tree:
             seen[0] = tree
             failed.clear()
         key = (tree.n, tree.rewires)
-        if nodes.size:
-            for k in np.flatnonzero(nodes[:, 0] > tree.P[tree.n - 1, 0]).tolist():  # AvailableNodes
-                if failed.get(k) == key:
-                    continue
-                q = nodes[k]
-                i = nearest(tree.P[: tree.n], tree.T[: tree.n], q, planner.rho_min, planner.rho_max)
-                arc = None if i is None else planner.connect(tree.P[i], tree.T[i], tree.B[i], q)
-                if arc is not None:
-                    return q, True, (i, arc)
-                failed[k] = key
-        q, direct = sampler.sample()
-        return q, direct, None
+        for k in available_nodes(nodes, tree).tolist():
+            if failed.get(k) == key:
+                continue
+            q = nodes[k]
+            i = nearest(tree.P[: tree.n], tree.T[: tree.n], q, planner.rho_min, planner.rho_max)
+            arc = None if i is None else planner.connect(tree.P[i], tree.T[i], tree.B[i], q)
+            if arc is not None:
+                return q, True, (i, arc)
+            failed[k] = key
+        return random_sample(tree)
 
     return f
 
@@ -84,13 +80,11 @@ def best_selection_sampler(nodes: np.ndarray, planner: Planner, sampler: Sampler
 def direct_trajectory(planner: Planner) -> Trajectory:
     """DirectTrajectory: one feasible arc from the start state to the goal, or an invalid result."""
     tree = Tree(planner.problem.start, 1)
-    st = planner.problem.start
     arc = planner.connect(tree.P[0], tree.T[0], tree.B[0], planner.goal)
     if arc is None:
         return Trajectory(False, 0, float("inf"), 1, (), 0, "direct")
     rho, _phi, L, n, b, tq, rot, dmin = arc
     i = tree.add(0, planner.goal, tq, b, rho, n, L, rot, planner.seg_cost(rho, rot, dmin), dmin)
-    del st
     return planner.trajectory(tree, i, 1, "direct")
 
 
@@ -116,7 +110,4 @@ def plan_intraop(problem: Problem, params: PlannerParams, rng: np.random.Generat
             sample, kind = random_sampler(sampler), "rrtstar"
         goal, iters = planner.grow(tree, sample, "proposed", params.max_iterations)
         out.append(planner.trajectory(tree, goal, iters, kind))
-    best = select_best(out)
-    status = Status.EXACT_SOLUTION if best is not None else Status.NO_SOLUTION
-    return PlanResult(status, time.perf_counter() - t0, best, tuple(out),
-                      {"variant": "intraop", "best_nodes": int(nodes.shape[0])})
+    return plan_result(out, t0, {"variant": "intraop", "best_nodes": int(nodes.shape[0])})

@@ -155,25 +155,11 @@ class ObstacleMotion:
         a, w, xc = self.amplitude[sl], self._w[sl], self._xc[sl]  # type: ignore[attr-defined]
         x1 = t_lo[:, None] * w  # phases (n,K)
         x2 = t_hi[:, None] * w
-        # known part [x1, min(x2, xc)] lies in the current half period, where sin(ωτ) has one
-        # sign and |sin| is unimodal (peak at xc − π/2): the centre sweeps p0 + b·(±direction)
-        # with b ∈ [A min|sin|, A max|sin|] → distance to that segment (a capsule's axis)
-        xk = np.minimum(x2, xc)
-        s1 = np.abs(np.sin(x1))
-        s2 = np.abs(np.sin(xk))
-        pk = xc - _HALF_PI
-        smax = np.where((x1 <= pk) & (pk <= xk), 1.0, np.maximum(s1, s2))
         u = np.einsum("nki,ki->nk", rel, self._dsig[sl])  # type: ignore[attr-defined]
-        b = np.minimum(np.maximum(u, a * np.minimum(s1, s2)), a * smax)
-        g = np.sqrt(np.maximum(r2 - b * (2.0 * u - b), 0.0))
-        g = np.where(x1 < xc, g, np.inf)
-        # envelope [max(x1, xc), x2] after the zero crossing: sphere r + A max|sin| about p0
+        g = np.where(x1 < xc, _capsule_gap(r2, u, a, x1, np.minimum(x2, xc), xc), np.inf)
         env = x2 > xc
         if env.any():
-            y1 = np.maximum(x1, xc)
-            peak = _HALF_PI + math.pi * np.ceil((y1 - _HALF_PI) / math.pi)
-            e = a * np.where(peak <= x2, 1.0, np.maximum(np.abs(np.sin(y1)), np.abs(np.sin(x2))))
-            g = np.where(env, np.minimum(g, np.sqrt(r2) - e), g)
+            g = np.where(env, np.minimum(g, np.sqrt(r2) - a * _abs_sin_max(np.maximum(x1, xc), x2)), g)
         g = g - required
         # beyond the horizon: where the obstacles are now
         h_end = self.t_now + self.horizon_s
@@ -192,12 +178,11 @@ class ObstacleMotion:
         distances to ``p0[idx]``, ``t_lo``/``t_hi`` (n,), ``required`` (K',).
 
         With an infinite horizon the gap is min(capsule, envelope) − required, so it is negative
-        iff either term is below ``required``; each term is computed with the same floating-point
-        expressions as in :meth:`_gaps` (fl(min(a, b) − c) = min(fl(a − c), fl(b − c))), so the
-        answer is the same. The envelope term (after the next zero crossing), and within it
-        the windows that contain a peak of |sin| (where e = A exactly), rejects nearly every
-        blocked arc, so it goes first; the capsule is computed only for arcs that pass it.
-        A finite horizon takes the full :meth:`_gaps`.
+        iff either term is below ``required``; both terms are the functions :meth:`_gaps` uses
+        (fl(min(a, b) − c) = min(fl(a − c), fl(b − c))), so the answer is the same. The envelope
+        term (after the next zero crossing), and within it the windows that contain a peak of
+        |sin| (where e = A exactly), rejects nearly every blocked arc, so it goes first; the
+        capsule is computed only for arcs that pass it. A finite horizon takes the full :meth:`_gaps`.
         """
         h_end = self.t_now + self.horizon_s
         if math.isfinite(h_end) and np.any(t_hi > h_end):
@@ -212,39 +197,46 @@ class ObstacleMotion:
         env = x2 > xc
         if env.any():
             y1 = np.maximum(x1, xc)
-            peak = _HALF_PI + math.pi * np.ceil((y1 - _HALF_PI) / math.pi)
-            at_peak = peak <= x2  # there e = A·1.0 = A exactly: decide those first
+            at_peak = _abs_sin_peak(y1, x2)  # there e = A·1.0 = A exactly: decide those first
             d = np.sqrt(r2)
             if np.any(env & at_peak & (d - a - req < 0.0)):
                 return True
-            e = a * np.where(at_peak, 1.0, np.maximum(np.abs(np.sin(y1)), np.abs(np.sin(x2))))
-            if np.any(env & (d - e - req < 0.0)):
+            if np.any(env & (d - a * _abs_sin_max(y1, x2, at_peak) - req < 0.0)):
                 return True
         known = x1 < xc
         if not known.any():
             return False
-        xk = np.minimum(x2, xc)
-        s1 = np.abs(np.sin(x1))
-        s2 = np.abs(np.sin(xk))
-        pk = xc - _HALF_PI
-        smax = np.where((x1 <= pk) & (pk <= xk), 1.0, np.maximum(s1, s2))
         rel = pts.T[:, None, :] - self.p0[idx][None, :, :]  # (n,K',3)
         u = np.einsum("nki,ki->nk", rel, self._dsig[idx]).T  # type: ignore[attr-defined]
-        b = np.minimum(np.maximum(u, a * np.minimum(s1, s2)), a * smax)
-        g = np.sqrt(np.maximum(r2 - b * (2.0 * u - b), 0.0))
+        g = _capsule_gap(r2, u, a, x1, np.minimum(x2, xc), xc)
         return bool(np.any(known & (g - req < 0.0)))
 
 
-def _sin_range(x1: np.ndarray, x2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(min, max) of sin over [x1, x2] (x1 ≤ x2), elementwise."""
-    s1, s2 = np.sin(x1), np.sin(x2)
-    lo, hi = np.minimum(s1, s2), np.maximum(s1, s2)
-    peak = _HALF_PI + _TWO_PI * np.ceil((x1 - _HALF_PI) / _TWO_PI)
-    trough = 3.0 * _HALF_PI + _TWO_PI * np.ceil((x1 - 3.0 * _HALF_PI) / _TWO_PI)
-    return np.where(trough <= x2, -1.0, lo), np.where(peak <= x2, 1.0, hi)
+def _capsule_gap(r2: np.ndarray, u: np.ndarray, a: np.ndarray, x1: np.ndarray, xk: np.ndarray,
+                 xc: np.ndarray) -> np.ndarray:
+    """Distance [mm] of a point to the segment its obstacle's centre sweeps in the known part [x1, xk].
+
+    Phases x = ωτ in the current half period (xk ≤ xc = ω t_c), where sin(ωτ) has one sign and
+    |sin| is unimodal (peak at xc − π/2): the centre is p0 + b·(±direction) with b ∈ [A min|sin|,
+    A max|sin|], so the distance is to that segment (a capsule's axis). ``r2`` = |rel|², ``u`` =
+    rel·(±direction) with rel = point − p0; all arrays broadcast elementwise.
+    """
+    s1 = np.abs(np.sin(x1))
+    s2 = np.abs(np.sin(xk))
+    pk = xc - _HALF_PI
+    smax = np.where((x1 <= pk) & (pk <= xk), 1.0, np.maximum(s1, s2))
+    b = np.minimum(np.maximum(u, a * np.minimum(s1, s2)), a * smax)
+    return np.sqrt(np.maximum(r2 - b * (2.0 * u - b), 0.0))
 
 
-def _abs_sin_max(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """max |sin| over [x1, x2] (x1 ≤ x2), elementwise."""
-    peak = _HALF_PI + math.pi * np.ceil((x1 - _HALF_PI) / math.pi)
-    return np.where(peak <= x2, 1.0, np.maximum(np.abs(np.sin(x1)), np.abs(np.sin(x2))))
+def _abs_sin_peak(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Whether [x1, x2] (x1 ≤ x2) contains a peak π/2 + jπ of |sin|, elementwise."""
+    return _HALF_PI + math.pi * np.ceil((x1 - _HALF_PI) / math.pi) <= x2
+
+
+def _abs_sin_max(x1: np.ndarray, x2: np.ndarray, at_peak: np.ndarray | None = None) -> np.ndarray:
+    """max |sin| over [x1, x2] (x1 ≤ x2), elementwise (``at_peak``: :func:`_abs_sin_peak`, if known):
+    the envelope radius factor after a zero crossing."""
+    if at_peak is None:
+        at_peak = _abs_sin_peak(x1, x2)
+    return np.where(at_peak, 1.0, np.maximum(np.abs(np.sin(x1)), np.abs(np.sin(x2))))

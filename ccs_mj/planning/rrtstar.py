@@ -34,8 +34,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ccs_mj.planning.cost import proximity_term
-from ccs_mj.planning.geometry import arc_end, plane_angle, rotation_angle, steer, steer1
+from ccs_mj.planning.cost import segment_cost
+from ccs_mj.planning.geometry import arc_end, plane_angle, rotation_angle, steer
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.result import PlanResult, Segment, Status, Trajectory
@@ -125,10 +125,7 @@ class Planner:
         self.rho_min = problem.rho_min
         self.rho_max = problem.rho_max
         self.goal = problem.goal
-        self.tol = problem.goal_tolerance if params.goal_tolerance_mm is None else min(
-            problem.goal_tolerance, params.goal_tolerance_mm)
-        p = params
-        self._c = (p.c1 / self.rho_min, p.c2, p.c3)
+        self.tol = min(problem.goal_tolerance, params.goal_tolerance_mm)
 
     # --- start/goal ------------------------------------------------------------------
     def check_endpoints(self) -> Status | None:
@@ -143,21 +140,23 @@ class Planner:
     # --- one arc ---------------------------------------------------------------------
     def connect(self, p: np.ndarray, t: np.ndarray, b_in: np.ndarray, q: np.ndarray) -> tuple | None:
         """Feasible arc p,t → q as (rho, phi, L, n, b, t_q, rot, d_min), or None."""
-        a = steer1(p, t, q)
+        tl = t.tolist()
+        a = steer(p.tolist(), tl, q.tolist())
         if a is None:
             return None
         rho, phi, L, td, n, b, tq = a
         if not (self.rho_min <= rho <= self.rho_max and td > 0.0):
             return None
+        n = np.array(n)
         dmin = self.val.motion(p, t, n, rho, phi, L, td)
         if dmin is None:
             return None
-        rot = _rotation(b_in, b, t) if b_in.any() else 0.0
-        return rho, phi, L, n, b, tq, rot, dmin
+        rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
+        return rho, phi, L, n, np.array(b), np.array(tq), rot, dmin
 
     def seg_cost(self, rho: float, rot: float, dmin: float) -> float:
-        c1, c2, c3 = self._c
-        return c1 * rho + c2 * abs(rot) + c3 * proximity_term(dmin, self.params)
+        """c_S of eq. 9 (:func:`~ccs_mj.planning.cost.segment_cost`)."""
+        return segment_cost(rho, rot, dmin, self.rho_min, self.params)
 
     # --- Algorithm 1 lines 5-23 --------------------------------------------------------
     def grow(self, tree: Tree, sample: SampleFn, variant: str, max_iter: int) -> tuple[int | None, int]:
@@ -211,18 +210,17 @@ class Planner:
         cand = cand[cand != best[0]]
         if cand.size == 0:
             return best
-        a = steer(tree.P[cand], tree.T[cand], q)
-        ok = (a.td > 0.0) & (a.rho >= self.rho_min) & (a.rho <= self.rho_max)
+        rho, phi, L, td, n, bb, tq = steer(tree.P[cand].T, tree.T[cand].T, q, np)
+        ok = (td > 0.0) & (rho >= self.rho_min) & (rho <= self.rho_max)
         if not ok.any():
             return best
         cand = cand[ok]
-        rho = a.rho[ok]
-        phi, L, n, bb, tq = a.phi[ok], a.length[ok], a.normal[ok], a.binormal[ok], a.end_tangent[ok]
+        rho, phi, L = rho[ok], phi[ok], L[ok]
+        n, bb, tq = (np.stack(v, axis=1)[ok] for v in (n, bb, tq))
         Bp = tree.B[cand]
         has_b = np.any(Bp != 0.0, axis=1)
-        rot = np.where(has_b, rotation_angle(Bp, bb, tree.T[cand]), 0.0)
-        c1, c2, _ = self._c
-        lb = tree.cost[cand] + c1 * rho + c2 * np.abs(rot)
+        rot = np.where(has_b, rotation_angle(Bp.T, bb.T, tree.T[cand].T, np), 0.0)
+        lb = tree.cost[cand] + segment_cost(rho, rot, math.inf, self.rho_min, self.params)  # c_S without f_C ≥ 0
         best_cost = best[8]
         for k in np.argsort(lb, kind="stable"):
             if lb[k] >= best_cost:
@@ -288,15 +286,6 @@ class Planner:
                           tree.rewires, kind)
 
 
-def _rotation(b1: np.ndarray, b2: np.ndarray, t: np.ndarray) -> float:
-    """Scalar Δψ = atan2(t·(b1×b2), b1·b2) [rad]."""
-    x1, y1, z1 = b1.tolist()
-    x2, y2, z2 = b2.tolist()
-    tx, ty, tz = t.tolist()
-    cx, cy, cz = y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2
-    return math.atan2(tx * cx + ty * cy + tz * cz, x1 * x2 + y1 * y2 + z1 * z2)
-
-
 def tree_cost_of(updates: dict, tree: Tree, par: int) -> float:
     """Cost-to-come of ``par`` after the pending rewire (updated value if re-derived)."""
     return updates[par][8] if par in updates else float(tree.cost[par])
@@ -317,6 +306,14 @@ def select_best(trajs: list[Trajectory]) -> int | None:
         if t.valid and t.cost < cost:
             best, cost = i, t.cost
     return best
+
+
+def plan_result(trajs: list[Trajectory], t0: float, info: dict) -> PlanResult:
+    """The best of ``trajs`` (SelectBestTrajectory): EXACT_SOLUTION, or NO_SOLUTION when none is valid;
+    ``t0`` = :func:`time.perf_counter` at the start of the planner call."""
+    best = select_best(trajs)
+    status = Status.EXACT_SOLUTION if best is not None else Status.NO_SOLUTION
+    return PlanResult(status, time.perf_counter() - t0, best, tuple(trajs), info)
 
 
 def plan_static(problem: Problem, params: PlannerParams, rng: np.random.Generator,
@@ -342,7 +339,4 @@ def plan_static(problem: Problem, params: PlannerParams, rng: np.random.Generato
         tree = Tree(problem.start, params.max_iterations + 1)
         goal, iters = planner.grow(tree, sample, variant, params.max_iterations)
         out.append(planner.trajectory(tree, goal, iters, variant))
-    best = select_best(out)
-    status = Status.EXACT_SOLUTION if best is not None else Status.NO_SOLUTION
-    return PlanResult(status, time.perf_counter() - t0, best, tuple(out),
-                      {"variant": variant, "rewires": int(sum(t.rewires for t in out))})
+    return plan_result(out, t0, {"variant": variant, "rewires": int(sum(t.rewires for t in out))})

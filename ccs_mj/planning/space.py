@@ -26,9 +26,8 @@ from ccs_mj.planning.problem import Problem
 class Sampler:
     """RandomSample with goal bias P_threshold, driven only by the given ``numpy.random.Generator``."""
 
-    def __init__(self, problem: Problem, params: PlannerParams, rng: np.random.Generator,
-                 root: np.ndarray | None = None) -> None:
-        root = problem.start.position if root is None else np.asarray(root, float)
+    def __init__(self, problem: Problem, params: PlannerParams, rng: np.random.Generator) -> None:
+        root = problem.start.position
         goal = problem.goal
         m = params.sample_margin_mm
         lo = np.minimum(root, goal) - m
@@ -41,10 +40,10 @@ class Sampler:
         self.bias = params.goal_bias
         self.rng = rng
 
-    def sample(self, goal_bias: float | None = None) -> tuple[np.ndarray, bool]:
+    def sample(self) -> tuple[np.ndarray, bool]:
         """(q_samp, direct): the goal with probability P_threshold (direct = True), else a random point."""
         u = self.rng.random(4)
-        if u[0] < (self.bias if goal_bias is None else goal_bias):
+        if u[0] < self.bias:
             return self.goal, True
         return self.lo + u[1:] * (self.hi - self.lo), False
 
@@ -52,8 +51,9 @@ class Sampler:
 def nearest(P: np.ndarray, T: np.ndarray, q: np.ndarray, rho_min: float, rho_max: float) -> int | None:
     """Index of the nearest node (rows of ``P``, ``T``) to ``q`` under the steering-aware metric.
 
-    :func:`~ccs_mj.planning.geometry.arc_metric` written out per coordinate (same expressions),
-    with the arc length evaluated only for the admissible nodes.
+    The metric is the arc length L = |d|²·atan2(s, t·d)/s of :func:`~ccs_mj.planning.geometry.steer`
+    (s = |t × d|, ρ = 2s/|d|²), computed per coordinate from |t × d|² = |d|² − (t·d)² (unit t:
+    no normal needed), and only for the admissible nodes.
     """
     qx, qy, qz = q.tolist()
     Px, Py, Pz = P.T

@@ -36,10 +36,10 @@ import math
 
 import numpy as np
 
+from ccs_mj.controllers.reference import arc_position
+from ccs_mj.planning.geometry import sinusoid_max
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
-
-_TWO_PI = 2.0 * np.pi
 
 
 class Validator:
@@ -76,6 +76,9 @@ class Validator:
                             np.block([[np.zeros((5, 3)), self._U], [e, z], [-e, z]])])  # (2,11,6)
         self._wmin_l = np.asarray(self.wmin, float).tolist()
         self._wmax_l = np.asarray(self.wmax, float).tolist()
+        # columns (K,1) of the centres now and of required², for the (K, m) layout of the samples
+        self._cc = [np.ascontiguousarray(c)[:, None] for c in self.centers.T]
+        self._required_sq_c = self.required_sq[:, None]
         self.mot = problem.motion
         if self.mot is not None:
             self.pad_req = np.sqrt(self.required_sq)  # required + padding (K,)
@@ -83,9 +86,8 @@ class Validator:
             self.reach_m = self.pad_req + self.mot.amplitude  # any obstacle state lies within A of P0
             self.reach_m_sq = self.reach_m ** 2
             self.x0 = float(problem.start.position[0])
-            # columns (K,1) of P0 and of the centres now, for the (K, m) layout of _clearance_moving
+            # columns (K,1) of P0, for the (K, m) layout of _clearance_moving
             self._p0c = [np.ascontiguousarray(c)[:, None] for c in np.asarray(self.p0, float).T]
-            self._cc = [np.ascontiguousarray(c)[:, None] for c in self.centers.T]
             self._reach_m_sq_c = self.reach_m_sq[:, None]
 
     # --- states -------------------------------------------------------------------
@@ -114,10 +116,9 @@ class Validator:
             return None
         # angles, forward, |β| for derating and workspace in one exact sinusoid evaluation:
         # u·t(a) = (u·t) cos a + (u·n) sin a;  p(a) = p + n/ρ + (−n cos a + t sin a)/ρ
-        # (A, B = self._M @ (t, n) in one product; sinusoid_max inlined; scalar tests)
+        # (A, B = self._M @ (t, n) in one product; scalar tests)
         A, B = self._M @ np.concatenate((t, n))
-        end = A * math.cos(phi) + B * math.sin(phi)
-        mx = np.where(np.mod(np.arctan2(B, A), _TWO_PI) <= phi, np.hypot(A, B), np.maximum(A, end)).tolist()
+        mx = sinusoid_max(A, B, phi).tolist()
         ub = self._Ubound_tol
         if mx[0] > ub[0] or mx[1] > ub[1] or mx[2] > ub[2] or mx[3] > ub[3] or mx[4] > ub[4]:
             return None
@@ -133,79 +134,78 @@ class Validator:
             return None
         return self._clearance(p, t, n, rho, length)
 
+    def _samples(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float,
+                 length: float) -> tuple[np.ndarray, np.ndarray]:
+        """Arc lengths s (m,) ≤ ``sample_spacing_mm`` apart, both ends included, and the arc's points (3, m)."""
+        m = max(2, int(math.ceil(length / self.spacing)) + 1)
+        s = np.arange(m) * (length / (m - 1))
+        return s, arc_position(p[:, None], t[:, None], n[:, None], rho, s, np)
+
+    @staticmethod
+    def _d2(P: np.ndarray, columns: list[np.ndarray], sel: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Squared distances (K', m) of the points ``P`` (3, m) to the points whose coordinates are the
+        (K, 1) ``columns`` (the centres now, or P0), rows ``sel``.
+
+        Layout (K, m), coordinate by coordinate, so that every array op runs along the samples
+        (the same floating-point expressions as an (m, K, 3) einsum, whose order is (x² + z²) + y²).
+        """
+        X, Y, Z = P
+        cx, cy, cz = columns
+        dx = X - cx[sel]
+        dy = Y - cy[sel]
+        dz = Z - cz[sel]
+        return dx * dx + dz * dz + dy * dy
+
     def _clearance(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float) -> float | None:
         if not self.centers.size:
             return math.inf
-        a_end = rho * length
         if self.mot is not None:
-            return self._clearance_moving(p, t, n, rho, length, a_end)
-        near = self._near(p, t, n, rho, a_end, self.centers, self.reach)
+            return self._clearance_moving(p, t, n, rho, length)
+        near = self._near(p, t, n, rho, length, self.centers, self.reach)
         if not near.any():
             return math.inf
-        m = max(2, int(math.ceil(length / self.spacing)) + 1)
-        a = np.linspace(0.0, a_end, m)
-        pts = p + (np.sin(a) / rho)[:, None] * t + ((1.0 - np.cos(a)) / rho)[:, None] * n
-        cen = self.centers[near]
-        diff = pts[:, None, :] - cen[None, :, :]
-        d2 = np.einsum("mki,mki->mk", diff, diff)
-        if np.any(d2 < self.required_sq[near]):
+        d2 = self._d2(self._samples(p, t, n, rho, length)[1], self._cc, near)
+        if np.any(d2 < self._required_sq_c[near]):
             return None
         return float(math.sqrt(d2.min()))
 
     @staticmethod
-    def _near(p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, a_end: float, centers: np.ndarray,
+    def _near(p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float, centers: np.ndarray,
               reach: np.ndarray) -> np.ndarray:
         """Obstacles whose centre lies within |d|/2 + ``reach`` of the chord midpoint (K,) bool:
         a minor arc lies inside the ball on its chord, so the others are farther than ``reach``."""
-        end = p + (math.sin(a_end) / rho) * t + ((1.0 - math.cos(a_end)) / rho) * n
+        end = arc_position(p, t, n, rho, length)
         mid = 0.5 * (p + end)
         half = 0.5 * math.sqrt(float((end - p) @ (end - p)))
         return np.sqrt(np.sum((centers - mid) ** 2, axis=1)) < half + reach
 
-    def _clearance_moving(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float,
-                          a_end: float) -> float | None:
+    def _clearance_moving(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float,
+                          length: float) -> float | None:
         """Time-aware clearance against ``self.mot``; distance to the centres now for f_C.
 
-        Layout (3, m) / (K, m) so that every array op runs along the samples. The samples'
-        squared distances to every P0 are computed once, coordinate by coordinate; only the
-        obstacles with a sample within reach of some state they may take, and only those
+        The samples' squared distances to every P0 (:meth:`_d2`, (K, m)) are computed once; only
+        the obstacles with a sample within reach of some state they may take, and only those
         samples, go to the worst-case test. The chord prefilter for the f_C distance runs only
-        once the arc is known to be clear. Same samples and the same floating-point
-        expressions as the (m, K, 3) einsum form (whose summation order is (x² + z²) + y²).
+        once the arc is known to be clear.
         """
-        m = max(2, int(math.ceil(length / self.spacing)) + 1)
-        a = np.arange(m) * (a_end / (m - 1))
-        P = p[:, None] + t[:, None] * (np.sin(a) / rho) + n[:, None] * ((1.0 - np.cos(a)) / rho)  # (3,m)
-        X, Y, Z = P
-        p0x, p0y, p0z = self._p0c
-        rx = X - p0x
-        ry = Y - p0y
-        rz = Z - p0z
-        r2 = rx * rx + rz * rz + ry * ry  # (K,m)
+        s, P = self._samples(p, t, n, rho, length)
+        r2 = self._d2(P, self._p0c)
         close = r2 < self._reach_m_sq_c
         if close.any():  # some sample within reach of a state the obstacle may take
             cols = close.any(axis=1)
             rows = close.any(axis=0)
             idx = np.flatnonzero(cols)
-            lo, hi = self.mot.windows(float(p[0]) - self.x0, a[rows] / rho)
+            lo, hi = self.mot.windows(float(p[0]) - self.x0, s[rows])
             if self.mot._blocked(P[:, rows], r2[idx][:, rows], lo, hi, self.pad_req[idx], idx):
                 return None
-        near = self._near(p, t, n, rho, a_end, self.centers, self.reach)
+        near = self._near(p, t, n, rho, length, self.centers, self.reach)
         if not near.any():
             return math.inf
-        cx, cy, cz = self._cc
-        dx = X - cx[near]
-        dy = Y - cy[near]
-        dz = Z - cz[near]
-        return float(math.sqrt((dx * dx + dz * dz + dy * dy).min()))
+        return float(math.sqrt(self._d2(P, self._cc, near).min()))
 
     def min_center_distance(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float,
                             length: float) -> float:
         """Min distance [mm] from the sampled arc to any obstacle centre (no feasibility test)."""
         if not self.centers.size:
             return math.inf
-        m = max(2, int(math.ceil(length / self.spacing)) + 1)
-        a = np.linspace(0.0, rho * length, m)
-        pts = p + (np.sin(a) / rho)[:, None] * t + ((1.0 - np.cos(a)) / rho)[:, None] * n
-        diff = pts[:, None, :] - self.centers[None, :, :]
-        return float(np.sqrt(np.einsum("mki,mki->mk", diff, diff).min()))
+        return float(np.sqrt(self._d2(self._samples(p, t, n, rho, length)[1], self._cc).min()))

@@ -101,3 +101,26 @@ def test_plane_angle_inverts_ideal_stylet_map(beta, gamma, theta):
     x_t, y_t, z_t = R[:, 0], R[:, 1], R[:, 2]
     n = math.cos(theta) * (-z_t) + math.sin(theta) * y_t  # θ from −z_t towards +y_t
     assert math.isclose(float(g.plane_angle(x_t, n)), theta, abs_tol=1e-9)
+
+
+def test_segment_checker_and_render_evaluate_the_one_arc_formula():
+    # Segment.point/tangent, the checker's resampling and the render polyline all give the circle
+    from ccs_mj.planning.checker import _resample
+    from ccs_mj.planning.result import Segment
+    from ccs_mj.render.paths import arc_points
+
+    p, t, q = np.array([1.0, 2.0, -3.0]), _unit([1.0, 0.2, -0.1]), np.array([80.0, 20.0, 5.0])
+    rho, phi, L, _td, n, _b, tq = g.steer(p.tolist(), t.tolist(), q.tolist())
+    n, tq = np.array(n), np.array(tq)
+    seg = Segment(p, t, q, tq, n, rho, float(g.plane_angle(t, n)), L)
+    s = np.linspace(0.0, L, 41)
+    c = p + n / rho  # centre; p(s) = c + (sin ρs t − cos ρs n)/ρ
+    circle = c + (np.sin(rho * s)[:, None] * t - np.cos(rho * s)[:, None] * n) / rho
+    np.testing.assert_allclose(seg.point(s), circle, atol=1e-10)
+    np.testing.assert_allclose(seg.point(L), q, atol=1e-9)
+    np.testing.assert_allclose(seg.tangent(L), tq, atol=1e-12)
+    assert seg.point(3.0).shape == (3,) and seg.point(s).shape == (41, 3)
+    pts, tans = _resample(p, t, n, rho, L, L / 40)
+    np.testing.assert_allclose(pts, seg.point(s), atol=1e-12)
+    np.testing.assert_allclose(tans, seg.tangent(s), atol=1e-15)
+    np.testing.assert_allclose(arc_points(p, t, q, rho, L, L / 40), seg.point(s), atol=1e-12)

@@ -1,8 +1,8 @@
 """Independent trajectory checker.
 
-Written separately from the planner's own checks (it does not import the planner's geometry
-or validator): it densely resamples every segment from its public fields alone
-(start, start_tangent, normal, curvature, length) and tests, with its own formulas,
+Written separately from the planner's own checks (it does not import the planner's geometry,
+validator, motion model or cost): it densely resamples every segment from its public fields
+alone (start, start_tangent, normal, curvature, length) and tests, with its own formulas,
 
 * self-consistency: unit tangent/normal, n ⊥ t, stored end/end_tangent = resampled end;
 * tangent (and position) continuity at every junction (< 1e-9) and at the start state;
@@ -18,6 +18,11 @@ or validator): it densely resamples every segment from its public fields alone
   radius r + |A sin(2πτ/T)| about P0, beyond the horizon where it is now;
 * the last point within the goal tolerance.
 
+The one thing it shares with the planner is the arc formula p(s), t(s)
+(:func:`~ccs_mj.controllers.reference.arc_position`, :func:`~ccs_mj.controllers.reference.arc_tangent`,
+tested against the explicit circle in ``tests/test_reference.py``): one formula for the arc, not
+a second copy; clearance, angles, curvature bounds, workspace, timing and the goal are re-derived here.
+
 Units: mm, 1/mm, rad; world frame W.
 """
 
@@ -28,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ccs_mj.controllers.reference import arc_position, arc_tangent
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 from ccs_mj.planning.result import Trajectory
@@ -47,12 +53,8 @@ class CheckReport:
 
 def _resample(start: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float,
               spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    m = max(3, int(math.ceil(length / spacing)) + 1)
-    s = np.linspace(0.0, length, m)
-    ang = rho * s
-    pts = start[None, :] + np.outer(np.sin(ang) / rho, t) + np.outer((1.0 - np.cos(ang)) / rho, n)
-    tans = np.outer(np.cos(ang), t) + np.outer(np.sin(ang), n)
-    return pts, tans
+    s = np.linspace(0.0, length, max(3, int(math.ceil(length / spacing)) + 1))[:, None]
+    return arc_position(start, t, n, rho, s, np), arc_tangent(t, n, rho, s, np)
 
 
 def _moving_gap(pts: np.ndarray, arclen: np.ndarray, problem: Problem, required: np.ndarray) -> float:
@@ -89,7 +91,7 @@ def _moving_gap(pts: np.ndarray, arclen: np.ndarray, problem: Problem, required:
 
 
 def check_trajectory(traj: Trajectory, problem: Problem, params: PlannerParams,
-                     spacing: float = 0.1, check_start: bool = True) -> CheckReport:
+                     spacing: float = 0.1) -> CheckReport:
     """Check ``traj`` against ``problem`` and the limits in ``params``; never raises on bad input."""
     v: list[str] = []
     segs = traj.segments
@@ -99,11 +101,10 @@ def check_trajectory(traj: Trajectory, problem: Problem, params: PlannerParams,
     required = problem.obstacle_radii + problem.needle_radius + params.clearance_margin_mm
     min_gap = math.inf
     s_cum = 0.0  # path arc length at the start of the current segment
-    if check_start:
-        if np.linalg.norm(segs[0].start - problem.start.position) > JUNCTION_TOL:
-            v.append("first segment does not start at the start position")
-        if np.linalg.norm(segs[0].start_tangent - problem.start.tangent) > JUNCTION_TOL:
-            v.append("first segment is not tangent to the start tangent")
+    if np.linalg.norm(segs[0].start - problem.start.position) > JUNCTION_TOL:
+        v.append("first segment does not start at the start position")
+    if np.linalg.norm(segs[0].start_tangent - problem.start.tangent) > JUNCTION_TOL:
+        v.append("first segment is not tangent to the start tangent")
     for i, sg in enumerate(segs):
         t, n, rho, L = sg.start_tangent, sg.normal, float(sg.curvature), float(sg.length)
         tag = f"segment {i}"

@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.controllers.reference import arc_position, arc_tangent
+
 
 class Status(enum.Enum):
     """Outcome of a planner call (OMPL-style)."""
@@ -50,17 +52,13 @@ class Segment:
         return np.array([t[1] * n[2] - t[2] * n[1], t[2] * n[0] - t[0] * n[2], t[0] * n[1] - t[1] * n[0]])
 
     def point(self, s: float | np.ndarray) -> np.ndarray:
-        """Position(s) at arc length ``s`` [mm] from the start."""
-        s = np.asarray(s, float)
-        a = self.curvature * s
-        r = self.curvature
-        c1, c2 = np.sin(a) / r, (1.0 - np.cos(a)) / r
-        return self.start + c1[..., None] * self.start_tangent + c2[..., None] * self.normal
+        """Position(s) (..., 3) at arc length(s) ``s`` [mm] from the start."""
+        s = np.asarray(s, float)[..., None]
+        return arc_position(self.start, self.start_tangent, self.normal, self.curvature, s, np)
 
     def tangent(self, s: float | np.ndarray) -> np.ndarray:
-        """Unit tangent(s) at arc length ``s`` [mm]."""
-        a = self.curvature * np.asarray(s, float)
-        return np.cos(a)[..., None] * self.start_tangent + np.sin(a)[..., None] * self.normal
+        """Unit tangent(s) (..., 3) at arc length(s) ``s`` [mm]."""
+        return arc_tangent(self.start_tangent, self.normal, self.curvature, np.asarray(s, float)[..., None], np)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -85,13 +83,6 @@ class Trajectory:
     segments: tuple[Segment, ...] = ()
     rewires: int = 0
     kind: str = "rrtstar"
-
-    @property
-    def points(self) -> np.ndarray:
-        """Node positions (nodes, 3) [mm]."""
-        if not self.segments:
-            return np.zeros((0, 3))
-        return np.array([self.segments[0].start] + [s.end for s in self.segments])
 
     @property
     def length(self) -> float:

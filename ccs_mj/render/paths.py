@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.controllers.reference import arc_position
 from ccs_mj.errors import UserError
 
 
@@ -23,9 +24,10 @@ def arc_points(start: Sequence[float], tangent: Sequence[float], end: Sequence[f
                length: float, step_mm: float = 1.0, normal: Sequence[float] | None = None) -> np.ndarray:
     """Points [mm] along one planned circular arc (K × 3, first = ``start``).
 
-    p(s) = p + (sin ρs / ρ) t + ((1 − cos ρs) / ρ) n, with n = (d − (t·d) t)/|d − (t·d) t| and
-    d = end − start (or the segment's own unit ``normal`` when given); a straight line when
-    ρ ≈ 0 or ``end`` lies on the tangent line.  ``length`` NaN/≤0 → |end − start|.
+    p(s) = p + (sin ρs / ρ) t + ((1 − cos ρs) / ρ) n (:func:`ccs_mj.controllers.reference.arc_position`),
+    with n = (d − (t·d) t)/|d − (t·d) t| and d = end − start (or the segment's own unit ``normal``
+    when given); a straight line when ρ ≈ 0 or ``end`` lies on the tangent line.  ``length``
+    NaN/≤0 → |end − start|.
     """
     p, t, e = (np.asarray(v, float).reshape(3) for v in (start, tangent, end))
     t = t / np.linalg.norm(t)
@@ -37,10 +39,11 @@ def arc_points(start: Sequence[float], tangent: Sequence[float], end: Sequence[f
     perp = d - np.dot(t, d) * t if normal is None else np.asarray(normal, float).reshape(3)
     perp = perp - np.dot(t, perp) * t
     nrm = float(np.linalg.norm(perp))
-    if abs(rho) < 1e-9 or nrm < 1e-9:
-        return p + s[:, None] * t
-    n = perp / nrm
-    return p + (np.sin(rho * s) / rho)[:, None] * t + ((1.0 - np.cos(rho * s)) / rho)[:, None] * n
+    if abs(rho) < 1e-9 or nrm < 1e-9:  # straight: κ = 0, any normal
+        rho, n = 0.0, np.zeros(3)
+    else:
+        n = perp / nrm
+    return arc_position(p, t, n, rho, s[:, None], np)
 
 
 def trajectory_points(traj: dict[str, Any], step_mm: float = 1.0) -> np.ndarray:

@@ -198,3 +198,19 @@ def test_an_unreachable_goal_is_not_retried_until_the_tree_changes():
                           "proposed", 20)
     assert goal is None and iters == 20 and tree.n == 1
     assert len(calls) == 1
+
+
+def test_segment_cost_closed_form_floats_and_arrays():
+    # c_S = c1 ρ/ρ_min + c2 |Δψ| + c3 f_C, f_C = 2 C_d/d_min below the proximity distance (eq. 9-12)
+    from ccs_mj.planning.cost import segment_cost
+
+    prm = P()
+    rho_min = 1.5e-3
+    for rho, rot, d in ((2e-3, -0.7, 4.0), (0.01, 3.0, 12.0), (1.5e-3, 0.0, math.inf)):
+        want = prm.c1 * rho / rho_min + prm.c2 * abs(rot) + prm.c3 * (2 * prm.c_d / d if d < prm.proximity_mm else 0.0)
+        assert math.isclose(segment_cost(rho, rot, d, rho_min, prm), want, rel_tol=1e-15)
+    rho, rot = np.array([2e-3, 0.01]), np.array([-0.7, 3.0])
+    one = [segment_cost(float(a), float(b), math.inf, rho_min, prm) for a, b in zip(rho, rot, strict=True)]
+    np.testing.assert_array_equal(segment_cost(rho, rot, math.inf, rho_min, prm), one)
+    pl = Planner(random_problem(1), prm)
+    assert pl.seg_cost(2e-3, -0.7, 4.0) == segment_cost(2e-3, -0.7, 4.0, pl.rho_min, prm)

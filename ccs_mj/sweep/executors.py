@@ -56,9 +56,14 @@ def in_worker() -> bool:
 
 
 def init_worker() -> None:
-    """Pool worker initializer: mark the process, leave Ctrl-C to the parent (it stops the pool)."""
+    """Pool worker initializer: mark the process, leave Ctrl-C to the parent (it stops the pool).
+
+    SIGTERM gets its default action back: a forked worker inherits the driver's handler, and the
+    pool ends its workers with SIGTERM.
+    """
     os.environ[WORKER_ENV] = "1"
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 class SweepExecutor:
@@ -92,6 +97,7 @@ class SweepExecutor:
         """A fresh pool after a worker died (the old one is broken for good)."""
         if self._restart is None:
             raise RuntimeError("this executor cannot be restarted")
+        self.executor.shutdown(wait=False, cancel_futures=True)
         self.executor = self._restart()
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:

@@ -67,22 +67,31 @@ def exact_step(q: np.ndarray, v_x: float, k: float, dt: float) -> np.ndarray:
     """Exact solution of eq. 6 over ``dt`` for constant v_x and constant offsets (ω = 0).
 
     With δ_in, δ_off fixed, β and γ are linear in time, and cosγcosβ, sinγcosβ, sinβ are
-    sums of sinusoids of linear functions, which integrate in closed form.
+    sums of sinusoids of linear functions, which integrate in closed form (:func:`exact_increments`).
     """
     q = np.asarray(q, dtype=float)
     beta, gamma, d_in, d_off = q[..., 3], q[..., 4], q[..., 5], q[..., 6]
-    wb = k * d_in * v_x
-    wg = k * d_off * v_x
-    cp, sp = _sinc_int(gamma + beta, wg + wb, dt)  # ∫cos(γ+β), ∫sin(γ+β)
-    cm, sm = _sinc_int(gamma - beta, wg - wb, dt)  # ∫cos(γ−β), ∫sin(γ−β)
-    _, sb = _sinc_int(beta, wb, dt)
+    dx, dy, dz, db, dg = exact_increments(beta, gamma, k * d_in * v_x, k * d_off * v_x, dt)
     out = q.copy()
-    out[..., 0] += 0.5 * (cp + cm) * v_x
-    out[..., 1] += 0.5 * (sp + sm) * v_x
-    out[..., 2] += -sb * v_x
-    out[..., 3] += wb * dt
-    out[..., 4] += wg * dt
+    out[..., 0] += dx * v_x
+    out[..., 1] += dy * v_x
+    out[..., 2] += dz * v_x
+    out[..., 3] += db
+    out[..., 4] += dg
     return out
+
+
+def exact_increments(beta, gamma, wb, wg, h: float, trig: Any = np) -> tuple:
+    """(Δx/v, Δy/v, Δz/v, Δβ, Δγ) over ``h`` with β, γ changing at the constant rates ``wb``, ``wg``.
+
+    The one closed form of eq. 6 at constant offsets: ``h`` is a time (rates per s, position
+    increments per unit v_x, :func:`exact_step`) or an arc length (rates per mm, increments in mm,
+    the OMPL peer's propagator). Floats with ``trig`` = :mod:`math`, arrays with :mod:`numpy`.
+    """
+    cp, sp = _sinc_int(gamma + beta, wg + wb, h, trig)  # ∫cos(γ+β), ∫sin(γ+β)
+    cm, sm = _sinc_int(gamma - beta, wg - wb, h, trig)  # ∫cos(γ−β), ∫sin(γ−β)
+    _, sb = _sinc_int(beta, wb, h, trig)
+    return 0.5 * (cp + cm), 0.5 * (sp + sm), -sb, wb * h, wg * h
 
 
 def integrate(q0: np.ndarray, v: np.ndarray, k: float, dt: float, substeps: int = 1) -> np.ndarray:

@@ -43,11 +43,9 @@ def propagate_tip(x: tuple[float, ...] | np.ndarray, delta: float, theta: float,
     """(x, y, z, β, γ) after ``length`` mm of insertion with constant stylet (δ, θ) (exact, eq. 6)."""
     px, py, pz, beta, gamma = (float(v) for v in x[:5])
     d_in, d_off = delta * math.cos(theta), delta * math.sin(theta)
-    wb, wg = k * d_in, k * d_off  # dβ/ds, dγ/ds
-    cp, sp = kin._sinc_int(gamma + beta, wg + wb, length, math)  # ∫cos(γ+β), ∫sin(γ+β) ds
-    cm, sm = kin._sinc_int(gamma - beta, wg - wb, length, math)
-    _, sb = kin._sinc_int(beta, wb, length, math)
-    return (px + 0.5 * (cp + cm), py + 0.5 * (sp + sm), pz - sb, beta + wb * length, gamma + wg * length)
+    # dβ/ds, dγ/ds = k δ_in, k δ_off: the model's closed form over arc length
+    dx, dy, dz, db, dg = kin.exact_increments(beta, gamma, k * d_in, k * d_off, length, math)
+    return (px + dx, py + dy, pz + dz, beta + db, gamma + dg)
 
 
 def propagate_states(x: tuple[float, ...] | np.ndarray, delta: float, theta: float, length: float, k: float,

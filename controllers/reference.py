@@ -51,26 +51,31 @@ def arc_point(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(p(s), t(s), n(s)) on the arc (p, t, n, κ) after arc length ``s`` (mm); broadcasts over s/κ.
 
-    Uses sin(κs)/κ and (1 − cos κs)/κ = 2 sin²(κs/2)/κ in forms that stay exact as κ → 0.
+    The vector form of :func:`arc_position` / :func:`arc_tangent` (one curvature per sample allowed).
     """
     kappa = np.asarray(kappa, dtype=float)[..., None]
     s = np.asarray(s, dtype=float)[..., None]
+    S, V = arc_offsets(kappa, s, np)
     a = kappa * s
-    sinc = s * np.sinc(a / np.pi)  # sin(κs)/κ
-    half = 0.5 * s * np.sinc(0.5 * a / np.pi)
-    vers = 2.0 * half * np.sin(0.5 * a)  # (1 − cos κs)/κ
     ca, sa = np.cos(a), np.sin(a)
-    return p + sinc * t + vers * n, ca * t + sa * n, -sa * t + ca * n
+    return p + S * t + V * n, ca * t + sa * n, -sa * t + ca * n
 
 
 def arc_offsets(kappa: float, s: Any, trig: Any = math) -> tuple[Any, Any]:
     """(S, V) of one arc of curvature κ after arc length ``s`` (mm): p(s) = p + S t + V n (EQUATIONS §6).
 
     S = sin(κs)/κ and V = (1 − cos κs)/κ, written 2 sin²(κs/2)/κ so that it does not cancel for
-    small κs; κ = 0 (a straight segment) gives (s, 0). ``kappa`` is a number (one arc; negative bends
-    away from n); ``s`` is a Python float with ``trig`` = :mod:`math` (the per-call scalar path, no
-    NumPy overhead) or an array with ``trig`` = :mod:`numpy` (elementwise, any shape).
+    small κs; κ = 0 (a straight segment) gives (s, 0). ``kappa`` is a number (one arc; negative
+    bends away from n), or with NumPy an array broadcasting with ``s`` (one curvature per sample).
+    ``s`` is a Python float with ``trig`` = :mod:`math` (the per-call scalar path, no NumPy
+    overhead) or an array with ``trig`` = :mod:`numpy` (elementwise, any shape).
     """
+    if trig is not math and np.ndim(kappa):  # one curvature per sample
+        kappa = np.asarray(kappa, dtype=float)
+        straight = kappa == 0.0
+        safe = np.where(straight, 1.0, kappa)
+        a = kappa * s
+        return np.where(straight, s, np.sin(a) / safe), np.where(straight, 0.0 * s, 2.0 * np.sin(0.5 * a) ** 2 / safe)
     if kappa == 0.0:
         return s, 0.0 * s
     a = kappa * s

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ccs_mj.controllers.reference import arc_offsets
 from ccs_mj.runlog import atomic_write_json, atomic_write_npz
 
 # Paper scenario (ccs_mj/scenarios/paper.toml): centre [mm], radius [mm].
@@ -32,8 +33,7 @@ def synthetic_log(duration_s: float = 185.0, rate_hz: float = 100.0, speed_mm_s:
     s = speed_mm_s * t  # inserted length [mm]
     rho = curvature_per_mm
     phi = math.radians(35.0)  # bending plane angle about x
-    lateral = (1.0 - np.cos(rho * s)) / rho
-    x = np.sin(rho * s) / rho
+    x, lateral = arc_offsets(rho, s, np)  # along the entry tangent, towards the bending normal
     tip = np.zeros((n, 5))
     tip[:, 0], tip[:, 1], tip[:, 2] = x, lateral * math.cos(phi), lateral * math.sin(phi)
     tip[:, 3] = -rho * s * math.sin(phi)

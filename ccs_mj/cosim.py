@@ -25,6 +25,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ccs_mj.clearance import ShaftMonitor
 from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.kinematics import advance_tip
@@ -93,13 +94,6 @@ class RunResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def min_clearance(tip_p: np.ndarray, obstacles: np.ndarray, radius: np.ndarray, needle_r: float) -> float:
-    """Smallest tip-to-obstacle-surface distance over a run: tip (N, 3), obstacles (N, M, 3) [mm]."""
-    if len(radius) == 0 or len(tip_p) == 0:
-        return math.inf
-    return float((np.linalg.norm(obstacles - tip_p[:, None, :], axis=2) - radius - needle_r).min())
-
-
 def build_plant(setup: CosimSetup, env: Environment) -> plant.SimModel:
     """The MuJoCo scene with this environment's obstacles and target, at the setup's timestep."""
     sim = plant.build_model([(c, r) for c, r in zip(env.obstacles.p0, env.obstacle_radius, strict=True)],
@@ -118,11 +112,17 @@ class _Run:
         m = len(env.obstacle_radius)
         self.rec = Recorder({"t": (), "tip": (5,), "delta": (2,), "joints": (3,), "joints_ref": (3,),
                              "joint_force": (3,), "disturbance_offset": (3,), "target": (3,),
-                             "obstacles": (m, 3), "desired": (3,)},
+                             "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": ()},
                             capacity=int(setup.max_time / setup.control_dt) + 2)
         self.q = np.array([*setup.entry, 0.0, 0.0])
         self.joints, _ = plant.read_joints(sim)
         self.stop_reason = "max_time"
+        ob = env.obstacles
+        vmax = 2.0 * math.pi * ob.amplitude / ob.period if len(ob.p0) else np.zeros(0)
+        self.monitor = ShaftMonitor(ob.p0, env.obstacle_radius, ob.amplitude, vmax, 0.5 * setup.needle_diameter)
+        self.collision: dict[str, Any] | None = None  # the first contact not caused by a disturbance
+        self.disturbance_contacts = 0
+        self.in_disturbance_contact = False
         self.t = 0.0
         self.wall0 = time.perf_counter()
 
@@ -138,17 +138,20 @@ class _Run:
     def summary(self, log: dict[str, np.ndarray], done: bool) -> dict[str, Any]:
         """``summary.json`` of the run so far (fields documented in README)."""
         wall = time.perf_counter() - self.wall0
-        clear = min_clearance(log["tip"][:, :3], log["obstacles"], self.env.obstacle_radius,
-                              0.5 * self.setup.needle_diameter)
         t_now, q = self.t, self.q
+        clear = {part: float(np.min(log[f"{part}_clearance"], initial=math.inf)) for part in ("tip", "shaft")}
+        err = float(np.linalg.norm(q[:3] - self.env.target_position(t_now)))
         out = {
             **self.meta,
             "complete": done, "stop_reason": self.stop_reason if done else "interrupted",
             "sim_time_s": t_now, "wall_time_s": wall, "realtime_factor": t_now / wall if wall > 0 else None,
             "setup_time_s": self.setup_s,
             "inserted_length_mm": float(self.joints[0]), "tip_final": q[:5].tolist(),
-            "min_clearance_mm": clear, "collided": bool(clear <= 0.0),
-            "target_error_mm": float(np.linalg.norm(q[:3] - self.env.target_position(t_now))),
+            "min_clearance_mm": clear, "collided": self.collision is not None, "collision": self.collision,
+            "disturbance_contacts": self.disturbance_contacts,
+            "outcome": outcome(self.stop_reason if done else "interrupted", self.collision, err,
+                               self.env.target_tolerance),
+            "target_error_mm": err,
             "disturbances_applied": [{"depth_mm": dd, "offset_mm": o.tolist()} for dd, o in self.dist.applied],
             "physics_dt": self.setup.physics_dt, "control_dt": self.setup.control_dt,
             "mujoco_warnings": plant.warnings(self.sim),
@@ -166,6 +169,33 @@ class _Run:
             atomic_write_npz(Path(out_dir) / "log.npz", log)
             atomic_write_json(Path(out_dir) / "summary.json", s)
         return RunResult(s, log, out_dir)
+
+
+def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm: float, tolerance_mm: float) -> str:
+    """``collided``, ``aborted_unsafe``, ``reached`` (ended within the target tolerance) or ``missed``."""
+    if collision is not None:
+        return "collided"
+    if stop_reason == "aborted_unsafe":
+        return "aborted_unsafe"
+    return "reached" if target_error_mm <= tolerance_mm else "missed"
+
+
+def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray, disturbed: bool) -> None:
+    """Record the first contact (clearance ≤ 0) of the tip or the shaft; a tip pushed in by a
+    disturbance at its own tick is counted apart, for as long as that contact lasts."""
+    tip_in = bool(len(tip_c)) and tip_c.min() <= 0.0
+    if tip_in and (disturbed or run.in_disturbance_contact):
+        if not run.in_disturbance_contact:
+            run.disturbance_contacts += 1
+        run.in_disturbance_contact = True
+        tip_in = False
+    elif not tip_in:
+        run.in_disturbance_contact = False
+    shaft_in = bool(len(shaft_c)) and shaft_c.min() <= 0.0
+    if run.collision is None and (tip_in or shaft_in):
+        part, c = ("tip", tip_c) if tip_in else ("shaft", shaft_c)
+        i = int(np.argmin(c))
+        run.collision = {"t_s": t, "obstacle": i, "part": part, "depth_mm": float(-c[i]), "cause": "steering"}
 
 
 def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
@@ -189,27 +219,36 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     moving = bool(env.obstacles.amplitude.any() or env.target.amplitude.any())
     offset_total = np.zeros(3)
     q, joints = run.q, run.joints
+    monitor = run.monitor
     for i in range(max_ticks + 1):
         t = run.t = i * dt
+        obs = obs_all[i]
+        tgt_now = tgt_all[i]
         jl, rl = io.read()
         joints_new, rates = np.array(jl), np.array(rl)
         if i > 0:
             q = run.q = advance_tip(q, joints, joints_new, k)
+        monitor.advance(q[:3], t, obs)
         joints = run.joints = joints_new
+        disturbed = False
         if jl[0] >= next_dist_depth:
             cb = math.cos(q[3])
             off = dist.offset(jl[0], np.array([math.cos(q[4]) * cb, math.sin(q[4]) * cb, -math.sin(q[3])]))
             next_dist_depth = dist.depths[len(dist.applied)] if len(dist.applied) < len(dist.depths) else math.inf
             if off is not None:
+                before = q[:3].copy()
                 q[:3] += off
                 offset_total = offset_total + off
-        obs = obs_all[i]
-        tgt_now = tgt_all[i]
+                monitor.jump(before, q[:3], t, obs)
+                disturbed = True
+        tip_c, shaft_c = monitor.tip_clearance(q, obs), monitor.shaft_clearance(t, obs)
+        _check_contact(run, t, tip_c, shaft_c, disturbed)
         tick = Tick(i, t, q, joints, rates, obs, radius, tgt_now)
         cmd = commander.command(tick)
         rec.append(t=t, tip=q[:5], delta=q[5:], joints=joints, joints_ref=cmd.q_ref,
                    joint_force=sim.data.actuator_force[sim.act_ids], disturbance_offset=offset_total,
-                   target=tgt_now, obstacles=obs, desired=nan3 if cmd.desired is None else cmd.desired)
+                   target=tgt_now, obstacles=obs, desired=nan3 if cmd.desired is None else cmd.desired,
+                   tip_clearance=tip_c.min(initial=math.inf), shaft_clearance=shaft_c.min(initial=math.inf))
         if on_tick is not None:
             on_tick(tick, cmd)
         if cmd.stop is not None:

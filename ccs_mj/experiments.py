@@ -97,11 +97,17 @@ def aggregate(runs: list[dict[str, Any]], n_targets: int) -> dict[str, dict[str,
                 "replan_ms_median": mean(lambda r: (r["replan_ms"] or {}).get("median")),
                 "rotation_deg": mean(lambda r: r["stylet_rotation_total_deg"]),
                 "translation_mm": mean(lambda r: r["stylet_translation_travel_mm"]),
-                "min_clearance_mm": float(min(r["min_clearance_mm"] for r in rs)),
+                "min_clearance_mm": float(min(_tip_clearance(r) for r in rs)),
                 "collisions": float(sum(bool(r["collided"]) for r in rs)),
                 "n": float(len(rs)),
             }
     return rows
+
+
+def _tip_clearance(r: dict[str, Any]) -> float:
+    """The paper's clearance (the tip's); summaries before whole-needle checks held a float."""
+    c = r["min_clearance_mm"]
+    return c["tip"] if isinstance(c, dict) else c
 
 
 def _num(v: float) -> str:

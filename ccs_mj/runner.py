@@ -136,6 +136,17 @@ def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: s
     return res
 
 
+def outcome_line(s: dict) -> str:
+    """The run's outcome on its own line: ``reached``, ``missed``, ``aborted_unsafe`` or ``COLLIDED (tip|shaft)``."""
+    if s["outcome"] == "collided":
+        c = s["collision"]
+        return (f"outcome: COLLIDED ({c['part']}) with obstacle {c['obstacle']} at t = {c['t_s']:.2f} s, "
+                f"{c['depth_mm']:.2f} mm deep")
+    extra = f" ({s['disturbance_contacts']} contact(s) caused by a disturbance at its own tick)" \
+        if s.get("disturbance_contacts") else ""
+    return f"outcome: {s['outcome']}{extra}"
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     sc = S.load(args.scenario)
     case = args.case or ("open-loop" if args.open_loop else "intraop")
@@ -145,13 +156,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
               static=args.static, disturbances=not args.no_disturbance, out_dir=out)
     s = res.summary
+    clear = s["min_clearance_mm"]
     line = (f"{case}: {s['stop_reason']} after {s['sim_time_s']:.1f} s simulated "
             f"({s['realtime_factor']:.0f}x real time), inserted {s['inserted_length_mm']:.1f} mm, "
-            f"target error {s['target_error_mm']:.3f} mm, min clearance {s['min_clearance_mm']:.2f} mm")
+            f"target error {s['target_error_mm']:.3f} mm, min clearance tip {clear['tip']:.2f} mm, "
+            f"shaft {clear['shaft']:.2f} mm")
     if "tracking_error_mm" in s:
         te = s["tracking_error_mm"]
         line += f", tracking error {te['mean']:.3f} ± {te['std']:.3f} (max {te['max']:.3f}) mm"
     print(line)
+    print(outcome_line(s))
     if not args.no_video:
         try:
             from ccs_mj.render.video import render_run

@@ -68,7 +68,8 @@ def write_synthetic_run(run_dir: Path | str, duration_s: float = 185.0, rate_hz:
     err = np.linalg.norm(log["tip"][:, :3] - log["desired"], axis=1) if closed_loop else np.array([np.nan])
     atomic_write_json(run_dir / "summary.json", {
         "scenario": "synthetic", "seed": seed, "case": case, "target_index": 1, "complete": True,
-        "stop_reason": "target_depth", "sim_time_s": float(log["t"][-1]), "min_clearance_mm": 1.0,
+        "stop_reason": "target_depth", "sim_time_s": float(log["t"][-1]),
+        "min_clearance_mm": {"tip": 1.0, "shaft": 1.0},
         "tracking_error_mm": {"mean": float(np.nanmean(err)), "std": float(np.nanstd(err)),
                               "max": float(np.nanmax(err))} if closed_loop else None,
         "replans": int(log.get("replan_t", np.zeros(0)).size), "needle_diameter_mm": 0.432,

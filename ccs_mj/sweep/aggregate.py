@@ -99,7 +99,9 @@ def _table2_cells(df: Any, agg: Callable[[list[float]], Any]) -> dict[str, dict[
             if not len(rs):
                 continue
             cell = {k: agg(_values(_col(rs, c))) for k, c in TABLE2_MEANS.items()}
-            cell["min_clearance_mm"] = float(min(_values(_col(rs, "min_clearance_mm")), default=math.nan))
+            # the paper's clearance is the tip's (whole-needle summaries also have min_clearance_mm.shaft)
+            tip = "min_clearance_mm.tip" if "min_clearance_mm.tip" in rs.columns else "min_clearance_mm"
+            cell["min_clearance_mm"] = float(min(_values(_col(rs, tip)), default=math.nan))
             cell["collisions"] = float(sum(bool(v) for v in _col(rs, "collided")))
             cell["n"] = float(len(rs))
             rows[name][case] = cell

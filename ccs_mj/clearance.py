@@ -1,0 +1,117 @@
+"""Whole-needle clearance: the tip and the inserted shaft against moving spherical obstacles.
+
+Units: mm, s; world frame W. The needle in tissue follows the leader: the shaft lies where the
+tip has been. It is kept as a polyline of the tip's past positions, one point per
+``spacing_mm`` of travel (0.1 mm: the chord of an arc of curvature κ ≤ 0.02 mm⁻¹ between two
+points deviates from the arc by κ·spacing²/8 < 3e-5 mm), broken where a disturbance made the
+tip jump (the jump is not needle). Clearance = distance from an obstacle's surface to the
+needle's surface: |centre − nearest needle point| − radius − needle radius.
+
+Incremental, because a full-shaft check every tick costs more than the loop: each obstacle i
+moves at most ``max_speed[i]`` mm/s (2πA/T for eq. 23), so a clearance d computed exactly at t0
+is at least d − v_max (t − t0) later. Only shaft segments that can ever come within the
+obstacle's reach (|segment − p0| ≤ r + A + needle radius + ``exact_below_mm``) are candidates,
+and the exact distance to them is recomputed only when that bound falls below
+``exact_below_mm``. So every shaft clearance reported below ``exact_below_mm`` is exact, and one
+above it is a lower bound (never an over-estimate).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points ``c`` to segments ``a``–``b`` (all (..., 3), broadcasting) [mm]."""
+    ab = b - a
+    den = np.einsum("...i,...i->...", ab, ab)
+    s = np.where(den > 0.0, np.einsum("...i,...i->...", c - a, ab) / np.where(den > 0.0, den, 1.0), 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    return np.linalg.norm(a + s[..., None] * ab - c, axis=-1)
+
+
+class ShaftMonitor:
+    """Tip and shaft clearance of one run, updated tick by tick (see the module docstring).
+
+    ``p0`` (M, 3) centres of oscillation, ``radius`` (M,), ``amplitude`` (M,) and ``max_speed``
+    (M,) [mm/s] of the obstacles; ``needle_radius`` [mm].
+    """
+
+    def __init__(self, p0: np.ndarray, radius: np.ndarray, amplitude: np.ndarray, max_speed: np.ndarray,
+                 needle_radius: float, *, spacing_mm: float = 0.1, exact_below_mm: float = 2.0) -> None:
+        self.p0 = np.asarray(p0, float).reshape(-1, 3)
+        self.radius = np.asarray(radius, float).reshape(-1)
+        self.reach = self.radius + np.asarray(amplitude, float).reshape(-1) + needle_radius + exact_below_mm
+        self.vmax = np.asarray(max_speed, float).reshape(-1)
+        self.needle_r = float(needle_radius)
+        self.spacing = float(spacing_mm)
+        self.exact_below = float(exact_below_mm)
+        m = len(self.radius)
+        self._last: np.ndarray | None = None  # last shaft point
+        self._seg_a: list[list[np.ndarray]] = [[] for _ in range(m)]  # candidate segments per obstacle
+        self._seg_b: list[list[np.ndarray]] = [[] for _ in range(m)]
+        self._arr: list[tuple[np.ndarray, np.ndarray] | None] = [None] * m  # stacked candidates (cache)
+        self._d = np.full(m, math.inf)  # centre-to-shaft distance at _t0 (or a lower bound then)
+        self._t0 = np.zeros(m)
+
+    # -- the shaft ------------------------------------------------------------------------------
+
+    def advance(self, tip: np.ndarray, t: float, centers: np.ndarray) -> None:
+        """The tip moved to ``tip`` by insertion: extend the shaft when it travelled ``spacing``."""
+        p = np.asarray(tip, float)
+        if self._last is None:
+            self._last = p.copy()
+            return
+        if math.dist(p, self._last) < self.spacing:
+            return
+        self._add_segment(self._last, p, t, centers)
+        self._last = p.copy()
+
+    def jump(self, before: np.ndarray, after: np.ndarray, t: float, centers: np.ndarray) -> None:
+        """A disturbance moved the tip from ``before`` to ``after``: close the shaft at ``before``, restart."""
+        if self._last is not None and math.dist(before, self._last) > 0.0:
+            self._add_segment(self._last, np.asarray(before, float), t, centers)
+        self._last = np.asarray(after, float).copy()
+
+    def _add_segment(self, a: np.ndarray, b: np.ndarray, t: float, centers: np.ndarray) -> None:
+        a, b = a.copy(), b.copy()
+        near = point_segment_distance(self.p0, a, b) <= self.reach
+        if not near.any():
+            return
+        d_now = point_segment_distance(np.asarray(centers, float)[near], a, b)
+        for j, i in enumerate(np.flatnonzero(near)):
+            self._seg_a[i].append(a)
+            self._seg_b[i].append(b)
+            self._arr[i] = None
+            # the bound at t0 stays valid for the old segments; fold the new one in at its own time
+            old = self._d[i] - self.vmax[i] * (t - self._t0[i])
+            self._d[i] = min(old, float(d_now[j]))
+            self._t0[i] = t
+
+    # -- clearances ---------------------------------------------------------------------------
+
+    def shaft_clearance(self, t: float, centers: np.ndarray) -> np.ndarray:
+        """(M,) clearance of the shaft to each obstacle at ``centers`` (M, 3): exact below ``exact_below_mm``."""
+        out = np.empty(len(self.radius))
+        for i in range(len(self.radius)):
+            if not self._seg_a[i]:
+                out[i] = math.inf
+                continue
+            bound = self._d[i] - self.vmax[i] * (t - self._t0[i]) - self.radius[i] - self.needle_r
+            if bound >= self.exact_below:
+                out[i] = bound
+                continue
+            if self._arr[i] is None:
+                self._arr[i] = (np.array(self._seg_a[i]), np.array(self._seg_b[i]))
+            a, b = self._arr[i]
+            d = float(point_segment_distance(centers[i], a, b).min())
+            self._d[i], self._t0[i] = d, t
+            out[i] = d - self.radius[i] - self.needle_r
+        return out
+
+    def tip_clearance(self, tip: np.ndarray, centers: np.ndarray) -> np.ndarray:
+        """(M,) clearance of the tip point to each obstacle [mm]."""
+        return np.linalg.norm(np.asarray(centers, float) - np.asarray(tip, float)[:3], axis=-1) \
+            - self.radius - self.needle_r

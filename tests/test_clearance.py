@@ -1,0 +1,126 @@
+"""Whole-needle clearance: the monitor against closed forms and an independent brute-force recomputation
+from log.npz (tip path and obstacle centres only), and the run's outcome."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ccs_mj import scenario as S
+from ccs_mj.clearance import ShaftMonitor, point_segment_distance
+from ccs_mj.cosim import _check_contact, outcome
+from ccs_mj.runner import outcome_line, run
+
+NEEDLE_R = 0.216
+
+
+def test_point_segment_distance_closed_forms():
+    a, b = np.zeros(3), np.array([10.0, 0, 0])
+    assert point_segment_distance(np.array([5.0, 3, 4]), a, b) == pytest.approx(5.0)
+    assert point_segment_distance(np.array([-3.0, 4, 0]), a, b) == pytest.approx(5.0)  # beyond an end
+    assert point_segment_distance(np.array([13.0, 0, 4]), a, b) == pytest.approx(5.0)
+    assert point_segment_distance(np.array([1.0, 1, 0]), a, a) == pytest.approx(math.sqrt(2))  # degenerate
+
+
+def test_monitor_static_obstacle_beside_a_straight_shaft():
+    """Shaft along x, obstacle centre 3 mm off the line: clearance 3 − r − needle radius, exactly."""
+    m = ShaftMonitor(np.array([[20.0, 3.0, 0.0]]), np.array([1.5]), np.zeros(1), np.zeros(1), NEEDLE_R)
+    c = np.array([[20.0, 3.0, 0.0]])
+    for i in range(401):  # 40 mm at 0.1 mm
+        m.advance(np.array([0.1 * i, 0.0, 0.0]), 0.1 * i, c)
+    assert m.shaft_clearance(40.0, c)[0] == pytest.approx(3.0 - 1.5 - NEEDLE_R, abs=1e-12)
+    assert m.tip_clearance(np.array([40.0, 0, 0]), c)[0] == pytest.approx(math.hypot(20, 3) - 1.5 - NEEDLE_R)
+
+
+def test_a_disturbance_jump_is_not_shaft():
+    """The tip jumps across an obstacle: the jump's chord would cut it, the needle does not."""
+    c = np.array([[10.0, 1.5, 0.0]])
+    m = ShaftMonitor(c, np.array([1.0]), np.zeros(1), np.zeros(1), NEEDLE_R)
+    for i in range(101):
+        m.advance(np.array([0.1 * i, 0.0, 0.0]), 0.1 * i, c)
+    m.jump(np.array([10.0, 0.0, 0.0]), np.array([10.0, 3.0, 0.0]), 10.0, c)
+    for i in range(1, 50):
+        m.advance(np.array([10.0 + 0.1 * i, 3.0, 0.0]), 10.0 + 0.1 * i, c)
+    assert m.shaft_clearance(15.0, c)[0] == pytest.approx(1.5 - 1.0 - NEEDLE_R, abs=1e-12)
+
+
+def test_bound_never_overestimates_a_moving_obstacle():
+    """An obstacle sweeping towards the shaft: above the exact band the report is a lower bound."""
+    rng = np.random.default_rng(0)
+    p0 = np.array([[30.0, 8.0, 0.0]])
+    amp, per = 6.0, 20.0
+    vmax = 2 * math.pi * amp / per
+    m = ShaftMonitor(p0, np.array([2.0]), np.array([amp]), np.array([vmax]), NEEDLE_R)
+    d = np.array([0.0, -1.0, 0.0])
+    pts = [np.array([0.1 * i, 0.0, 0.0]) for i in range(600)]
+    for i, p in enumerate(pts):
+        t = 0.1 * i
+        m.advance(p, t, p0 + amp * math.sin(2 * math.pi * t / per) * d)
+    for t in np.sort(rng.uniform(60.0, 120.0, 200)):  # the loop only moves forward in time
+        c = p0 + amp * math.sin(2 * math.pi * t / per) * d
+        rep = m.shaft_clearance(t, c)[0]
+        true = point_segment_distance(c[0], np.array(pts[:-1]), np.array(pts[1:])).min() - 2.0 - NEEDLE_R
+        assert rep <= true + 1e-9
+        if rep < m.exact_below:
+            assert rep == pytest.approx(true, abs=1e-9)
+
+
+def test_contact_bookkeeping():
+    class R:
+        collision = None
+        disturbance_contacts = 0
+        in_disturbance_contact = False
+
+    r = R()
+    _check_contact(r, 1.0, np.array([-0.2]), np.array([1.0]), disturbed=True)  # pushed in by a disturbance
+    _check_contact(r, 1.01, np.array([-0.1]), np.array([1.0]), disturbed=False)  # still the same contact
+    assert r.collision is None and r.disturbance_contacts == 1
+    _check_contact(r, 2.0, np.array([0.5]), np.array([-0.3]), disturbed=False)
+    assert r.collision == {"t_s": 2.0, "obstacle": 0, "part": "shaft", "depth_mm": pytest.approx(0.3),
+                           "cause": "steering"}
+    assert outcome("target_depth", r.collision, 0.1, 1.0) == "collided"
+    assert outcome("aborted_unsafe", None, 9.0, 1.0) == "aborted_unsafe"
+    assert outcome("target_depth", None, 0.4, 1.0) == "reached"
+    assert outcome("max_time", None, 4.0, 1.0) == "missed"
+
+
+def _sweeping_scene() -> S.Scenario:
+    """A straight open-loop insertion with an obstacle that sweeps over the inserted shaft."""
+    return S.from_dict({
+        "targets": [{"position": [60.0, 0.0, 0.0]}],
+        "obstacles": [{"center": [12.0, 3.2, 0.0], "radius": 1.5, "motion": {"amplitude": 2.5, "period": 8.0}}],
+        "sim": {"max_time": 40.0},
+    }, source="sweep-scene", name="sweep-scene")
+
+
+@pytest.fixture(scope="module")
+def swept():
+    return run(_sweeping_scene(), 1, 2, "open-loop", open_loop="0,0", length=25.0)
+
+
+def test_logged_clearances_equal_a_brute_force_recomputation_from_the_log(swept):
+    log = swept.log
+    tip, obs, r = log["tip"][:, :3], log["obstacles"], log["obstacle_radius"]
+    np.testing.assert_allclose(log["tip_clearance"],
+                               (np.linalg.norm(obs - tip[:, None], axis=2) - r - NEEDLE_R).min(axis=1), atol=1e-12)
+    # shaft at tick i: the polyline through every earlier tip position (no disturbance here)
+    checked = 0
+    for i in range(20, len(tip), 7):
+        a, b = tip[: i - 1], tip[1:i]
+        full = (point_segment_distance(obs[i][:, None, :], a[None], b[None]).min(axis=1) - r - NEEDLE_R).min()
+        rep = min(log["shaft_clearance"][i], log["tip_clearance"][i])
+        assert rep <= full + 1e-3  # never optimistic (the 0.1 mm polyline is within 3e-5 mm of the path)
+        if rep < 1.5:
+            assert rep == pytest.approx(full, abs=1e-3)
+            checked += 1
+    assert checked > 20
+
+
+def test_a_shaft_contact_is_reported_loudly(swept):
+    s = swept.summary
+    assert s["min_clearance_mm"]["shaft"] < 0 < s["min_clearance_mm"]["tip"]
+    assert s["collided"] and s["outcome"] == "collided" and s["collision"]["part"] == "shaft"
+    assert s["collision"]["depth_mm"] >= 0 and s["collision"]["obstacle"] == 0
+    assert outcome_line(s).startswith("outcome: COLLIDED (shaft)")

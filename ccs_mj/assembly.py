@@ -18,6 +18,7 @@ from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.result import PlanResult
 from ccs_mj.planning.rrtstar import plan_static
+from ccs_mj.robot.plant import robot_joint_limits
 from ccs_mj.scenario import Scenario, ScenarioError
 from ccs_mj.tracker import ChainedTracker
 from ccs_mj.world_model import motion_from_environment
@@ -119,6 +120,10 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
         check_speed(ctrl.gains, sc.needle.speed)
     except ValueError as exc:
         raise UserError(f"{sc.source}: [controller] / [needle].speed: {exc}") from None
+    rate = robot_joint_limits().cannula_rate_mm_s
+    if sc.needle.speed > rate:
+        raise UserError(f"{sc.source}: [needle].speed {sc.needle.speed} mm/s is above the cannula's rate limit "
+                        f"{rate} mm/s (actuator ctrlrange in models/ccs_robot.xml): lower the speed")
     problem, plan = preoperative_plan(sc, target_index, rng, sc.planner, env, ctrl.replan.motion_aware)
     return ChainedTracker(env, problem, plan, case, ctrl, sc.planner, rng,
                           k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt)

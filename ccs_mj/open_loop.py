@@ -42,6 +42,9 @@ class OpenLoopProgram:
             if not stylet[0] <= st.delta <= stylet[1]:
                 raise ValueError(f"open-loop delta {st.delta} mm is outside the stylet range "
                                  f"{stylet[0]}..{stylet[1]} mm")
+        if not 0 < v_d <= limits.cannula_rate_mm_s:
+            raise ValueError(f"insertion speed {v_d} mm/s must be in (0, {limits.cannula_rate_mm_s}] mm/s "
+                             "(the cannula's rate limit, actuator ctrlrange in models/ccs_robot.xml)")
         if not 0 < length_mm <= cannula[1]:
             raise ValueError(f"insertion length {length_mm} mm must be in (0, {cannula[1]}] mm")
         self.steps = steps

@@ -42,7 +42,7 @@ from ccs_mj.planning.intraop import plan_intraop
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.result import PlanResult, Trajectory
-from ccs_mj.robot.plant import robot_joint_limits
+from ccs_mj.robot.plant import JointLimits, robot_joint_limits
 from ccs_mj.world_model import motion_from_environment
 
 _GAIN_KEYS = {"k1", "k2", "k3", "k4", "k5", "k6", "k7", "normalised"}
@@ -130,15 +130,19 @@ class ChainedTracker:
 
     def __init__(self, env: Environment, problem: Problem | None, plan: PlanResult | None, case: str,
                  ctrl: TrackerParams, params: PlannerParams, rng: np.random.Generator, *,
-                 k: float, v_d: float, dt: float, reference: ArcReference | None = None) -> None:
+                 k: float, v_d: float, dt: float, reference: ArcReference | None = None,
+                 limits: JointLimits | None = None) -> None:
         """Track ``plan``'s best trajectory (or a given ``reference``, for tests: case ``preop``).
 
         ``k`` the needle's steering coefficient [mm⁻²], ``v_d`` the insertion speed [mm/s],
         ``dt`` the control period [s]; ``problem`` is the planning problem replans start from.
+        ``limits``: the joints' ranges and rate limits (default: the shipped robot's, from its model);
+        the commanded stylet offset moves by at most its rate limit per tick.
         """
         self.env, self.problem, self.case, self.plan = env, problem, case, plan
         self.ctrl, self.params, self.rng = ctrl, params, rng
         self.k, self.v_d, self.dt = k, v_d, dt
+        self.limits = robot_joint_limits() if limits is None else limits
         self.trajectory: Trajectory | None = plan.best_trajectory if plan is not None else None
         self.reference = reference if reference is not None else reference_from_trajectory(self.trajectory)
         self.sampler = ArcSampler(self.reference)
@@ -202,12 +206,13 @@ class ChainedTracker:
             if due:
                 self.next_replan_mm = tick.joints[0] + self.params.replan_interval_mm
                 self._replan(tick, (max(vx, 0.0), wy, wz))
-        vx = max(vx, 0.0)  # the needle only moves forward
+        vx = min(max(vx, 0.0), self.limits.cannula_rate_mm_s)  # the needle only moves forward
         # commanded offsets for the next tick, capped at delta_cap
         d_next = (self.d_cmd[0] + wy * self.dt, self.d_cmd[1] + wz * self.dt)
         mag = math.hypot(*d_next)
         if mag > self.ctrl.delta_cap_mm:
             d_next = (d_next[0] * self.ctrl.delta_cap_mm / mag, d_next[1] * self.ctrl.delta_cap_mm / mag)
+        d_next = slew_offsets(self.d_cmd, d_next, self.limits.stylet_rate_mm_s * self.dt)
         q_ref, qd_ref = self._joint_reference(self.s_ref, self.d_cmd, self.s_ref + vx * self.dt, d_next)
         self.s_ref += vx * self.dt
         self.d_cmd = d_next
@@ -273,6 +278,18 @@ def closed_loop_summary(log: dict[str, np.ndarray], tracker: ChainedTracker) -> 
                                      "stylet_rotation": "rad"},
         "controller_gains": tracker.ctrl.gains.to_dict(),
     }
+
+
+def slew_offsets(d0: tuple[float, float], d1: tuple[float, float], max_step: float) -> tuple[float, float]:
+    """The commanded offsets ``d1`` with the stylet extension |d| changed by at most ``max_step`` [mm]
+    from ``d0`` (the stylet translation's rate limit times the tick); the direction is kept."""
+    m0, m1 = math.hypot(*d0), math.hypot(*d1)
+    if abs(m1 - m0) <= max_step:
+        return d1
+    target = m0 + math.copysign(max_step, m1 - m0)
+    if m1 > 0.0:
+        return (d1[0] * target / m1, d1[1] * target / m1)
+    return (d0[0] * target / m0, d0[1] * target / m0)
 
 
 def preop_plan_summary(plan: PlanResult) -> dict[str, Any]:

@@ -92,10 +92,12 @@
   </worldbody>
 
   <actuator>
+    <!-- ctrl is the servo's reference velocity (controllers/pd.py), so ctrlrange is each slide's
+         rate limit: 10 mm/s for the cannula, 25 mm/s for the stylet (read by ccs_mj.robot.plant). -->
     <general class="ccs" name="cannula_translation" joint="cannula_translation" forcerange="-50 50"
-             gainprm="1" biasprm="0 -1 0"/>
+             ctrlrange="-0.01 0.01" gainprm="1" biasprm="0 -1 0"/>
     <general class="ccs" name="stylet_translation" joint="stylet_translation" forcerange="-20 20"
-             gainprm="1" biasprm="0 -1 0"/>
+             ctrlrange="-0.025 0.025" gainprm="1" biasprm="0 -1 0"/>
     <general class="ccs" name="stylet_rotation" joint="stylet_rotation" forcerange="-0.5 0.5"
              gainprm="1" biasprm="0 -1 0"/>
   </actuator>

@@ -155,3 +155,26 @@ def test_preoperative_plan_falls_back_to_initial_positions(monkeypatch):
     assert plan.best_trajectory is not None and plan.info["motion_aware"] is False
     _, plan = closed_loop.preoperative_plan(sc, 1, np.random.default_rng(0), sc.planner, env, motion_aware=False)
     assert plan.info["motion_aware"] is False
+
+
+def test_slew_keeps_direction_and_limits_the_extension_step():
+    from ccs_mj.tracker import slew_offsets
+
+    assert slew_offsets((1.0, 0.0), (1.1, 0.0), 0.25) == (1.1, 0.0)  # within the step: unchanged
+    d = slew_offsets((1.0, 0.0), (0.0, 3.0), 0.25)
+    assert math.hypot(*d) == pytest.approx(1.25) and d[0] == 0.0  # new direction, |d| moved by the step
+    d = slew_offsets((2.0, 0.0), (0.0, 0.0), 0.25)
+    assert d == pytest.approx((1.75, 0.0))  # retracting towards zero keeps the old direction
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_two_mm_per_second_does_not_stop_on_a_joint_limit(paper, seed):
+    """At 2 mm/s (inside the stability bound) the 3 mm disturbance used to drive the stylet past its range;
+    the stylet reference is now rate-limited to the actuator's ctrlrange, so the run ends at the target."""
+    raw = dict(paper.raw, needle={**paper.raw["needle"], "speed": 2.0})
+    sc = S.from_dict(raw, source="fast", name="fast")
+    res = run_closed_loop(sc, 1, seed, "intraop", np.random.default_rng(seed))
+    assert res.summary["stop_reason"] == "target_depth"
+    rates = np.abs(np.diff(res.log["joints_ref"][:, 1])) / sc.sim.control_dt
+    assert rates.max() <= 25.0 + 1e-9
+    assert res.log["joints"][:, 1].max() < 8.0

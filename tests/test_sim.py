@@ -74,8 +74,8 @@ def test_run_writes_log_and_summary_with_documented_fields(tmp_path, paper):
     log, summary = load_log(out)
     n = len(log["t"])
     shapes = {"tip": (n, 5), "delta": (n, 2), "joints": (n, 3), "joints_ref": (n, 3), "joint_force": (n, 3),
-              "disturbance_offset": (n, 3), "target": (n, 3), "obstacles": (n, 5, 3), "obstacle_radius": (5,), "tip_clearance": (n,),
-              "shaft_clearance": (n,)}
+              "disturbance_offset": (n, 3), "target": (n, 3), "obstacles": (n, 5, 3), "obstacle_radius": (5,),
+              "tip_clearance": (n,), "shaft_clearance": (n,)}
     for key, shape in shapes.items():
         assert log[key].shape == shape, key
     for key in ("scenario", "seed", "case", "target_index", "complete", "stop_reason", "sim_time_s",

@@ -57,14 +57,20 @@ def scene_path() -> str:
 
 @dataclass(frozen=True)
 class JointLimits:
-    """Ranges of the two slides in needle units [mm], read from the compiled model's ``jnt_range``."""
+    """Ranges [mm] and rate limits [mm/s] of the two slides, read from the compiled model.
+
+    Ranges from ``jnt_range``; rates from the actuators' ``ctrlrange`` (the servo's ``ctrl`` is its
+    reference velocity), ``inf`` where an actuator has none.
+    """
 
     cannula_mm: tuple[float, float]
     stylet_mm: tuple[float, float]
+    cannula_rate_mm_s: float = math.inf
+    stylet_rate_mm_s: float = math.inf
 
 
 def read_joint_limits(model: mujoco.MjModel) -> JointLimits:
-    """The cannula and stylet ranges of ``model`` (``models/ccs_robot.xml``), in mm."""
+    """The cannula and stylet ranges and rate limits of ``model`` (``models/ccs_robot.xml``), in mm."""
     def rng(name: str) -> tuple[float, float]:
         j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
         if j < 0 or not model.jnt_limited[j]:
@@ -72,7 +78,13 @@ def read_joint_limits(model: mujoco.MjModel) -> JointLimits:
         lo, hi = model.jnt_range[j]
         return float(units.m_to_mm(float(lo))), float(units.m_to_mm(float(hi)))
 
-    return JointLimits(rng(JOINT_NAMES[0]), rng(JOINT_NAMES[1]))
+    def rate(name: str) -> float:
+        a = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+        if a < 0 or not model.actuator_ctrllimited[a]:
+            return math.inf
+        return float(units.m_to_mm(float(min(-model.actuator_ctrlrange[a, 0], model.actuator_ctrlrange[a, 1]))))
+
+    return JointLimits(rng(JOINT_NAMES[0]), rng(JOINT_NAMES[1]), rate(JOINT_NAMES[0]), rate(JOINT_NAMES[1]))
 
 
 @functools.lru_cache(maxsize=1)

@@ -1,7 +1,8 @@
 """Closed loop: planner → arc reference → chained-form controller → joint references.
 
 Case I (``preop``): the preoperative static plan (``trees_static`` trees, Algorithm 1)
-is tracked to the end. Case II (``intraop``): every ``replan_interval_mm`` of insertion
+is tracked to its end, and the run stops when the tip reaches the plan's final depth (the original
+target's): Case I never learns where the target went. Case II (``intraop``): every ``replan_interval_mm`` of insertion
 (and at once when the tip is more than ``replan_deviation_mm`` off the desired point,
 e.g. after a disturbance) the intraoperative planner (Algorithm 2) replans from the tip
 state predicted at the hand-over tick, with obstacles and target where they are now; the
@@ -190,7 +191,11 @@ class ChainedTracker:
             self.pending = None
             self.stats.replan_t.append(tick.t)
             self.trajectories.append((tick.t, self.trajectory))
-        if tick.tip[0] >= tick.target[0]:
+        # Case II knows where the target is now; Case I only its plan, which ends at the original target
+        if self.case == "preop":
+            if tick.tip[0] >= self.sampler.end_p[0]:
+                return self._hold(tick, "trajectory_end")
+        elif tick.tip[0] >= tick.target[0]:
             return self._hold(tick, "target_depth")
         sigma = self.v_d * (tick.t - self.t0)
         if self.case == "preop" and sigma > self.reference.total_length + 2.0:

@@ -25,7 +25,7 @@ def paper():
 def test_static_environment_reaches_the_target_within_tolerance(paper):
     res = run_closed_loop(paper, 1, 0, "preop", np.random.default_rng(0), static=True, disturbances=False)
     s = res.summary
-    assert s["stop_reason"] == "target_depth"
+    assert s["stop_reason"] == "trajectory_end"  # Case I stops at its plan's end depth (the original target's)
     assert s["target_error_mm"] < paper.targets[0].tolerance
     assert s["tracking_error_mm"]["max"] < 0.5
     assert not s["collided"] and s["mujoco_warnings"] == {}
@@ -178,3 +178,11 @@ def test_two_mm_per_second_does_not_stop_on_a_joint_limit(paper, seed):
     rates = np.abs(np.diff(res.log["joints_ref"][:, 1])) / sc.sim.control_dt
     assert rates.max() <= 25.0 + 1e-9
     assert res.log["joints"][:, 1].max() < 8.0
+
+
+def test_case1_stops_at_its_plan_end_not_at_the_moved_target(paper):
+    """Case I does not know where the target went: it stops where its preoperative plan ends."""
+    res = run_closed_loop(paper, 1, 0, "preop", np.random.default_rng(0))
+    end_x = res.extra["plan"].best_trajectory.segments[-1].end[0]
+    assert res.summary["stop_reason"] == "trajectory_end"
+    assert res.log["tip"][-1, 0] >= end_x and res.log["tip"][-2, 0] < end_x

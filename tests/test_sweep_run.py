@@ -18,8 +18,7 @@ import pytest
 import ccs_mj.sweep as sweep
 from ccs_mj.sweep import jobs, spec
 from ccs_mj.sweep.project import CODE_VERSION_ENV
-from ccs_mj.sweep.rows import VOLATILE
-from ccs_mj.sweep.table import load_rows
+from ccs_mj.sweep.table import comparable, load_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,11 +38,6 @@ length = 40.0
 "needle.k" = [2.5e-3, 3.0e-3]
 """
 N_JOBS = 12
-
-
-def stable(df: pd.DataFrame) -> pd.DataFrame:
-    """The table without the columns that differ between two runs of the same jobs (timings, where, when)."""
-    return df.drop(columns=[c for c in VOLATILE if c in df.columns]).reset_index(drop=True)
 
 
 def start(path: Path, out: Path, *options: str) -> subprocess.Popen:
@@ -106,9 +100,9 @@ def test_sigkill_of_the_parent_then_resume(reference: tuple[Path, pd.DataFrame],
     assert sessions[0]["status"] == "running"  # the killed session never got to say more
     assert sessions[-1]["to_run"] == N_JOBS - kept and sessions[-1]["kept"] == kept
     assert sessions[-1]["status"] == "complete"
-    pd.testing.assert_frame_equal(stable(df), stable(ref))
+    pd.testing.assert_frame_equal(comparable(df), comparable(ref))
     on_disk = pd.read_parquet(out / "results.parquet")
-    pd.testing.assert_frame_equal(stable(on_disk), stable(ref))
+    pd.testing.assert_frame_equal(comparable(on_disk), comparable(ref))
     assert pd.read_csv(out / "results.csv").shape == ref.shape
     assert not list((out / "parts").glob("*.json"))
     again = sweep.run(path, out_dir=out, workers=2, progress="off")  # idempotent: nothing left to run
@@ -126,8 +120,8 @@ def test_sigterm_stops_the_pool_and_keeps_the_rows(reference: tuple[Path, pd.Dat
     on_disk = pd.read_parquet(out / "results.parquet")  # consolidated on the way out
     assert 2 <= len(on_disk) <= N_JOBS and not list((out / "parts").glob("*.json"))
     assert json.loads((out / "sweep.json").read_text())["sessions"][-1]["status"] == "interrupted"
-    ref_rows = stable(ref).set_index("key").loc[on_disk["key"]].reset_index()
-    pd.testing.assert_frame_equal(stable(on_disk), ref_rows[stable(on_disk).columns], check_dtype=False)
+    ref_rows = comparable(ref).set_index("key").loc[on_disk["key"]].reset_index()
+    pd.testing.assert_frame_equal(comparable(on_disk), ref_rows[comparable(on_disk).columns], check_dtype=False)
 
 
 @pytest.mark.skipif(multiprocessing.get_start_method() != "fork",
@@ -162,6 +156,6 @@ def test_dask_local_cluster_equals_the_process_pool(reference: tuple[Path, pd.Da
     pytest.importorskip("distributed", reason="Dask distributed is not installed (pip install 'ccs-mj[dask]')")
     path, ref = reference
     df = sweep.run(path, out_dir=tmp_path / "out", dask="local", workers=2, progress="off")
-    pd.testing.assert_frame_equal(stable(df), stable(ref))
+    pd.testing.assert_frame_equal(comparable(df), comparable(ref))
     pids = {w.rsplit(":", 1)[1] for w in df["worker"]}
     assert str(os.getpid()) not in pids and len(pids) == 2  # both cluster workers ran jobs, not this process

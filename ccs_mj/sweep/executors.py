@@ -16,6 +16,7 @@ import concurrent.futures as cf
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -59,11 +60,20 @@ def init_worker() -> None:
     """Pool worker initializer: mark the process, leave Ctrl-C to the parent (it stops the pool).
 
     SIGTERM gets its default action back: a forked worker inherits the driver's handler, and the
-    pool ends its workers with SIGTERM.
+    pool ends its workers with SIGTERM. A thread ends the worker when the sweep process dies.
     """
     os.environ[WORKER_ENV] = "1"
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), name="sweep-parent-watch", daemon=True).start()
+
+
+def _exit_with_parent(parent: int, period_s: float = 0.5) -> None:
+    """End this worker when the sweep process is gone (SIGKILL of the parent leaves no one to stop it:
+    the pool's queue never reports end-of-file, because the workers hold its pipe too)."""
+    while os.getppid() == parent:
+        time.sleep(period_s)
+    os._exit(1)
 
 
 class SweepExecutor:

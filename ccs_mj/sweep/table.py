@@ -7,7 +7,7 @@ to a temporary file and renamed), after which the folded-in part files are delet
 folder takes ``results.parquet`` and then any part files (a part wins: it is newer).
 
 One sweep process writes a folder at a time (``.sweep.lock``, released when it exits, even
-when killed).
+when killed; it holds the writer's pid).
 """
 
 from __future__ import annotations
@@ -85,16 +85,24 @@ class ResultsStore:
         return self.dir / "parts"
 
     def _acquire_lock(self) -> None:
+        """A POSIX record lock (``lockf``): held by this process only (forked workers do not inherit
+        it) and released by the kernel when the process ends, even by SIGKILL."""
         import fcntl
 
         assert self.dir is not None
         f = open(self.dir / ".sweep.lock", "a+")  # noqa: SIM115  (held until close())
         try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.lockf(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
+            f.seek(0)
+            holder = f.read().strip() or "?"
             f.close()
-            raise UserError(f"{self.dir}: another sweep is writing this folder; wait for it to finish or use "
-                            "another --out") from None
+            raise UserError(f"{self.dir}: another sweep (pid {holder}) is writing this folder; wait for it to "
+                            "finish or use another --out") from None
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
         self._lock = f
 
     def close(self) -> None:
@@ -184,3 +192,14 @@ def read(out_dir: Path) -> Any:
     store = ResultsStore(None)
     store.rows = load_rows(out)[0]
     return store.frame()
+
+
+def comparable(df: Any) -> Any:
+    """``df`` without the columns that differ between two runs of the same jobs (timings, where, when).
+
+    Two sweeps of the same jobs with the same code give equal ``comparable`` tables (this is how
+    the resume test and benchmark compare an interrupted and resumed sweep with an uninterrupted one).
+    """
+    from ccs_mj.sweep.rows import VOLATILE
+
+    return df.drop(columns=[c for c in VOLATILE if c in df.columns]).reset_index(drop=True)

@@ -33,12 +33,13 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
               "run a sweep (scenario × cases × targets × seeds × overrides) on a process pool or Dask"),
     "bench": ("ccs_mj.bench", "add_bench_arguments", "cmd_bench",
               "measure the speed of every stage and print a table"),
+    "suite": ("ccs_mj.suite", "add_suite_arguments", "cmd_suite", "generate a scenario suite (seeded random scenes)"),
 }
 
 
 def _experiments() -> dict[str, tuple[Callable, Callable]]:
     exps: dict[str, tuple[Callable, Callable]] = {}
-    for mod in ("ccs_mj.plan_command", "ccs_mj.experiments"):
+    for mod in ("ccs_mj.plan_command", "ccs_mj.experiments", "ccs_mj.suite_experiment"):
         try:
             exps.update(getattr(importlib.import_module(mod), "EXPERIMENTS", {}))
         except ImportError:

@@ -47,12 +47,43 @@ def start(path: Path, out: Path, *options: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
-def interrupt(path: Path, out: Path, workers: int, rows: int, sig: signal.Signals) -> subprocess.Popen:
-    """Start the sweep CLI in a subprocess and send it ``sig`` once ``rows`` rows are on disk."""
+def interrupt(path: Path, out: Path, workers: int, rows: int,
+              sig: signal.Signals) -> tuple[subprocess.Popen, list[int]]:
+    """Start the sweep CLI in a subprocess, send it ``sig`` once ``rows`` rows are on disk; (process, its workers)."""
     proc = start(path, out, "--workers", str(workers))
     wait_rows(proc, out, rows)
+    workers_pids = children(proc.pid)
     proc.send_signal(sig)
-    return proc
+    return proc, workers_pids
+
+
+def children(pid: int) -> list[int]:
+    """Live processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, ppid = stat.read_text().rsplit(")", 1)[1].split()[:2]
+        except (OSError, ValueError):
+            continue
+        if int(ppid) == pid and state != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+def gone(pids: list[int], timeout: float = 5.0) -> bool:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if not [p for p in pids if Path(f"/proc/{p}").exists() and "Z" not in _state(p)]:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"
 
 
 def wait_rows(proc: subprocess.Popen, out: Path, n: int, timeout: float = 60.0) -> int:
@@ -92,7 +123,9 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, pd.DataFr
 def test_sigkill_of_the_parent_then_resume(reference: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
     path, ref = reference
     out = tmp_path / "out"
-    interrupt(path, out, 1, 4, signal.SIGKILL).wait(timeout=30)
+    proc, pool = interrupt(path, out, 2, 4, signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert len(pool) >= 2 and gone(pool), "the pool workers of the killed sweep are still running"
     kept = len(load_rows(out)[0])
     assert 4 <= kept < N_JOBS, kept
     df = sweep.run(path, out_dir=out, workers=2, progress="off")
@@ -113,10 +146,10 @@ def test_sigkill_of_the_parent_then_resume(reference: tuple[Path, pd.DataFrame],
 def test_sigterm_stops_the_pool_and_keeps_the_rows(reference: tuple[Path, pd.DataFrame], tmp_path: Path) -> None:
     path, ref = reference
     out = tmp_path / "out"
-    proc = interrupt(path, out, 2, 2, signal.SIGTERM)
+    proc, pool = interrupt(path, out, 2, 2, signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
-    assert "rerun the same command to resume" in err
+    assert "rerun the same command to resume" in err and gone(pool)
     on_disk = pd.read_parquet(out / "results.parquet")  # consolidated on the way out
     assert 2 <= len(on_disk) <= N_JOBS and not list((out / "parts").glob("*.json"))
     assert json.loads((out / "sweep.json").read_text())["sessions"][-1]["status"] == "interrupted"

@@ -41,7 +41,8 @@ def _one(job: tuple[str, int, int, str, str | None]) -> dict[str, Any]:
                           out_dir=Path(out) if out else None)
     keep = ("case", "target_index", "seed", "stop_reason", "tracking_error_mm", "target_error_mm", "replans",
             "replan_failures", "replan_ms", "stylet_rotation_total_deg", "stylet_translation_travel_mm",
-            "joint_tracking_rms", "min_clearance_mm", "collided", "sim_time_s", "wall_time_s", "realtime_factor")
+            "joint_tracking_rms", "min_clearance_mm", "collided", "collision", "outcome", "sim_time_s",
+            "wall_time_s", "realtime_factor")
     return {k: res.summary[k] for k in keep}
 
 
@@ -97,17 +98,28 @@ def aggregate(runs: list[dict[str, Any]], n_targets: int) -> dict[str, dict[str,
                 "replan_ms_median": mean(lambda r: (r["replan_ms"] or {}).get("median")),
                 "rotation_deg": mean(lambda r: r["stylet_rotation_total_deg"]),
                 "translation_mm": mean(lambda r: r["stylet_translation_travel_mm"]),
-                "min_clearance_mm": float(min(_tip_clearance(r) for r in rs)),
-                "collisions": float(sum(bool(r["collided"]) for r in rs)),
+                "min_clearance_mm": float(min(_clearance(r, "tip") for r in rs)),
+                "min_shaft_clearance_mm": float(min(_clearance(r, "shaft") for r in rs)),
+                "collisions": float(sum(_part(r) == "tip" for r in rs)),
+                "shaft_collisions": float(sum(_part(r) == "shaft" for r in rs)),
                 "n": float(len(rs)),
             }
     return rows
 
 
-def _tip_clearance(r: dict[str, Any]) -> float:
-    """The paper's clearance (the tip's); summaries before whole-needle checks held a float."""
+def _clearance(r: dict[str, Any], part: str) -> float:
+    """Min clearance of the ``tip`` (the paper's) or the ``shaft``; older summaries held the tip's as a float."""
     c = r["min_clearance_mm"]
-    return c["tip"] if isinstance(c, dict) else c
+    if isinstance(c, dict):
+        return math.inf if c.get(part) is None else c[part]
+    return c if part == "tip" else math.nan
+
+
+def _part(r: dict[str, Any]) -> str | None:
+    """``tip`` or ``shaft`` for a collided run (older summaries: ``tip``), else None."""
+    if not r.get("collided"):
+        return None
+    return (r.get("collision") or {}).get("part", "tip")
 
 
 def _num(v: float) -> str:
@@ -134,7 +146,7 @@ def markdown(result: dict[str, Any]) -> str:
         out.append(f"| {name} | " + " | ".join(cells) + " |")
     out += ["", "Extra columns (ours): needle manipulation and replanning.", "",
             "| target | case | replans | failures | replan median ms | stylet rotation deg | stylet travel mm | "
-            "min clearance mm | collisions |",
+            "min clearance mm (tip / shaft) | collisions (tip / shaft) |",
             "|---|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
         for case in CASES:
@@ -143,7 +155,8 @@ def markdown(result: dict[str, Any]) -> str:
                 continue
             out.append(f"| {name} | {case} | {c['replans']:.1f} | {c['replan_failures']:.1f} | "
                        f"{_num(c['replan_ms_median'])} | {c['rotation_deg']:.0f} | {c['translation_mm']:.1f} | "
-                       f"{c['min_clearance_mm']:.2f} | {c['collisions']:.0f}/{c['n']:.0f} |")
+                       f"{c['min_clearance_mm']:.2f} / {c['min_shaft_clearance_mm']:.2f} | "
+                       f"{c['collisions']:.0f}/{c['n']:.0f} / {c['shaft_collisions']:.0f}/{c['n']:.0f} |")
     out += ["", f"Wall time: {result['time_s']:.1f} s with {result['workers']} worker(s)."]
     return "\n".join(out) + "\n"
 

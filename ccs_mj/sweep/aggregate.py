@@ -99,10 +99,16 @@ def _table2_cells(df: Any, agg: Callable[[list[float]], Any]) -> dict[str, dict[
             if not len(rs):
                 continue
             cell = {k: agg(_values(_col(rs, c))) for k, c in TABLE2_MEANS.items()}
-            # the paper's clearance is the tip's (whole-needle summaries also have min_clearance_mm.shaft)
+            # the paper's clearance is the tip's; whole-needle summaries also have the shaft's
             tip = "min_clearance_mm.tip" if "min_clearance_mm.tip" in rs.columns else "min_clearance_mm"
             cell["min_clearance_mm"] = float(min(_values(_col(rs, tip)), default=math.nan))
-            cell["collisions"] = float(sum(bool(v) for v in _col(rs, "collided")))
+            shaft = _values(_col(rs, "min_clearance_mm.shaft")) if "min_clearance_mm.shaft" in rs.columns else []
+            cell["min_shaft_clearance_mm"] = float(min(shaft, default=math.inf))  # null: no shaft near any obstacle
+            parts = [(p if isinstance(p, str) else "tip") if bool(c) else None for c, p in
+                     zip(_col(rs, "collided"), _col(rs, "collision.part") if "collision.part" in rs.columns
+                         else [None] * len(rs), strict=True)]
+            cell["collisions"] = float(sum(p == "tip" for p in parts))
+            cell["shaft_collisions"] = float(sum(p == "shaft" for p in parts))
             cell["n"] = float(len(rs))
             rows[name][case] = cell
     return rows
@@ -127,13 +133,15 @@ def table2_markdown(df: Any) -> str:
         cells = [r[c][k].format() if c in r else "–" for c in CASES for k in ("mean", "std", "max", "target")]
         out.append(f"| {name} | " + " | ".join(cells) + " |")
     out += ["", "| target | case | n | replans | failures | replan median ms | stylet rotation deg | "
-            "stylet travel mm | min clearance mm | collisions |", "|---|---|---|---|---|---|---|---|---|---|"]
+            "stylet travel mm | min clearance mm (tip / shaft) | collisions (tip / shaft) |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in est.items():
         for case, c in r.items():
             out.append(f"| {name} | {case} | {c['n']:.0f} | {c['replans'].format(1)} | "
                        f"{c['replan_failures'].format(1)} | {c['replan_ms_median'].format(2)} | "
                        f"{c['rotation_deg'].format(0)} | {c['translation_mm'].format(1)} | "
-                       f"{c['min_clearance_mm']:.2f} | {c['collisions']:.0f}/{c['n']:.0f} |")
+                       f"{c['min_clearance_mm']:.2f} / {c['min_shaft_clearance_mm']:.2f} | "
+                       f"{c['collisions']:.0f}/{c['n']:.0f} / {c['shaft_collisions']:.0f}/{c['n']:.0f} |")
     return "\n".join(out) + "\n"
 
 

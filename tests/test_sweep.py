@@ -265,15 +265,20 @@ def test_table2_aggregation_equals_experiments_aggregate(tmp_path: Path) -> None
     assert md.count("\n| overall |") == 3 and " ± " in md  # Table 2 row, then preop and intraop
 
 
-def test_planner_aggregation_equals_experiment() -> None:
+@pytest.mark.parametrize("name,overrides", [
+    ("planners", {}),
+    ("max-iteration", {"planner.max_iterations": list(range(10, 101, 10))}),
+    ("goal-bias", {"planner.goal_bias": [b / 100 for b in range(5, 51, 5)]}),
+])
+def test_planner_aggregation_equals_experiment(name: str, overrides: dict) -> None:
+    """The experiment's rows (but wall times) from the sweep's table, on a small configuration."""
     ex = _experiments_module()
-    ref = ex.run_experiment("max-iteration", repeats=2, trees=8)
-    sw = spec.make("paper", kind="plan", targets=[1], plan={"trees": 8, "repeats": 2},
-                   overrides={"planner.max_iterations": list(range(10, 101, 10))})
-    mine = aggregate.planner_rows(sweep.run(sw, progress="off"))
-    keys = ("success_rate", "nodes", "cost", "best_cost", "iterations", "rewires")
-    assert [{k: r[k] for k in keys} for r in mine] == [{k: r[k] for k in keys} for r in ref["rows"]]
-    assert [r["planner.max_iterations"] for r in mine] == [r["setting"] for r in ref["rows"]]
+    ref = ex.run_experiment(name, repeats=2, trees=6)
+    variants = ["proposed", "conventional"] if name == "planners" else ["proposed"]
+    sw = spec.make("paper", kind="plan", targets=[1], plan={"variant": variants, "trees": 6, "repeats": 2},
+                   overrides=overrides)
+    mine = aggregate.experiment_rows(sweep.run(sw, progress="off"), name)
+    assert [{**r, "time_s": None} for r in mine] == [{**r, "time_s": None} for r in ref["rows"]]
 
 
 def test_estimate_is_a_t_interval() -> None:

@@ -4,7 +4,8 @@
   in the same dict layout, as ``ccs_mj.experiments.aggregate`` computes from a list of run
   summaries (so ``ccs_mj.experiments.markdown`` can print it unchanged);
 * :func:`planner_rows` — Fig. 6-7 (planners, maxIteration, goal bias): per setting the means
-  over repeats, as ``ccs-mj experiment planners|max-iteration|goal-bias`` reports them;
+  over repeats, as ``ccs-mj experiment planners|max-iteration|goal-bias`` reports them
+  (:func:`experiment_rows`: in that command's own row layout);
 * :func:`table2_markdown`, :func:`planner_markdown`, :func:`report` — markdown with
   ``mean ± half-width``: the half-width of the 95 % CI of the mean, t-distribution with n - 1
   degrees of freedom (``scipy.stats.t``); "–" when n < 2 or nothing is defined.
@@ -199,6 +200,21 @@ def planner_rows(df: Any, by: list[str] | None = None) -> list[dict[str, Any]]:
         return m if math.isfinite(m) else None
 
     return _plan_cells(df, by, mean)
+
+
+# ``ccs-mj experiment NAME``'s "setting" from a planner_rows row
+_SETTINGS: dict[str, Callable[[dict[str, Any]], Any]] = {
+    "planners": lambda r: r["variant"],
+    "max-iteration": lambda r: int(r["planner.max_iterations"]),
+    "goal-bias": lambda r: int(round(100 * r["planner.goal_bias"])),
+}
+
+
+def experiment_rows(df: Any, name: str) -> list[dict[str, Any]]:
+    """``run_experiment(name)["rows"]`` of ``ccs-mj experiment planners|max-iteration|goal-bias`` from the
+    shipped sweep's table: ``setting``, ``variant``, the means and ``rewires``, in the experiment's order."""
+    keys = ("variant", *PLAN_MEANS, "rewires")
+    return [{"setting": _SETTINGS[name](r), **{k: r[k] for k in keys}} for r in planner_rows(df)]
 
 
 def planner_estimates(df: Any, by: list[str] | None = None) -> list[dict[str, Any]]:

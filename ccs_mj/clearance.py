@@ -22,6 +22,15 @@ import math
 
 import numpy as np
 
+EXACT_BELOW_MM = 2.0  # shaft clearances below this are exact; above it, lower bounds
+
+
+def shaft_text(value: float) -> str:
+    """A min shaft clearance for a table: exact below :data:`EXACT_BELOW_MM`, else "≥ 2" (a bound)."""
+    if not math.isfinite(value):
+        return "–" if math.isnan(value) else f"≥ {EXACT_BELOW_MM:g}"
+    return f"{value:.2f}" if value < EXACT_BELOW_MM else f"≥ {EXACT_BELOW_MM:g}"
+
 
 def point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from points ``c`` to segments ``a``–``b`` (all (..., 3), broadcasting) [mm]."""
@@ -40,7 +49,7 @@ class ShaftMonitor:
     """
 
     def __init__(self, p0: np.ndarray, radius: np.ndarray, amplitude: np.ndarray, max_speed: np.ndarray,
-                 needle_radius: float, *, spacing_mm: float = 0.1, exact_below_mm: float = 2.0) -> None:
+                 needle_radius: float, *, spacing_mm: float = 0.1, exact_below_mm: float = EXACT_BELOW_MM) -> None:
         self.p0 = np.asarray(p0, float).reshape(-1, 3)
         self.radius = np.asarray(radius, float).reshape(-1)
         self.reach = self.radius + np.asarray(amplitude, float).reshape(-1) + needle_radius + exact_below_mm

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.clearance import shaft_text
 from ccs_mj.errors import seed_arg
 from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
 
@@ -155,7 +156,7 @@ def markdown(result: dict[str, Any]) -> str:
                 continue
             out.append(f"| {name} | {case} | {c['replans']:.1f} | {c['replan_failures']:.1f} | "
                        f"{_num(c['replan_ms_median'])} | {c['rotation_deg']:.0f} | {c['translation_mm']:.1f} | "
-                       f"{c['min_clearance_mm']:.2f} / {c['min_shaft_clearance_mm']:.2f} | "
+                       f"{c['min_clearance_mm']:.2f} / {shaft_text(c['min_shaft_clearance_mm'])} | "
                        f"{c['collisions']:.0f}/{c['n']:.0f} / {c['shaft_collisions']:.0f}/{c['n']:.0f} |")
     out += ["", f"Wall time: {result['time_s']:.1f} s with {result['workers']} worker(s)."]
     return "\n".join(out) + "\n"

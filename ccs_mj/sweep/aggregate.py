@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.clearance import shaft_text
+
 CASES = ("preop", "intraop")
 # Table 2 metric → results column (mean over runs); min_clearance_mm and collisions are special.
 TABLE2_MEANS = {"mean": "tracking_error_mm.mean", "std": "tracking_error_mm.std", "max": "tracking_error_mm.max",
@@ -141,7 +143,7 @@ def table2_markdown(df: Any) -> str:
             out.append(f"| {name} | {case} | {c['n']:.0f} | {c['replans'].format(1)} | "
                        f"{c['replan_failures'].format(1)} | {c['replan_ms_median'].format(2)} | "
                        f"{c['rotation_deg'].format(0)} | {c['translation_mm'].format(1)} | "
-                       f"{c['min_clearance_mm']:.2f} / {c['min_shaft_clearance_mm']:.2f} | "
+                       f"{c['min_clearance_mm']:.2f} / {shaft_text(c['min_shaft_clearance_mm'])} | "
                        f"{c['collisions']:.0f}/{c['n']:.0f} / {c['shaft_collisions']:.0f}/{c['n']:.0f} |")
     return "\n".join(out) + "\n"
 

@@ -79,8 +79,25 @@ def resume_demo(path: Path, work: Path, reference: Any, n: int) -> list[Row]:
 
 
 def run(quick: bool = False, runs: int | None = None, resume: bool = True, dask: bool = True) -> list[Row]:
-    """Measure; ``quick``: 20 short runs (the numbers are not representative)."""
-    n = runs or (20 if quick else 200)
+    """Measure; ``quick``: 20 short runs (the numbers are not representative).
+
+    The code version is pinned while it runs (``CCS_MJ_CODE_VERSION``): a commit to the checkout in
+    the meantime must not make the resumed sweep recompute the rows it already has.
+    """
+    from ccs_mj.sweep.project import CODE_VERSION_ENV, code_version
+
+    old = os.environ.get(CODE_VERSION_ENV)
+    os.environ[CODE_VERSION_ENV] = code_version()
+    try:
+        return _measure(quick, runs or (20 if quick else 200), resume, dask)
+    finally:
+        if old is None:
+            os.environ.pop(CODE_VERSION_ENV, None)
+        else:
+            os.environ[CODE_VERSION_ENV] = old
+
+
+def _measure(quick: bool, n: int, resume: bool, dask: bool) -> list[Row]:
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
         work = Path(tmp)

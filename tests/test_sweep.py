@@ -321,3 +321,23 @@ def test_an_inline_sweep_does_not_mark_this_process_as_a_worker(monkeypatch: pyt
     monkeypatch.delenv(jobs.WORKER_ENV, raising=False)
     sweep.run(spec.make("paper", cases=["open-loop"], targets=[1], run={"open_loop": "1,0"}), progress="off")
     assert seen == [True] and not executors.in_worker()  # marked while the job ran, not after
+
+
+def test_rows_of_another_code_version_are_recomputed_unless_keep_old(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    from ccs_mj.sweep import project
+
+    monkeypatch.setattr(jobs, "run_case", lambda *a, **kw: {"x": 1})
+    sw = spec.make("paper", cases=["open-loop"], targets=[1], seeds=[0, 1], run={"open_loop": "1,0"})
+    monkeypatch.setattr(jobs, "code_version", lambda: "old-version")  # the rows' maker
+    sweep.run(sw, out_dir=tmp_path, progress="lines")
+    assert "a worker runs code version old-version" in capsys.readouterr().err
+    monkeypatch.setattr(jobs, "code_version", project.code_version)
+
+    def last_session() -> dict:
+        return json.loads((tmp_path / "sweep.json").read_text())["sessions"][-1]
+
+    kept = sweep.run(sw, out_dir=tmp_path, keep_old=True, progress="off")
+    assert set(kept["code_version"]) == {"old-version"} and last_session()["to_run"] == 0
+    new = sweep.run(sw, out_dir=tmp_path, progress="off")
+    assert set(new["code_version"]) == {project.code_version()} and last_session()["recomputed_other_version"] == 2

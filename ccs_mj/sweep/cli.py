@@ -18,6 +18,9 @@ from typing import Any
 from ccs_mj.sweep import spec
 from ccs_mj.sweep.project import UserError, atomic_write_bytes
 
+DESCRIPTION = ("run a sweep file (many runs: scenarios x cases x targets x seeds x overrides) on a process pool "
+               "or a Dask cluster; resumable; results as a Parquet/CSV table")
+
 
 def default_workers() -> int:
     """The cores this process may use."""
@@ -117,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     from ccs_mj.sweep.project import ScenarioError
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    p = argparse.ArgumentParser(prog="ccs-mj sweep", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="ccs-mj sweep", description=DESCRIPTION)
     add_sweep_arguments(p)
     args = p.parse_args(argv)
     try:

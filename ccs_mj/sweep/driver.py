@@ -111,6 +111,8 @@ class _Loop:
         self.ex, self.store, self.progress, self.order, self.flush_s = ex, store, progress, order, flush_s
         self.inflight: dict[cf.Future, Job] = {}
         self.deaths: Counter[str] = Counter()
+        self.version = code_version()
+        self.warned: set[Any] = set()
         self.suspects: deque[Job] = deque()  # jobs lost with a broken pool: rerun one at a time
         self.isolated: str | None = None  # key of the suspect running alone
         self.broken = False  # a submission found the pool broken
@@ -119,6 +121,12 @@ class _Loop:
     def record(self, row: dict[str, Any]) -> None:
         self.store.add(row)
         self.progress.update(row.get("status") == "ok")
+        made_by = row.get("code_version")
+        if made_by != self.version and made_by not in self.warned:
+            self.warned.add(made_by)
+            self.progress.print(f"sweep: a worker runs code version {made_by}, this process {self.version}: a "
+                                "rerun will recompute its rows; install the same version everywhere, or set "
+                                "CCS_MJ_CODE_VERSION to the same value for this process and the workers")
 
     def maybe_flush(self) -> None:
         due = max(self.flush_s, 10 * self.store.last_flush_s)

@@ -55,6 +55,9 @@ class Progress:
         left = self.total - finished
         eta = f", ETA {_duration(left / r)}" if r > 0 and left > 0 else ""
         skipped = f", {self.done_before} kept from before" if self.done_before else ""
+        if not self.done:
+            return f"sweep {self.name}: {finished}/{self.total} runs{skipped}" + (", nothing to run" if not left
+                                                                                 else ", none finished yet")
         return (f"sweep {self.name}: {finished}/{self.total} runs{skipped}, {self.errors} error(s), "
                 f"{r:.2f} runs/s{eta}, {_duration(time.perf_counter() - self.t0)} elapsed")
 

@@ -223,19 +223,30 @@ def test_sweep_in_a_worker_runs_inline(monkeypatch: pytest.MonkeyPatch) -> None:
     assert not executors.in_worker()
 
 
-def test_missing_dask_is_a_user_error(monkeypatch: pytest.MonkeyPatch) -> None:
+def block_imports(monkeypatch: pytest.MonkeyPatch, *packages: str) -> None:
+    """Make ``import`` of ``packages`` (and their submodules) fail, as if they were not installed."""
     import builtins
 
     real = builtins.__import__
 
-    def no_dask(name: str, *a: object, **kw: object) -> object:
-        if name == "distributed" or name.startswith("distributed."):
-            raise ImportError("no dask here")
+    def fake(name: str, *a: object, **kw: object) -> object:
+        if name.split(".")[0] in packages:
+            raise ImportError(f"{name} is blocked by the test")
         return real(name, *a, **kw)
 
-    monkeypatch.setattr(builtins, "__import__", no_dask)
+    monkeypatch.setattr(builtins, "__import__", fake)
+
+
+def test_missing_dask_is_a_user_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    block_imports(monkeypatch, "distributed")
     with pytest.raises(UserError, match=r"pip install 'ccs-mj\[dask\]'"):
         executors.make(workers=2, dask_address="local")
+
+
+def test_missing_pandas_is_a_user_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    block_imports(monkeypatch, "pandas", "pyarrow")
+    with pytest.raises(UserError, match=r"pip install 'ccs-mj\[sweep\]'"):
+        sweep.run("table2", out_dir=tmp_path)
 
 
 # --- runs in this process ---------------------------------------------------------------------------
@@ -341,3 +352,4 @@ def test_rows_of_another_code_version_are_recomputed_unless_keep_old(
     assert set(kept["code_version"]) == {"old-version"} and last_session()["to_run"] == 0
     new = sweep.run(sw, out_dir=tmp_path, progress="off")
     assert set(new["code_version"]) == {project.code_version()} and last_session()["recomputed_other_version"] == 2
+

@@ -24,8 +24,8 @@ from typing import Any
 from ccs_mj.sweep.project import UserError, atomic_write_bytes, atomic_write_json
 from ccs_mj.sweep.rows import column_order
 
-PANDAS_MISSING = ("sweeps need pandas and pyarrow for their results table: pip install pandas pyarrow "
-                  "(or reinstall ccs-mj, which depends on them)")
+PANDAS_MISSING = ("sweeps need pandas and pyarrow for their results table, which are not installed: "
+                  "pip install 'ccs-mj[sweep]' (or pip install pandas pyarrow)")
 
 
 def _pandas() -> Any:

@@ -281,35 +281,19 @@ def test_blocked_agrees_with_the_full_gaps_row_by_row(horizon):
 def test_time_aware_motion_check_matches_the_gaps_of_every_sample(seed):
     # Validator.motion with a motion model: None iff some sample's worst-case gap is negative
     # (given the exact geometric checks pass), else the min sample distance to the centres now
-    from ccs_mj.planning.geometry import steer
     from ccs_mj.planning.validity import Validator
 
     prob = _moving_problem(seed)
     if prob.obstacle_centers.shape[0] == 0:
         pytest.skip("no obstacles")
     val = Validator(prob, PRM)
-    geometry_only = dataclasses.replace(prob, obstacle_centers=np.zeros((0, 3)), obstacle_radii=np.zeros(0),
-                                        motion=None)
-    static = Validator(geometry_only, PRM)  # angles, curvature, workspace only
     mo = prob.motion
-    rng = np.random.default_rng(seed)
-    p, t = prob.start.position, prob.start.tangent
+    p = prob.start.position
     seen = {True: 0, False: 0}
-    for _ in range(150):
-        q = np.array([rng.uniform(20, prob.goal[0]), *rng.uniform(-30, 30, 2)])
-        arc = steer(p.tolist(), t.tolist(), q.tolist())
-        if arc is None:
-            continue
-        rho, phi, L, td, n, _b, _tq = arc
-        n = np.array(n)
-        if static.motion(p, t, n, rho, phi, L, td) is None:
-            continue
-        m = max(2, int(math.ceil(L / PRM.sample_spacing_mm)) + 1)
-        s = np.linspace(0.0, L, m)
-        pts = p + (np.sin(rho * s) / rho)[:, None] * t + ((1 - np.cos(rho * s)) / rho)[:, None] * n
+    for arc, s, pts in _feasible_arcs_from_start(prob, np.random.default_rng(seed)):
         lo, hi = mo.windows(float(p[0]) - val.x0, s)
         blocked = bool(np.any(mo.gaps(pts, lo, hi, val.pad_req) < 0.0))
-        got = val.motion(p, t, n, rho, phi, L, td)
+        got = val.motion(*arc)
         assert (got is None) == blocked
         seen[blocked] += 1
         if got is not None:
@@ -319,3 +303,27 @@ def test_time_aware_motion_check_matches_the_gaps_of_every_sample(seed):
             else:
                 assert got >= PRM.proximity_mm
     assert seen[True] + seen[False] > 10
+
+
+def _feasible_arcs_from_start(prob, rng, count=150):
+    """Random arcs from ``prob``'s start state that pass every check but obstacle clearance: yields
+    (the arguments of Validator.motion, arc lengths s (m,) ≤ sample spacing apart, their points (m,3))."""
+    from ccs_mj.planning.geometry import steer
+    from ccs_mj.planning.validity import Validator
+
+    geometry_only = dataclasses.replace(prob, obstacle_centers=np.zeros((0, 3)), obstacle_radii=np.zeros(0),
+                                        motion=None)
+    static = Validator(geometry_only, PRM)  # angles, curvature, workspace only
+    p, t = prob.start.position, prob.start.tangent
+    for _ in range(count):
+        q = np.array([rng.uniform(20, prob.goal[0]), *rng.uniform(-30, 30, 2)])
+        arc = steer(p.tolist(), t.tolist(), q.tolist())
+        if arc is None:
+            continue
+        rho, phi, L, td, n, _b, _tq = arc
+        n = np.array(n)
+        if static.motion(p, t, n, rho, phi, L, td) is None:
+            continue
+        s = np.linspace(0.0, L, max(2, int(math.ceil(L / PRM.sample_spacing_mm)) + 1))
+        pts = p + (np.sin(rho * s) / rho)[:, None] * t + ((1 - np.cos(rho * s)) / rho)[:, None] * n
+        yield (p, t, n, rho, phi, L, td), s, pts

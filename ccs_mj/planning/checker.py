@@ -12,10 +12,17 @@ alone (start, start_tangent, normal, curvature, length) and tests, with its own 
 * obstacle clearance ≥ r + needle radius + margin at samples every ``spacing`` mm;
   with a motion model (``problem.motion``) the clearance is time-aware and brute force: a
   sample at cumulative path arc length S is reached at τ = t_now + S/speed (exact arc-length
-  timing, no depth bound); the obstacle states are evaluated at times every ≤ 0.25 s over
-  [max(t_now, τ − slack), τ + slack] (plus the window ends and the zero crossing): before the
-  obstacle's next zero crossing at P0 + A sin(2πτ/T)·direction, after it as a sphere of
-  radius r + |A sin(2πτ/T)| about P0, beyond the horizon where it is now;
+  timing, no depth bound); over its window [max(t_now, τ − slack), τ + slack] the obstacle is
+  before its next zero crossing at P0 + A sin(2πτ/T)·direction (evaluated every ≤ 0.25 s), after it
+  a sphere of radius r + |A sin(2πτ/T)| about P0 (evaluated where |sin| peaks and at the ends of
+  that part of the window, where its worst case lies), beyond the horizon where it is now;
+* whole-needle clearance (``clearance="whole-needle"``, by default the motion model's mode): the
+  window of every sample lasts until the end of the insertion, which is ``motion.t_end`` if given,
+  else the time the tip reaches the end of *this* trajectory, t_now + (total length)/speed + slack;
+* the escape rule for a start inside the clearance margin (:mod:`~ccs_mj.planning.validity`): on
+  the first segment, within path length ``params.escape_mm``, an obstacle whose margin the start
+  violates needs only the centre distance max(r + needle radius, d0 − ε) (d0 = the start's distance
+  to its centre now, ε = ``params.sample_padding``), capped at the full requirement;
 * the last point within the goal tolerance.
 
 The one thing it shares with the planner is the arc formula p(s), t(s)
@@ -57,9 +64,17 @@ def _resample(start: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, lengt
     return arc_position(start, t, n, rho, s, np), arc_tangent(t, n, rho, s, np)
 
 
-def _moving_gap(pts: np.ndarray, arclen: np.ndarray, problem: Problem, required: np.ndarray) -> float:
-    """Smallest gap [mm] of samples ``pts`` (n,3) at path arc lengths ``arclen`` (n,) to the
-    moving obstacles of ``problem.motion``, worst case over each sample's timing window."""
+def _moving_distance(pts: np.ndarray, arclen: np.ndarray, problem: Problem, hold_until: float | None) -> np.ndarray:
+    """Worst-case effective centre distance (n, K) [mm] of samples ``pts`` (n,3) at path arc lengths
+    ``arclen`` (n,) to the moving obstacles of ``problem.motion``: the minimum over each sample's timing
+    window of |sample − centre(t)| − growth(t) (growth = |A sin| after the zero crossing), so that
+    the clearance is this minus the required distance. ``hold_until`` [s]: whole-needle window end.
+
+    Brute force over time: every ≤ 0.25 s over the part of the window before the next zero crossing
+    (where the centre moves along its known line), plus the window's ends, the crossing, the horizon and
+    the first peaks of |sin| after the window start and after the crossing. After the crossing the
+    distance to P0 is fixed and only |A sin| grows, so its minimum there is at one of those times.
+    """
     mo = problem.motion
     assert mo is not None
     t_now = mo.t_now
@@ -69,36 +84,56 @@ def _moving_gap(pts: np.ndarray, arclen: np.ndarray, problem: Problem, required:
     tau = t_now + arclen / mo.speed
     lo = np.maximum(tau - mo.slack_s, t_now)
     hi = tau + mo.slack_s
-    nt = max(2, int(math.ceil(2.0 * mo.slack_s / 0.25)) + 1)
-    frac = np.linspace(0.0, 1.0, nt)
-    times = lo[:, None] + (hi - lo)[:, None] * frac[None, :]  # (n, nt)
-    # (n, nt, K): add each obstacle's zero crossing as a time when inside the window
-    times = np.broadcast_to(times[:, :, None], (*times.shape, len(t_c)))
-    tcw = np.clip(np.broadcast_to(t_c, (len(pts), 1, len(t_c))), lo[:, None, None], hi[:, None, None])
-    times = np.concatenate((times, tcw), axis=1)
-    s = mo.amplitude * np.sin(w * times)  # signed offset along the direction (n, nt+1, K)
-    before = times <= t_c
-    centre = mo.p0 + np.where(before[..., None], s[..., None] * mo.direction, 0.0)
-    extra = np.where(before, 0.0, np.abs(s))
-    dist = np.linalg.norm(pts[:, None, None, :] - centre, axis=3)
-    gap = dist - required - extra
+    if hold_until is not None:
+        hi = np.maximum(hi, hold_until)
     h_end = t_now + mo.horizon_s
-    if math.isfinite(h_end):
-        cur = mo.p0 + (mo.amplitude * np.sin(w * t_now))[:, None] * mo.direction
-        dcur = np.linalg.norm(pts[:, None, :] - cur[None], axis=2) - required
-        gap = np.where(times > h_end, dcur[:, None, :], gap)
-    return float(gap.min())
+    cur = mo.p0 + (mo.amplitude * np.sin(w * t_now))[:, None] * mo.direction
+    out = np.empty((len(pts), len(t_c)))
+    for k in range(len(t_c)):
+        rel = pts - mo.p0[k]
+        r2 = np.einsum("nj,nj->n", rel, rel)[:, None]
+        u = (rel @ mo.direction[k])[:, None]
+        dd = float(mo.direction[k] @ mo.direction[k])
+        known_end = np.clip(t_c[k], lo, hi)
+        nt = max(2, int(math.ceil(float((known_end - lo).max()) / 0.25)) + 1)
+        grid = lo[:, None] + (known_end - lo)[:, None] * np.linspace(0.0, 1.0, nt)[None, :]
+        quarter = half[k] / 2.0
+        peaks = [quarter + half[k] * np.ceil((a - quarter) / half[k]) for a in (lo, np.maximum(lo, t_c[k]))]
+        ends = [hi, np.full_like(lo, h_end if math.isfinite(h_end) else t_now)]
+        extra = np.clip(np.stack(peaks + ends, axis=1), lo[:, None], hi[:, None])
+        times = np.concatenate((grid, extra), axis=1)
+        sig = mo.amplitude[k] * np.sin(w[k] * times)  # signed offset along the direction at each time
+        before = times <= t_c[k]
+        on_line = np.sqrt(np.maximum(r2 - 2.0 * sig * u + sig * sig * dd, 0.0))  # |sample − (P0 + sig·d)|
+        dist = np.where(before, on_line, np.sqrt(r2) - np.abs(sig))
+        if math.isfinite(h_end):
+            dist = np.where(times > h_end, np.linalg.norm(pts - cur[k], axis=1)[:, None], dist)
+        out[:, k] = dist.min(axis=1)
+    return out
 
 
 def check_trajectory(traj: Trajectory, problem: Problem, params: PlannerParams,
-                     spacing: float = 0.1) -> CheckReport:
-    """Check ``traj`` against ``problem`` and the limits in ``params``; never raises on bad input."""
+                     spacing: float = 0.1, clearance: str | None = None) -> CheckReport:
+    """Check ``traj`` against ``problem`` and the limits in ``params``; never raises on bad input.
+
+    ``clearance`` ("tip" | "whole-needle"): the clearance mode to check, by default the motion
+    model's (``problem.motion.clearance``); without a motion model both modes are the static check.
+    """
     v: list[str] = []
     segs = traj.segments
     if not traj.valid or not segs:
         return CheckReport(False, ("trajectory is not valid / has no segments",), -math.inf)
     max_ang = math.radians(params.max_angle_deg)
     required = problem.obstacle_radii + problem.needle_radius + params.clearance_margin_mm
+    # escape rule: what the start's own distance allows on the first segment's first escape_mm
+    d0 = np.linalg.norm(problem.obstacle_centers - problem.start.position, axis=1)
+    escape = np.minimum(required, np.maximum(problem.obstacle_radii + problem.needle_radius,
+                                             d0 - params.sample_padding(required)))
+    mo = problem.motion
+    hold_until = None
+    if mo is not None and (clearance or mo.clearance) == "whole-needle":
+        total = float(sum(float(sg.length) for sg in segs))
+        hold_until = mo.t_end if mo.t_end is not None else mo.t_now + total / mo.speed + mo.slack_s
     min_gap = math.inf
     s_cum = 0.0  # path arc length at the start of the current segment
     if np.linalg.norm(segs[0].start - problem.start.position) > JUNCTION_TOL:
@@ -140,11 +175,13 @@ def check_trajectory(traj: Trajectory, problem: Problem, params: PlannerParams,
         if np.any(pts < problem.workspace_min - 1e-9) or np.any(pts > problem.workspace_max + 1e-9):
             v.append(f"{tag}: leaves the workspace")
         if problem.obstacle_centers.size:
-            if problem.motion is None:
+            arclen = s_cum + np.linspace(0.0, L, len(pts))
+            if mo is None:
                 dist = np.linalg.norm(pts[:, None, :] - problem.obstacle_centers[None, :, :], axis=2)
-                gap = float((dist - required[None, :]).min())
             else:
-                gap = _moving_gap(pts, s_cum + np.linspace(0.0, L, len(pts)), problem, required)
+                dist = _moving_distance(pts, arclen, problem, hold_until)
+            need = np.where((i == 0) & (arclen < params.escape_mm)[:, None], escape[None, :], required[None, :])
+            gap = float((dist - need).min())
             min_gap = min(min_gap, gap)
             if gap < -1e-9:
                 v.append(f"{tag}: obstacle clearance violated by {-gap:.3g} mm")

@@ -34,6 +34,20 @@ On the first arc from the start (p = start) the window is exact up to the slack.
 the obstacles where they are now (the motion-unaware model); windows that end beyond the
 horizon are checked against both. Default ``inf``: the whole plan is robust.
 
+**Clearance mode** (``clearance``). ``"tip"`` (default, the paper's semantics): a point must be
+clear while the tip passes it, i.e. over the window above. ``"whole-needle"``: the needle in tissue
+is the tip's travelled path (follow the leader), so a planned point must stay clear from the time
+the tip reaches it **until the end of the insertion**: the window becomes [lo, max(hi, t_end)].
+``t_end`` [s] is the end of the insertion: given explicitly (e.g. a known schedule), or by default
+:meth:`ObstacleMotion.insertion_end` of the goal depth, the latest time the tip can reach the deepest
+point a plan may end at under the same depth-as-time bound, t_now + stretch·(x_goal + tol − x0)/speed
++ slack (the validator computes it from its problem). Nothing else changes: the same exact worst
+case over a longer window. Before the next zero crossing that is the swept capsule; after it the
+envelope radius is A·max|sin ωτ| over the window, and max|sin| = 1 over any window of a quarter
+period or more after the crossing, so almost every point of a long insertion must clear the sphere
+r + A about P0. Static obstacles (A = 0, or no motion model at all) are unaffected: a shaft point
+clear of a fixed sphere now stays clear.
+
 The worst case over a window is exact, not sampled: before t_c the centre sweeps a segment of
 the line p0 + a·direction with a ∈ [min, max] of A sin(ωτ) over the window (distance to a
 capsule); after t_c the envelope radius is A·max|sin(ωτ)| over the window.
@@ -41,6 +55,7 @@ capsule); after t_c the envelope radius is A·max|sin(ωτ)| over the window.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -48,6 +63,7 @@ import numpy as np
 
 _HALF_PI = 0.5 * math.pi
 _TWO_PI = 2.0 * math.pi
+CLEARANCE_MODES = ("tip", "whole-needle")
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,8 +72,9 @@ class ObstacleMotion:
 
     ``p0`` (K,3) [mm] centres of oscillation, ``amplitude`` (K,) [mm], ``period`` (K,) [s],
     ``direction`` (K,3) unit directions in force at ``t_now``. Timing window parameters
-    ``stretch`` (≥ 1), ``slack_s`` [s] and ``horizon_s`` [s]: see the module docstring.
-    Build with :meth:`make` (validates and normalises);
+    ``stretch`` (≥ 1), ``slack_s`` [s] and ``horizon_s`` [s]; ``clearance`` ("tip" or
+    "whole-needle") and ``t_end`` [s] (end of the insertion for "whole-needle", None = derived from
+    the goal depth): see the module docstring. Build with :meth:`make` (validates and normalises);
     :func:`ccs_mj.world_model.motion_from_environment` adapts an environment.
     """
 
@@ -70,11 +87,13 @@ class ObstacleMotion:
     stretch: float = math.sqrt(2.0)
     slack_s: float = 2.0
     horizon_s: float = math.inf
+    clearance: str = "tip"
+    t_end: float | None = None
 
     @staticmethod
     def make(p0: np.ndarray, amplitude: np.ndarray, period: np.ndarray, direction: np.ndarray, t_now: float,
              speed: float, *, stretch: float = math.sqrt(2.0), slack_s: float = 2.0,
-             horizon_s: float = math.inf) -> ObstacleMotion:
+             horizon_s: float = math.inf, clearance: str = "tip", t_end: float | None = None) -> ObstacleMotion:
         """Validate shapes/values (ValueError) and normalise the directions."""
         p = np.asarray(p0, float).reshape(-1, 3)
         k = p.shape[0]
@@ -96,8 +115,28 @@ class ObstacleMotion:
             raise ValueError(f"speed must be finite and > 0, got {speed}")
         if not (stretch >= 1.0 and math.isfinite(stretch)) or not slack_s >= 0 or not horizon_s > 0:
             raise ValueError("need stretch >= 1, slack_s >= 0, horizon_s > 0")
+        _check_clearance(clearance, t_end, t_now)
         return ObstacleMotion(p, a, per, d, float(t_now), float(speed), float(stretch), float(slack_s),
-                              float(horizon_s))
+                              float(horizon_s), clearance, None if t_end is None else float(t_end))
+
+    def with_clearance(self, clearance: str, t_end: float | None = None) -> ObstacleMotion:
+        """The same motion model with clearance mode ``clearance`` ("tip" | "whole-needle") and
+        insertion end ``t_end`` [s] (None: derived from the goal depth; see the module docstring)."""
+        _check_clearance(clearance, t_end, self.t_now)
+        return dataclasses.replace(self, clearance=clearance, t_end=None if t_end is None else float(t_end))
+
+    @property
+    def whole_needle(self) -> bool:
+        """Whether planned points must stay clear until the end of the insertion (``clearance``)."""
+        return self.clearance == "whole-needle"
+
+    def insertion_end(self, depth: float) -> float:
+        """End of the insertion [s] for whole-needle clearance: ``t_end`` if given, else the latest
+        time the tip reaches a point ``depth`` [mm] deeper than the start, i.e. the end of the timing
+        window of a node at that depth (s = 0): t_now + stretch·depth/speed + slack_s."""
+        if self.t_end is not None:
+            return self.t_end
+        return float(self.windows(depth, np.zeros(1))[1][0])
 
     def __post_init__(self) -> None:
         # derived per-obstacle constants of the hot path (K,)
@@ -128,14 +167,20 @@ class ObstacleMotion:
         """Centres (K,3) at ``t_now``."""
         return self.at(self.t_now)
 
-    def windows(self, depth0: float, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Planner timing windows (n,) for samples at arc length ``s`` (n,) along an arc whose
-        first node lies ``depth0`` = p_x − x0 [mm] deeper than the start (module docstring)."""
+    def windows(self, depth0: float, s: np.ndarray, until: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Planner timing windows (n,) [s] for samples at arc length ``s`` (n,) [mm] along an arc whose
+        first node lies ``depth0`` = p_x − x0 [mm] deeper than the start (module docstring).
+
+        ``until`` [s] (whole-needle clearance: the end of the insertion): every window then lasts
+        from the earliest arrival until max(its own end, ``until``).
+        """
         v = self.speed
         dep = max(depth0, 0.0)
         base = self.t_now + s / v
         lo = np.maximum(base + (dep / v - self.slack_s), self.t_now)
         hi = base + (self.stretch * dep / v + self.slack_s)
+        if until is not None:
+            hi = np.maximum(hi, until)
         return lo, hi
 
     def gaps(self, pts: np.ndarray, t_lo: np.ndarray, t_hi: np.ndarray, required: np.ndarray,
@@ -210,6 +255,14 @@ class ObstacleMotion:
         u = np.einsum("nki,ki->nk", rel, self._dsig[idx]).T  # type: ignore[attr-defined]
         g = _capsule_gap(r2, u, a, x1, np.minimum(x2, xc), xc)
         return bool(np.any(known & (g - req < 0.0)))
+
+
+def _check_clearance(clearance: str, t_end: float | None, t_now: float) -> None:
+    """ValueError unless ``clearance`` is a mode of :data:`CLEARANCE_MODES` and ``t_end`` is None or finite ≥ t_now."""
+    if clearance not in CLEARANCE_MODES:
+        raise ValueError(f"clearance must be one of {CLEARANCE_MODES}, got {clearance!r}")
+    if t_end is not None and not (math.isfinite(t_end) and t_end >= t_now):
+        raise ValueError(f"t_end must be None or finite and >= t_now = {t_now}, got {t_end}")
 
 
 def _capsule_gap(r2: np.ndarray, u: np.ndarray, a: np.ndarray, x1: np.ndarray, xk: np.ndarray,

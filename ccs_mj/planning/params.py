@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class PlannerParams:
@@ -29,6 +31,16 @@ class PlannerParams:
     c_d: float = 5.0  # C_d of eq. 12 [mm]: f_C = 2 C_d / d_min (see planning/cost.py)
     sample_margin_mm: float = 30.0  # lateral widening of the sampling box around root and goal
     replan_interval_mm: float = 1.0  # intraoperative update resolution
+    escape_mm: float = 10.0  # path length from a start inside the clearance margin over which it may stay inside
+
+    def sample_padding(self, required_mm: np.ndarray) -> float:
+        """Clearance padding ε = h²/(4 r_min) [mm] of the sampled clearance test (h = ``sample_spacing_mm``,
+        r_min = the smallest required centre distance in ``required_mm`` (K,), 1 mm without obstacles):
+        how far an arc can dip towards an obstacle between two samples. Defined once here because it is
+        part of the escape rule (:mod:`~ccs_mj.planning.validity`) that the independent checker applies too."""
+        h = self.sample_spacing_mm
+        rmin = float(np.min(required_mm)) if np.size(required_mm) else 1.0
+        return h * h / (4.0 * max(rmin, 1e-3))
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> PlannerParams:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccs_mj.planning.motion import ObstacleMotion
+from ccs_mj.planning.motion import CLEARANCE_MODES, ObstacleMotion
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,12 +77,21 @@ class Problem:
                              f"the problem {np.shape(self.obstacle_centers)[0]}")
 
     def with_environment(self, obstacles_mm: np.ndarray | None = None, target_mm: np.ndarray | None = None,
-                         start: StartState | None = None, motion: ObstacleMotion | None = None) -> Problem:
+                         start: StartState | None = None, motion: ObstacleMotion | None = None,
+                         clearance: str | None = None) -> Problem:
         """A copy with moved obstacles (K,3), target (3,), a new start state and/or a motion model.
 
         ``motion`` is not inherited (it is tied to the time of the start state): the copy has
-        the given model, or none (static obstacles) when omitted.
+        the given model, or none (static obstacles) when omitted. ``clearance`` ("tip" |
+        "whole-needle"), if given, sets that model's clearance mode
+        (:meth:`~ccs_mj.planning.motion.ObstacleMotion.with_clearance`, keeping its ``t_end``); without
+        a motion model it changes nothing (static obstacles: both modes are the same check).
         """
+        if clearance is not None:
+            if clearance not in CLEARANCE_MODES:
+                raise ValueError(f"clearance must be one of {CLEARANCE_MODES}, got {clearance!r}")
+            if motion is not None:
+                motion = motion.with_clearance(clearance, motion.t_end)
         obs = self.obstacle_centers if obstacles_mm is None else np.asarray(obstacles_mm, float).reshape(-1, 3)
         if obs.shape != self.obstacle_centers.shape:
             raise ValueError(f"obstacles_mm must have shape {self.obstacle_centers.shape}, got {obs.shape}")

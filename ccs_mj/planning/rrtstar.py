@@ -129,9 +129,11 @@ class Planner:
 
     # --- start/goal ------------------------------------------------------------------
     def check_endpoints(self) -> Status | None:
-        """INVALID_START / INVALID_GOAL, or None when both are valid."""
+        """INVALID_START (start in collision, outside the workspace or angles out of bounds: a start
+        inside the clearance margin is valid, see the escape rule in :mod:`~ccs_mj.planning.validity`) /
+        INVALID_GOAL (goal inside the margin, outside the workspace or not deeper), or None."""
         st = self.problem.start
-        if not self.val.state(st.position, st.tangent):
+        if not self.val.valid_start(st.position, st.tangent):
             return Status.INVALID_START
         if self.goal[0] <= st.position[0] or not self.val.state(self.goal):
             return Status.INVALID_GOAL

@@ -27,7 +27,38 @@ Constraints on an arc (all exact except obstacle clearance, which is sampled):
   r + |A sin ωτ| about P0 after it (:meth:`~ccs_mj.planning.motion.ObstacleMotion.gaps`),
   with the same h²/(4 r_req) padding. Fast path: samples farther than r_req + A from every
   P0 are clear at any time. The returned distance (for f_C) is still to the centres *now*.
-  :meth:`Validator.state` (start, goal, BestNode junctions) always uses the centres now.
+  :meth:`Validator.state` (goal, BestNode junctions) and :meth:`Validator.valid_start` always use
+  the centres now.
+* whole-needle clearance (``problem.motion.clearance == "whole-needle"``): the shaft stays where
+  the tip has been, so each sample's window lasts from the tip's earliest arrival until the end of
+  the insertion, ``motion.insertion_end(x_goal + tol − x0)`` (tol = the planner's goal tolerance):
+  :meth:`~ccs_mj.planning.motion.ObstacleMotion.windows` with ``until``. The same exact worst case,
+  over a longer window (in practice the sphere r + A about P0 for every point of a long insertion).
+
+**Start inside the clearance margin (escape rule).** A replan right after a disturbance may start
+inside the margin of some obstacles. The start is invalid (INVALID_START) only if it is outside the
+workspace, its angles are out of bounds, or it is **in collision**: |p_start − c_k| ≤ r_k + needle
+radius for an obstacle k (centres now). Otherwise, for each obstacle whose padded requirement the
+start violates, d0_k = |p_start − c_k| < r_k + r_needle + margin + ε (ε = h²/(4 r_min),
+:meth:`~ccs_mj.planning.params.PlannerParams.sample_padding`), the samples of the plan's **first
+arc** within path length ``escape_mm`` of the start need only the centre distance
+
+    max(r_k + r_needle + ε, d0_k)     (instead of r_k + r_needle + margin + ε),
+
+i.e. **not closer to obstacle k than the start is now** (static: the distance; with a motion model:
+the worst case over the sample's window, so an obstacle approaching the start blocks the escape);
+every other obstacle, every later sample and every later arc needs the full margin. With the same
+padding argument as above the continuous arc then keeps the centre distance
+max(r_k + r_needle, d0_k − ε), and the first motion has to move away: from a tangent pointing into
+obstacle k, (p_start − c_k)·t < 0, the distance first decreases, so beyond the ε tolerance only a
+tangent that does not point into it escapes. (Along an arc of curvature ρ whose tangent does not
+point into a centre at d0 < 1/ρ, d² ≥ d0² + (1 − ρ d0)·c² with c the chord from the start, so a start
+1 mm inside the margin of the paper's obstacles is out of it within 3-5 mm of path.) To keep the
+continuous rule exact, the validator uses the relaxed
+value only for samples at arc length s < ``escape_mm`` − h: an interval between two samples
+reaching beyond ``escape_mm`` is checked with the full margin at both ends. The independent checker
+applies the same rule densely: on the first segment, within path length ``escape_mm``, centre
+distance ≥ max(r_k + r_needle, d0_k − ε) (capped at the full requirement), elsewhere the full one.
 """
 
 from __future__ import annotations
@@ -58,8 +89,8 @@ class Validator:
         self.centers = np.ascontiguousarray(problem.obstacle_centers, float).reshape(-1, 3)
         self.required = problem.obstacle_radii + problem.needle_radius + params.clearance_margin_mm
         h = params.sample_spacing_mm
-        rmin = float(self.required.min()) if self.required.size else 1.0
-        self.required_sq = (self.required + h * h / (4.0 * max(rmin, 1e-3))) ** 2
+        pad = params.sample_padding(self.required)
+        self.required_sq = (self.required + pad) ** 2
         self.reach = np.maximum(np.sqrt(self.required_sq), params.proximity_mm)
         self.spacing = h
         self.sin_max = math.sin(math.radians(params.max_angle_deg))
@@ -89,16 +120,44 @@ class Validator:
             # columns (K,1) of P0, for the (K, m) layout of _clearance_moving
             self._p0c = [np.ascontiguousarray(c)[:, None] for c in np.asarray(self.p0, float).T]
             self._reach_m_sq_c = self.reach_m_sq[:, None]
+        # whole-needle clearance: every sample's window lasts until the end of the insertion
+        self.hold_until: float | None = None
+        if self.mot is not None and self.mot.whole_needle:
+            tol = min(problem.goal_tolerance, params.goal_tolerance_mm)
+            self.hold_until = self.mot.insertion_end(float(problem.goal[0]) + tol - float(problem.start.position[0]))
+        # collision (no margin) of a start state, and the escape rule for a start inside the margin
+        collision = problem.obstacle_radii + problem.needle_radius
+        self.collision_sq = collision ** 2
+        self.start = np.asarray(problem.start.position, float)
+        self.escape: np.ndarray | None = None  # relaxed padded centre distances (K,) for the first arc, or None
+        self.escape_s = params.escape_mm - h  # ... for its samples at arc length s < escape_s
+        if self.centers.size:
+            d0 = np.sqrt(self._d2(self.start[:, None], self._cc)[:, 0])  # as the first arc's sample s = 0
+            pad_req = np.sqrt(self.required_sq)
+            relaxed = np.minimum(pad_req, np.maximum(collision + pad, d0 - 1e-9))
+            if np.any(relaxed < pad_req):
+                self.escape = relaxed
+                self._escape_sq_c = (relaxed ** 2)[:, None]
 
     # --- states -------------------------------------------------------------------
     def state(self, p: np.ndarray, t: np.ndarray | None = None) -> bool:
-        """Point (and tangent) valid: inside workspace, clear of obstacles, angles in bounds."""
+        """Point (and tangent) valid: inside workspace, clear of obstacles (with the margin), angles in bounds."""
+        return self._state(p, t, self.required_sq, strict=False)
+
+    def valid_start(self, p: np.ndarray, t: np.ndarray) -> bool:
+        """Start state valid: inside workspace, angles in bounds and **not in collision** (centre
+        distance > r + needle radius for every obstacle now); a start inside the margin is valid and
+        plans by the escape rule (module docstring)."""
+        return self._state(p, t, self.collision_sq, strict=True)
+
+    def _state(self, p: np.ndarray, t: np.ndarray | None, required_sq: np.ndarray, strict: bool) -> bool:
         p = np.asarray(p, float)
         if np.any(p < self.wmin) or np.any(p > self.wmax):
             return False
         if self.centers.size:
             d2 = np.sum((self.centers - p) ** 2, axis=1)
-            if np.any(d2 < self.required_sq):
+            blocked = d2 <= required_sq if strict else d2 < required_sq
+            if np.any(blocked):
                 return False
         if t is not None:
             t = np.asarray(t, float)
@@ -164,10 +223,18 @@ class Validator:
         near = self._near(p, t, n, rho, length, self.centers, self.reach)
         if not near.any():
             return math.inf
-        d2 = self._d2(self._samples(p, t, n, rho, length)[1], self._cc, near)
-        if np.any(d2 < self._required_sq_c[near]):
+        s, P = self._samples(p, t, n, rho, length)
+        d2 = self._d2(P, self._cc, near)
+        req_sq = self._required_sq_c[near]
+        if self.escape is not None and self._from_start(p):
+            req_sq = np.where(s < self.escape_s, self._escape_sq_c[near], req_sq)
+        if np.any(d2 < req_sq):
             return None
         return float(math.sqrt(d2.min()))
+
+    def _from_start(self, p: np.ndarray) -> bool:
+        """Whether an arc starting at ``p`` is the plan's first arc (p is the start position)."""
+        return bool(p[0] == self.start[0] and p[1] == self.start[1] and p[2] == self.start[2])
 
     @staticmethod
     def _near(p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float, centers: np.ndarray,
@@ -195,8 +262,14 @@ class Validator:
             cols = close.any(axis=1)
             rows = close.any(axis=0)
             idx = np.flatnonzero(cols)
-            lo, hi = self.mot.windows(float(p[0]) - self.x0, s[rows])
-            if self.mot._blocked(P[:, rows], r2[idx][:, rows], lo, hi, self.pad_req[idx], idx):
+            lo, hi = self.mot.windows(float(p[0]) - self.x0, s[rows], self.hold_until)
+            if self.escape is not None and self._from_start(p):
+                early = s[rows] < self.escape_s  # escape rule: relaxed requirement, the rest as usual
+                for part, req in ((early, self.escape), (~early, self.pad_req)):
+                    if part.any() and self.mot._blocked(P[:, rows][:, part], r2[idx][:, rows][:, part], lo[part],
+                                                        hi[part], req[idx], idx):
+                        return None
+            elif self.mot._blocked(P[:, rows], r2[idx][:, rows], lo, hi, self.pad_req[idx], idx):
                 return None
         near = self._near(p, t, n, rho, length, self.centers, self.reach)
         if not near.any():

@@ -20,7 +20,8 @@ from ccs_mj.planning.result import PlanResult
 from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.robot.plant import robot_joint_limits
 from ccs_mj.scenario import Scenario, ScenarioError
-from ccs_mj.tracker import ChainedTracker
+from ccs_mj.supervisor import SafetySupervisor
+from ccs_mj.tracker import AbortBeforeInsertion, ChainedTracker
 from ccs_mj.world_model import motion_from_environment
 
 
@@ -84,24 +85,30 @@ def disturbances_from_scenario(sc: Scenario, rng: np.random.Generator, enabled: 
 
 
 def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator, params: PlannerParams,
-                      env: Environment | None = None, motion_aware: bool = True) -> tuple[Problem, PlanResult]:
-    """Algorithm 1 from the entry point with the initial environment; UserError if infeasible.
+                      env: Environment | None = None, motion_aware: bool = True,
+                      safety: str = "tip") -> tuple[Problem, PlanResult]:
+    """Algorithm 1 from the entry point with the initial environment.
 
-    With ``env`` and ``motion_aware``, moving obstacles are checked where they can be when the
-    tip gets there (their motion as known at t = 0, see :mod:`ccs_mj.planning.motion`). If no
-    tree finds such a trajectory, the plan falls back to the obstacles' initial positions
-    (``plan.info["motion_aware"]`` says which; the intraoperative replans stay motion-aware).
+    With ``env`` and ``motion_aware``, moving obstacles are checked where they can be (their motion
+    as known at t = 0, :mod:`ccs_mj.planning.motion`): when the tip gets there (``safety="tip"``), or
+    from then until the end of the insertion, for the shaft (``"whole-needle"``).
+
+    ``"tip"`` (the paper's semantics): if no motion-aware tree succeeds, the plan falls back to the
+    obstacles' initial positions (``plan.info["motion_aware"]`` says which); no plan at all is a
+    UserError. ``"whole-needle"``: nothing falls back; the plan may have no trajectory, and the run
+    then ends ``aborted_unsafe`` before insertion (:func:`closed_loop_tracker`).
     """
     problem = problem_from_scenario(sc, target_index)
-    plan = None
-    if motion_aware and env is not None and env.obstacles.amplitude.any():
-        robust = problem.with_environment(motion=motion_from_environment(env, 0.0, sc.needle.speed))
-        plan = plan_static(robust, params, rng)
+    moving = motion_aware and env is not None and bool(env.obstacles.amplitude.any())
+    if moving:
+        motion = motion_from_environment(env, 0.0, sc.needle.speed)
+        plan = plan_static(problem.with_environment(motion=motion, clearance=safety), params, rng)
         plan.info["motion_aware"] = True
-    if plan is None or plan.best_trajectory is None:
-        plan = plan_static(problem, params, rng)
-        plan.info["motion_aware"] = False
-    if plan.best_trajectory is None:
+        if plan.best_trajectory is not None or safety == "whole-needle":
+            return problem, plan
+    plan = plan_static(problem, params, rng)
+    plan.info["motion_aware"] = False
+    if plan.best_trajectory is None and safety == "tip":
         raise UserError(
             f"no feasible trajectory to target {target_index} of scenario '{sc.name}' "
             f"(planner status {plan.status.name}, {len(plan.trajectories)} trees of {params.max_iterations} "
@@ -111,7 +118,7 @@ def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
 
 
 def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environment,
-                        rng: np.random.Generator) -> ChainedTracker:
+                        rng: np.random.Generator) -> ChainedTracker | AbortBeforeInsertion:
     """Case I (``preop``) or II (``intraop``): the preoperative plan (drawn from ``rng``) and its tracker."""
     if case not in ("preop", "intraop"):
         raise ValueError(f"case must be 'preop' or 'intraop', got {case!r}")
@@ -124,6 +131,16 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
     if sc.needle.speed > rate:
         raise UserError(f"{sc.source}: [needle].speed {sc.needle.speed} mm/s is above the cannula's rate limit "
                         f"{rate} mm/s (actuator ctrlrange in models/ccs_robot.xml): lower the speed")
-    problem, plan = preoperative_plan(sc, target_index, rng, sc.planner, env, ctrl.replan.motion_aware)
+    problem, plan = preoperative_plan(sc, target_index, rng, sc.planner, env, ctrl.replan.motion_aware, ctrl.safety)
+    if plan.best_trajectory is None:
+        trees = len(plan.trajectories)
+        reason = (f"no preoperative plan keeps the whole needle clear ({trees} trees of "
+                  f"{sc.planner.max_iterations} iterations, status {plan.status.name})")
+        return AbortBeforeInsertion(plan, reason, ctrl.gains)
+    supervisor = None
+    if ctrl.supervised:
+        ob = env.obstacles
+        supervisor = SafetySupervisor(ctrl.supervisor, env.obstacle_radius, 0.5 * sc.needle.diameter,
+                                      sc.needle.speed, env.obstacle_radius + ob.amplitude, ob.p0)
     return ChainedTracker(env, problem, plan, case, ctrl, sc.planner, rng,
-                          k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt)
+                          k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt, supervisor=supervisor)

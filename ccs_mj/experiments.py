@@ -32,12 +32,15 @@ PAPER_TABLE2 = {
 CASES = ("preop", "intraop")
 
 
-def _one(job: tuple[str, int, int, str, str | None]) -> dict[str, Any]:
-    scenario, target, seed, case, out = job
+def _one(job: tuple[str, int, int, str, str | None, str]) -> dict[str, Any]:
+    scenario, target, seed, case, out, safety = job
+    from dataclasses import replace
+
     from ccs_mj import scenario as S
     from ccs_mj.runner import run_closed_loop
 
     sc = S.load(scenario)
+    sc = replace(sc, controller=replace(sc.controller, safety=safety))
     res = run_closed_loop(sc, target, seed, case, np.random.default_rng(seed),
                           out_dir=Path(out) if out else None)
     keep = ("case", "target_index", "seed", "stop_reason", "tracking_error_mm", "target_error_mm", "replans",
@@ -48,8 +51,12 @@ def _one(job: tuple[str, int, int, str, str | None]) -> dict[str, Any]:
 
 
 def run_table2(scenario: str = "paper", repeats: int = 3, seed: int = 0, workers: int = 1,
-               out_dir: Path | None = None, save_runs: bool = False) -> dict[str, Any]:
-    """Run the 2 cases × targets × repeats; returns {"runs": [...], "rows": {...}, "time_s": ...}."""
+               out_dir: Path | None = None, save_runs: bool = False, safety: str = "tip") -> dict[str, Any]:
+    """Run the 2 cases × targets × repeats; returns {"runs": [...], "rows": {...}, "time_s": ...}.
+
+    ``safety`` = ``"tip"`` (default): the paper's semantics; ``"whole-needle"``: ours (plans keep the
+    shaft clear, the supervisor pauses or aborts).
+    """
     from ccs_mj import scenario as S
 
     n_targets = len(S.load(scenario).targets)
@@ -60,7 +67,7 @@ def run_table2(scenario: str = "paper", repeats: int = 3, seed: int = 0, workers
                 run_out = None
                 if save_runs and out_dir is not None:
                     run_out = str(out_dir / f"{case}-t{target}-s{seed + r}")
-                jobs.append((scenario, target, seed + r, case, run_out))
+                jobs.append((scenario, target, seed + r, case, run_out, safety))
     t0 = time.perf_counter()
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as ex:
@@ -169,6 +176,9 @@ def add_table2_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     p.add_argument("--out", type=Path, default=Path("renders/experiment-table2"))
     p.add_argument("--save-runs", action="store_true", help="also write every run's log under OUT")
+    p.add_argument("--safety", choices=("tip", "whole-needle"), default="tip",
+                   help="tip: the paper's semantics (default); whole-needle: plans keep the shaft clear, "
+                        "the supervisor pauses or aborts")
 
 
 def cmd_table2(args: argparse.Namespace) -> int:
@@ -177,7 +187,7 @@ def cmd_table2(args: argparse.Namespace) -> int:
 
     if args.repeats < 1 or args.workers < 1:
         raise UserError("--repeats and --workers must be >= 1")
-    res = run_table2(args.scenario, args.repeats, args.seed, args.workers, args.out, args.save_runs)
+    res = run_table2(args.scenario, args.repeats, args.seed, args.workers, args.out, args.save_runs, args.safety)
     md = markdown(res)
     atomic_write_json(args.out / "results.json", res)
     atomic_write_bytes(args.out / "results.md", md.encode())

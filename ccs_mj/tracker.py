@@ -40,10 +40,12 @@ from ccs_mj.controllers.reference import ArcReference, ArcSampler
 from ccs_mj.cosim import Command, Tick
 from ccs_mj.environment import Environment
 from ccs_mj.planning.intraop import plan_intraop
+from ccs_mj.planning.motion import ObstacleMotion
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.result import PlanResult, Trajectory
 from ccs_mj.robot.plant import JointLimits, robot_joint_limits
+from ccs_mj.supervisor import SafetySupervisor, SupervisorParams, SupervisorStats
 from ccs_mj.world_model import motion_from_environment
 
 _GAIN_KEYS = {"k1", "k2", "k3", "k4", "k5", "k6", "k7", "normalised"}
@@ -67,37 +69,66 @@ class ReplanPolicy:
 
 @dataclass(frozen=True)
 class TrackerParams:
-    """The scenario's ``[controller]`` section: chained gains, execution options and the replan policy."""
+    """The scenario's ``[controller]`` section: chained gains, execution options, the replan policy,
+    the safety semantics and the supervisor.
+
+    ``safety``: ``"whole-needle"`` (default) — plans keep the inserted shaft clear until the end of
+    the insertion and the supervisor watches tip and shaft; ``"tip"`` — the paper's semantics: plans
+    check the tip only and nothing supervises the loop (Table 2 as the paper defines it).
+    """
 
     gains: ChainedGains = field(default_factory=ChainedGains)
     delta_cap_mm: float = 7.8  # largest commanded stylet offset (joint range is 0..8 mm)
     theta_hold_mm: float = 1e-3  # below this commanded δ, θ is held (undefined at δ = 0)
     replan: ReplanPolicy = field(default_factory=ReplanPolicy)
+    safety: str = "whole-needle"
+    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
+
+    @property
+    def supervised(self) -> bool:
+        return self.safety == "whole-needle" and self.supervisor.enabled
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TrackerParams:
-        """Parse the flat ``[controller]`` table (gains k1..k7, normalised, options, replan keys)."""
-        own = {f.name for f in fields(cls)} - {"gains", "replan"}
+        """Parse the flat ``[controller]`` table (gains k1..k7, normalised, options, replan and supervisor keys)."""
+        own = {f.name for f in fields(cls)} - {"gains", "replan", "safety", "supervisor"}
         policy = {f.name for f in fields(ReplanPolicy)}
-        unknown = set(d) - own - policy - _GAIN_KEYS
+        sup_keys = {f"supervisor_{k}" for k in _SUPERVISOR_KEYS} | {"supervisor", "pause_limit_s"}
+        unknown = set(d) - own - policy - _GAIN_KEYS - sup_keys - {"safety"}
         if unknown:
-            allowed = ", ".join(sorted(own | policy | _GAIN_KEYS))
+            allowed = ", ".join(sorted(own | policy | _GAIN_KEYS | sup_keys | {"safety"}))
             raise ValueError(f"unknown key '{sorted(unknown)[0]}' (allowed: {allowed})")
         gains = ChainedGains.from_dict({k: v for k, v in d.items() if k in _GAIN_KEYS})
         rp: dict[str, Any] = {}
         for key in policy & set(d):
-            v = d[key]
-            if key == "motion_aware":
-                if not isinstance(v, bool):
-                    raise ValueError(f"'motion_aware' must be true or false, got {v!r}")
-                rp[key] = v
-            else:
-                rp[key] = int(_number(key, v)) if key == "handover_ticks" else _number(key, v)
-        p = cls(gains=gains, replan=ReplanPolicy(**rp), **{key: _number(key, d[key]) for key in own & set(d)})
+            rp[key] = _flag(key, d[key]) if key == "motion_aware" else (
+                int(_number(key, d[key])) if key == "handover_ticks" else _number(key, d[key]))
+        safety = d.get("safety", "whole-needle")
+        if safety not in ("whole-needle", "tip"):
+            raise ValueError(f"'safety' must be \"whole-needle\" or \"tip\", got {safety!r}")
+        sp: dict[str, Any] = {}
+        if "supervisor" in d:
+            sp["enabled"] = _flag("supervisor", d["supervisor"])
+        if "pause_limit_s" in d:
+            sp["pause_limit_s"] = _number("pause_limit_s", d["pause_limit_s"])
+        for k in _SUPERVISOR_KEYS:
+            if f"supervisor_{k}" in d:
+                sp[k] = _number(f"supervisor_{k}", d[f"supervisor_{k}"])
+        p = cls(gains=gains, replan=ReplanPolicy(**rp), safety=safety, supervisor=SupervisorParams(**sp),
+                **{key: _number(key, d[key]) for key in own & set(d)})
         stylet = robot_joint_limits().stylet_mm
         if not 0 < p.delta_cap_mm <= stylet[1]:
             raise ValueError(f"'delta_cap_mm' must be in (0, {stylet[1]}] mm (the stylet joint range)")
         return p
+
+
+_SUPERVISOR_KEYS = ("horizon_mm", "margin_mm")
+
+
+def _flag(key: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ValueError(f"'{key}' must be true or false, got {v!r}")
+    return v
 
 
 def reference_from_trajectory(traj: Trajectory) -> ArcReference:
@@ -132,18 +163,21 @@ class ChainedTracker:
     def __init__(self, env: Environment, problem: Problem | None, plan: PlanResult | None, case: str,
                  ctrl: TrackerParams, params: PlannerParams, rng: np.random.Generator, *,
                  k: float, v_d: float, dt: float, reference: ArcReference | None = None,
-                 limits: JointLimits | None = None) -> None:
+                 limits: JointLimits | None = None, supervisor: SafetySupervisor | None = None) -> None:
         """Track ``plan``'s best trajectory (or a given ``reference``, for tests: case ``preop``).
 
         ``k`` the needle's steering coefficient [mm⁻²], ``v_d`` the insertion speed [mm/s],
         ``dt`` the control period [s]; ``problem`` is the planning problem replans start from.
         ``limits``: the joints' ranges and rate limits (default: the shipped robot's, from its model);
-        the commanded stylet offset moves by at most its rate limit per tick.
+        the commanded stylet offset moves by at most its rate limit per tick. ``supervisor``: the
+        safety supervisor (:mod:`ccs_mj.supervisor`), or None for the paper's unsupervised loop.
         """
         self.env, self.problem, self.case, self.plan = env, problem, case, plan
         self.ctrl, self.params, self.rng = ctrl, params, rng
         self.k, self.v_d, self.dt = k, v_d, dt
         self.limits = robot_joint_limits() if limits is None else limits
+        self.supervisor = supervisor
+        self.sigma_paused = 0.0
         self.trajectory: Trajectory | None = plan.best_trajectory if plan is not None else None
         self.reference = reference if reference is not None else reference_from_trajectory(self.trajectory)
         self.sampler = ArcSampler(self.reference)
@@ -165,10 +199,8 @@ class ChainedTracker:
         if h > 0:
             q = kin.rk4_step(q, np.array(v), self.k, h)
         start = start_state_of(q, self.k)
-        motion = None
-        if self.ctrl.replan.motion_aware and self.env.obstacles.amplitude.any():
-            motion = motion_from_environment(self.env, tick.t + h, self.v_d)
-        prob = self.problem.with_environment(tick.obstacles, tick.target, start, motion=motion)
+        prob = self.problem.with_environment(tick.obstacles, tick.target, start, motion=self._motion(tick.t + h),
+                                             clearance=self.ctrl.safety)
         t_wall = time.perf_counter()
         res = plan_intraop(prob, self.params, self.rng, self.trajectory)
         self.stats.times_ms.append(1e3 * (time.perf_counter() - t_wall))
@@ -179,6 +211,60 @@ class ChainedTracker:
             self.stats.failure_status.append(res.status.name)
             return
         self.pending = (tick.index + self.ctrl.replan.handover_ticks, traj, reference_from_trajectory(traj))
+
+    def _motion(self, t: float) -> ObstacleMotion | None:
+        """The obstacle motion model the robot is given at ``t`` (None: treat obstacles as static)."""
+        if self.ctrl.replan.motion_aware and self.env is not None and self.env.obstacles.amplitude.any():
+            return motion_from_environment(self.env, t, self.v_d)
+        return None
+
+    # -- the safety supervisor -----------------------------------------------------------------
+
+    def _ahead(self, sigma: float) -> np.ndarray:
+        """Points of the tracked trajectory from σ to σ + horizon (every 0.5 mm) [mm]."""
+        h = self.supervisor.p.horizon_mm
+        return np.array([self.sampler.sample(sigma + d)[0] for d in np.arange(0.0, h + 1e-9, 0.5)])
+
+    def _supervise(self, tick: Tick, sigma: float) -> Command | None:
+        """Look ahead; replan, pause or abort when the prediction says so (None: carry on)."""
+        sup = self.supervisor
+        motion = self._motion(tick.t)
+        if sup.shaft_threat(tick.t, motion, tick.obstacles):
+            sup.stats.abort_reason = "an obstacle is predicted to reach the inserted shaft"
+            return self._hold(tick, "aborted_unsafe")
+        if not sup.tip_threat(tick.t, self._ahead(sigma), motion, tick.obstacles):
+            return None
+        sup.stats.threats += 1
+        if self.case == "intraop" and self.pending is None:
+            self._replan(tick, (0.0, 0.0, 0.0))
+        if self.pending is None:
+            sup.pause(tick.t)
+            self.sigma_paused = sigma
+            return self._hold(tick, None)
+        return None
+
+    def _paused(self, tick: Tick) -> Command:
+        """Hold still; every retry period look again (Case II: replan); resume or, after the limit, abort."""
+        sup = self.supervisor
+        if sup.pause_expired(tick.t):
+            sup.resume(tick.t)
+            sup.stats.abort_reason = f"paused for {sup.p.pause_limit_s:g} s without a safe way on"
+            return self._hold(tick, "aborted_unsafe")
+        every = max(1, int(round(sup.p.retry_every_s / self.dt)))
+        if (tick.index - int(round(sup.paused_since / self.dt))) % every == 0:
+            motion = self._motion(tick.t)
+            if sup.shaft_threat(tick.t, motion, tick.obstacles):
+                sup.stats.abort_reason = "an obstacle is predicted to reach the inserted shaft"
+                return self._hold(tick, "aborted_unsafe")
+            if self.case == "intraop":
+                if self.pending is None:
+                    self._replan(tick, (0.0, 0.0, 0.0))
+                if self.pending is not None:
+                    sup.resume(tick.t)  # the fresh plan takes over at the hand-over tick
+            elif not sup.tip_threat(tick.t, self._ahead(self.sigma_paused), motion, tick.obstacles):
+                sup.resume(tick.t)
+                self.t0 = tick.t - self.sigma_paused / self.v_d  # the same plan, from where it stopped
+        return self._hold(tick, None, self.sigma_paused)
 
     # -- the commander -------------------------------------------------------------------------
 
@@ -197,9 +283,18 @@ class ChainedTracker:
                 return self._hold(tick, "trajectory_end")
         elif tick.tip[0] >= tick.target[0]:
             return self._hold(tick, "target_depth")
+        sup = self.supervisor
+        if sup is not None:
+            sup.record(q)
+            if sup.paused_since is not None:
+                return self._paused(tick)
         sigma = self.v_d * (tick.t - self.t0)
         if self.case == "preop" and sigma > self.reference.total_length + 2.0:
             return self._hold(tick, "trajectory_end")
+        if sup is not None and tick.index % sup.p.check_every_ticks == 0:
+            verdict = self._supervise(tick, sigma)
+            if verdict is not None:
+                return verdict
         # v = N(q)(u_d + e_u) on floats: chained.track is chained.control on components (tests/test_fast.py)
         (vx, wy, wz), p = chained.track(q.tolist(), self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
         if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
@@ -227,7 +322,10 @@ class ChainedTracker:
 
     def report(self, log: dict[str, np.ndarray]) -> dict[str, Any]:
         """The closed-loop fields of ``summary.json`` (and the preoperative plan's, if any)."""
-        out = closed_loop_summary(log, self)
+        out = closed_loop_summary(log, self.stats, self.ctrl.gains)
+        if self.supervisor is not None:
+            out["supervisor"] = self.supervisor.stats.to_json(now=float(log["t"][-1]),
+                                                              paused_since=self.supervisor.paused_since)
         if self.plan is not None:
             out["preop_plan"] = preop_plan_summary(self.plan)
         return out
@@ -250,10 +348,11 @@ class ChainedTracker:
         qd_ref = np.array([(s1 - s0) / self.dt, (dl1 - dl0) / self.dt, (th1 - th0) / self.dt])
         return q_ref, qd_ref
 
-    def _hold(self, tick: Tick, reason: str) -> Command:
+    def _hold(self, tick: Tick, reason: str | None, sigma: float | None = None) -> Command:
+        """Hold the joints where they are commanded; ``reason`` stops the run (None: a pause)."""
         q_ref = np.array([self.s_ref, math.hypot(*self.d_cmd), self.theta_ref])
-        p = np.array(self.sampler.sample(self.v_d * (tick.t - self.t0))[0])
-        return Command(q_ref, np.zeros(3), p, stop=reason)
+        sigma = self.v_d * (tick.t - self.t0) if sigma is None else sigma
+        return Command(q_ref, np.zeros(3), np.array(self.sampler.sample(sigma)[0]), stop=reason)
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -264,16 +363,16 @@ def _stats(x: np.ndarray) -> dict[str, float]:
             "median": float(np.median(x)), "p99": float(np.percentile(x, 99))}
 
 
-def closed_loop_summary(log: dict[str, np.ndarray], tracker: ChainedTracker) -> dict[str, Any]:
+def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats, gains: ChainedGains) -> dict[str, Any]:
     """The closed-loop fields of ``summary.json`` (names documented in README)."""
     err = np.linalg.norm(log["tip"][:, :3] - log["desired"], axis=1)
     joints, ref = log["joints"], log["joints_ref"]
     rms = np.sqrt(np.nanmean((ref - joints) ** 2, axis=0)) if len(joints) else np.full(3, np.nan)
-    rt = np.array(tracker.stats.times_ms)
+    rt = np.array(stats.times_ms)
     return {
         "tracking_error_mm": _stats(err),
-        "replans": len(tracker.stats.replan_t),
-        "replan_failures": tracker.stats.failures,
+        "replans": len(stats.replan_t),
+        "replan_failures": stats.failures,
         "replan_ms": ({"median": float(np.median(rt)), "p95": float(np.percentile(rt, 95)), "max": float(rt.max())}
                       if rt.size else {"median": None, "p95": None, "max": None}),
         "stylet_rotation_total_deg": float(np.degrees(np.abs(np.diff(joints[:, 2])).sum())),
@@ -281,7 +380,7 @@ def closed_loop_summary(log: dict[str, np.ndarray], tracker: ChainedTracker) -> 
         "joint_tracking_rms": {name: float(v) for name, v in zip(JOINT_NAMES, rms, strict=True)},
         "joint_tracking_rms_units": {"cannula_translation": "mm", "stylet_translation": "mm",
                                      "stylet_rotation": "rad"},
-        "controller_gains": tracker.ctrl.gains.to_dict(),
+        "controller_gains": gains.to_dict(),
     }
 
 
@@ -295,6 +394,23 @@ def slew_offsets(d0: tuple[float, float], d1: tuple[float, float], max_step: flo
     if m1 > 0.0:
         return (d1[0] * target / m1, d1[1] * target / m1)
     return (d0[0] * target / m0, d0[1] * target / m0)
+
+
+class AbortBeforeInsertion:
+    """Commander of a run whose preoperative plan found no safe trajectory: it stops at once,
+    ``aborted_unsafe``, with the reason and the plan in the summary."""
+
+    def __init__(self, plan: PlanResult, reason: str, gains: ChainedGains) -> None:
+        self.plan, self.reason, self.gains = plan, reason, gains
+        self.trajectories: list[tuple[float, Trajectory]] = []
+        self.stats = ReplanStats()
+
+    def command(self, tick: Tick) -> Command:
+        return Command(np.zeros(3), np.zeros(3), None, stop="aborted_unsafe")
+
+    def report(self, log: dict[str, np.ndarray]) -> dict[str, Any]:
+        return {**closed_loop_summary(log, ReplanStats(), self.gains), "preop_plan": preop_plan_summary(self.plan),
+                "supervisor": {**SupervisorStats().to_json(), "abort_reason": self.reason}}
 
 
 def preop_plan_summary(plan: PlanResult) -> dict[str, Any]:

@@ -127,12 +127,15 @@ def test_start_state_carries_the_bending_plane():
     np.testing.assert_allclose(np.cross(st.binormal, st.tangent), y_t, atol=1e-12)
 
 
-def test_infeasible_preoperative_plan_is_a_clear_error():
+def test_infeasible_preoperative_plan_is_a_clear_error_or_an_abort_before_insertion():
     wall = [{"center": [60.0, y, z], "radius": 7.0} for y in range(-98, 99, 12) for z in range(-98, 99, 12)]
-    sc = S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "obstacles": wall,
-                      "planner": {"trees_static": 5}})
-    with pytest.raises(UserError, match="no feasible trajectory"):
-        run_closed_loop(sc, 1, 0, "preop", np.random.default_rng(0))
+    raw = {"targets": [{"position": [150.0, 0, 0]}], "obstacles": wall, "planner": {"trees_static": 5}}
+    with pytest.raises(UserError, match="no feasible trajectory"):  # the paper's semantics: a user error
+        run_closed_loop(S.from_dict({**raw, "controller": {"safety": "tip"}}), 1, 0, "preop", np.random.default_rng(0))
+    res = run_closed_loop(S.from_dict(raw), 1, 0, "preop", np.random.default_rng(0))  # whole-needle: say so, stop
+    s = res.summary
+    assert s["outcome"] == "aborted_unsafe" and s["stop_reason"] == "aborted_unsafe"
+    assert s["inserted_length_mm"] < 0.01 and "no preoperative plan" in s["supervisor"]["abort_reason"]
 
 
 def test_preoperative_plan_falls_back_to_initial_positions(monkeypatch):
@@ -171,7 +174,8 @@ def test_slew_keeps_direction_and_limits_the_extension_step():
 def test_two_mm_per_second_does_not_stop_on_a_joint_limit(paper, seed):
     """At 2 mm/s (inside the stability bound) the 3 mm disturbance used to drive the stylet past its range;
     the stylet reference is now rate-limited to the actuator's ctrlrange, so the run ends at the target."""
-    raw = dict(paper.raw, needle={**paper.raw["needle"], "speed": 2.0})
+    raw = dict(paper.raw, needle={**paper.raw["needle"], "speed": 2.0},
+               controller={**paper.raw.get("controller", {}), "safety": "tip"})
     sc = S.from_dict(raw, source="fast", name="fast")
     res = run_closed_loop(sc, 1, seed, "intraop", np.random.default_rng(seed))
     assert res.summary["stop_reason"] == "target_depth"
@@ -186,3 +190,21 @@ def test_case1_stops_at_its_plan_end_not_at_the_moved_target(paper):
     end_x = res.extra["plan"].best_trajectory.segments[-1].end[0]
     assert res.summary["stop_reason"] == "trajectory_end"
     assert res.log["tip"][-1, 0] >= end_x and res.log["tip"][-2, 0] < end_x
+
+
+def test_whole_needle_preoperative_plan_does_not_fall_back(monkeypatch):
+    """With whole-needle safety a preoperative plan never silently ignores the motion."""
+    from ccs_mj import assembly
+    from ccs_mj.planning.result import PlanResult, Status
+
+    calls = []
+
+    def fake(problem, params, rng, **kw):
+        calls.append(problem.motion)
+        return PlanResult(Status.NO_SOLUTION, 0.0, None, ())
+
+    monkeypatch.setattr(assembly, "plan_static", fake)
+    sc = S.load("paper")
+    env = assembly.environment_from_scenario(sc, 1, np.random.default_rng(0))
+    _, plan = assembly.preoperative_plan(sc, 1, np.random.default_rng(0), sc.planner, env, safety="whole-needle")
+    assert plan.best_trajectory is None and len(calls) == 1 and calls[0] is not None

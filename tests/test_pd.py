@@ -120,8 +120,9 @@ def test_apply_gains_writes_servo_parameters():
 
 def _reference(t):
     """Smooth joint reference (SI) with a large step in the middle (saturates every joint)."""
-    q = np.array([0.02 + 0.05 * t, 0.004 + 0.002 * math.sin(3 * t), 2.0 * math.sin(1.5 * t)])
-    qd = np.array([0.05, 0.006 * math.cos(3 * t), 3.0 * math.cos(1.5 * t)])
+    # reference rates inside the slides' rate limits (actuator ctrlrange: 0.01 and 0.025 m/s)
+    q = np.array([0.02 + 0.008 * t, 0.004 + 0.002 * math.sin(3 * t), 2.0 * math.sin(1.5 * t)])
+    qd = np.array([0.008, 0.006 * math.cos(3 * t), 3.0 * math.cos(1.5 * t)])
     if t >= 0.3:
         q = q + np.array([0.01, 0.003, 1.5])  # 139 N, 29 N, 1.4 N*m demanded: saturation
     return q, qd

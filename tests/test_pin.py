@@ -29,6 +29,7 @@ def _scenario() -> S.Scenario:
     raw["planner"]["trees_static"] = 50
     raw["disturbance"] = {"depths": [12.0], "magnitude": 3.0}
     raw.setdefault("sim", {})["max_time"] = 30.0
+    raw.setdefault("controller", {})["safety"] = "tip"  # the pin predates the supervisor
     return S.from_dict(raw, source="pin", name="pin")
 
 

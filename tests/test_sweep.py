@@ -18,7 +18,8 @@ from ccs_mj.sweep.jobs import expand, run_key, scenario_hash
 from ccs_mj.sweep.rows import flatten
 from ccs_mj.sweep.spec import BaseScenario, RunOptions
 
-FAST_RUN = {"sim.max_time": 4.0, "planner.trees_static": 20}  # a few seconds of Case I/II, small preop plan
+# a few seconds of Case I/II, small preop plan, the paper's (tip-only) semantics
+FAST_RUN = {"sim.max_time": 4.0, "planner.trees_static": 20, "controller.safety": "tip"}
 
 
 def write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
@@ -189,7 +190,9 @@ def test_table2_sweep_is_the_experiments_runs() -> None:
     js = expand(spec.load("table2"))
     assert sorted((j.target, j.seed, j.case) for j in js) == sorted(
         (t, s, c) for t in (1, 2, 3) for s in (0, 1, 2) for c in ("preop", "intraop"))
-    assert all(j.run == RunOptions() and j.scenario.raw == load("paper").raw for j in js)
+    paper = load("paper").raw
+    tip = {**paper, "controller": {**paper.get("controller", {}), "safety": "tip"}}  # table2.toml's [set]
+    assert all(j.run == RunOptions() and j.scenario.raw == tip for j in js)
 
 
 # --- keys and rows ------------------------------------------------------------------------------------
@@ -276,6 +279,25 @@ def test_table2_aggregation_equals_experiments_aggregate(tmp_path: Path) -> None
     assert md.count("\n| overall |") == 3 and " ± " in md  # Table 2 row, then preop and intraop
 
 
+def test_table2_sweep_reproduces_experiment_table2(tmp_path: Path) -> None:
+    """``experiment table2``'s own runs and the sweep's give the same Table 2 (short runs, 1 repeat)."""
+    from ccs_mj.experiments import run_table2
+
+    path = tmp_path / "short.toml"
+    raw = copy.deepcopy(load("paper").raw)
+    raw["sim"]["max_time"], raw["planner"]["trees_static"] = 3.0, 15
+    raw.setdefault("controller", {})["safety"] = "tip"  # experiment table2's default semantics
+    path.write_text(_toml(raw))
+    ref = run_table2(str(path), repeats=1, seed=2)
+    sw = spec.make(str(path), cases=["preop", "intraop"], seeds=[2])
+
+    def untimed(rows: dict) -> dict:  # replan latencies are wall times: they differ between any two runs
+        return {t: {c: {k: v for k, v in cell.items() if k != "replan_ms_median"} for c, cell in r.items()}
+                for t, r in rows.items()}
+
+    assert untimed(aggregate.table2_rows(sweep.run(sw, progress="off"))) == untimed(ref["rows"])
+
+
 @pytest.mark.parametrize("name,overrides", [
     ("planners", {}),
     ("max-iteration", {"planner.max_iterations": list(range(10, 101, 10))}),
@@ -313,7 +335,7 @@ def test_cli_runs_and_prints_the_table(tmp_path: Path, capsys: pytest.CaptureFix
     from ccs_mj.sweep.cli import main
 
     path = write(tmp_path, 'name = "t"\nscenario = "paper"\ncases = ["preop"]\ntargets = [1]\n[set]\n'
-                 + "\n".join(f'"{k}" = {v}' for k, v in FAST_RUN.items()) + "\n")
+                 + "\n".join(f'"{k}" = {json.dumps(v)}' for k, v in FAST_RUN.items()) + "\n")
     out = tmp_path / "out"
     assert main([str(path), "--out", str(out), "--workers", "1", "--progress", "lines"]) == 0
     text = capsys.readouterr()

@@ -79,11 +79,11 @@ def test_pd_held_cannula_steady_state_error_matches_load():
                      torsion_nm_per_mm=2e-5)
     sim = build_model([], (150.0, 0.0, 0.0), 2.0, 1.0)
     kp = sim.gains.kp[0]
-    v_mm = 20.0  # mm/s
+    v_mm = 8.0  # mm/s (inside the cannula rate limit, 10 mm/s)
     n_sub, dt = 10, sim.timestep
     tick = n_sub * dt
     checked = 0
-    for k in range(int(round(6.0 / tick))):  # 0 .. 120 mm
+    for k in range(int(round(15.0 / tick))):  # 0 .. 120 mm
         t = k * tick
         q, _ = read_joints(sim)
         apply_tissue_load(sim, p, q[0])

@@ -1,0 +1,126 @@
+"""The safety supervisor of the closed loop: look ahead, pause the insertion, abort.
+
+Units: mm, s; world frame W. It works on what the robot knows: the tip states the tracker is given
+and the obstacle motion model the planner is given (:mod:`ccs_mj.world_model`), never on the
+simulator's truth (which only judges the run afterwards, :mod:`ccs_mj.clearance`).
+
+Every ``check_every_ticks`` ticks it predicts, under the obstacles' known motion
+(:meth:`~ccs_mj.planning.motion.ObstacleMotion.gaps`: the exact worst case over each time window):
+
+* the **tip** along the trajectory being tracked for the next ``horizon_mm`` of path, each point at
+  the time the tracker reaches it (± ``slack_s``);
+* the **shaft** (the tip's past positions, one point per ``spacing_mm``) over the same horizon.
+
+A predicted gap below ``margin_mm`` ahead of the tip is a threat the robot can avoid: the tracker
+replans (Case II) and, if no safe plan is found, **pauses** (cannula and stylet hold) until the
+path ahead is safe again or a fresh plan is found; if a pause lasts ``pause_limit_s`` the run ends
+``aborted_unsafe``. A threat to the shaft cannot be avoided by waiting: the run ends
+``aborted_unsafe`` at once, before the obstacle reaches the needle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ccs_mj.planning.motion import ObstacleMotion
+
+
+@dataclass(frozen=True)
+class SupervisorParams:
+    """``[controller]`` keys of the supervisor (``supervisor`` = false turns it off)."""
+
+    enabled: bool = True
+    horizon_mm: float = 5.0  # look-ahead along the tracked path [mm]
+    margin_mm: float = 0.25  # a predicted surface gap below this is a threat [mm]
+    slack_s: float = 0.5  # timing slack of the predicted tip [s]
+    check_every_ticks: int = 5
+    pause_limit_s: float = 30.0  # a pause longer than this aborts the run [s]
+    retry_every_s: float = 0.5  # while paused: re-check / replan this often [s]
+    spacing_mm: float = 0.5  # shaft points kept every this much travel [mm]
+
+
+@dataclass
+class SupervisorStats:
+    pauses: int = 0
+    pause_time_s: float = 0.0
+    retractions: int = 0
+    threats: int = 0  # predicted threats ahead of the tip (each may be solved by a replan)
+    abort_reason: str | None = None
+    pause_t: list[float] = field(default_factory=list)
+
+    def to_json(self, now: float | None = None, paused_since: float | None = None) -> dict[str, Any]:
+        """The summary's ``supervisor`` table; a pause still running at ``now`` counts up to ``now``."""
+        pause = self.pause_time_s + (now - paused_since if now is not None and paused_since is not None else 0.0)
+        return {"pauses": self.pauses, "pause_time_s": pause, "retractions": self.retractions,
+                "threats": self.threats, "abort_reason": self.abort_reason}
+
+
+class SafetySupervisor:
+    """Predicts threats to the tip and the shaft; the tracker acts on its verdicts."""
+
+    def __init__(self, params: SupervisorParams, radius: np.ndarray, needle_radius: float, v_d: float,
+                 reach: np.ndarray, p0: np.ndarray) -> None:
+        """``radius`` (K,) obstacle radii, ``reach`` (K,) radius + amplitude, ``p0`` (K, 3) centres of
+        oscillation [mm]: shaft points farther than reach + margin from every p0 are never at risk."""
+        self.p = params
+        self.required = np.asarray(radius, float) + needle_radius + params.margin_mm
+        self.v_d = v_d
+        self.p0 = np.asarray(p0, float).reshape(-1, 3)
+        self.reach = np.asarray(reach, float) + needle_radius + params.margin_mm + params.spacing_mm
+        self._shaft: list[np.ndarray] = []  # shaft points that can ever be at risk
+        self._last: np.ndarray | None = None
+        self.stats = SupervisorStats()
+        self.paused_since: float | None = None
+
+    def record(self, tip: np.ndarray) -> None:
+        """Keep the tip position as shaft when it travelled ``spacing_mm`` (tip from the tick)."""
+        p = np.asarray(tip[:3], float)
+        if self._last is not None and math.dist(p, self._last) < self.p.spacing_mm:
+            return
+        self._last = p.copy()
+        if len(self.p0) and (np.linalg.norm(self.p0 - p, axis=1) <= self.reach).any():
+            self._shaft.append(p.copy())
+
+    def _gaps(self, motion: ObstacleMotion | None, centers: np.ndarray, pts: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> np.ndarray:
+        if motion is None:  # static obstacles: where they are now
+            return np.linalg.norm(pts[:, None, :] - centers[None], axis=2) - self.required
+        return motion.gaps(pts, lo, hi, self.required)
+
+    def tip_threat(self, t: float, ahead: np.ndarray, motion: ObstacleMotion | None, centers: np.ndarray) -> bool:
+        """Is a point ``ahead`` (n, 3) of the tip, reached at t + s/v_d, predicted too close?"""
+        if not len(self.required) or not len(ahead):
+            return False
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ahead, axis=0), axis=1))])
+        lo = np.maximum(t + s / self.v_d - self.p.slack_s, t)
+        hi = t + s / self.v_d + self.p.slack_s
+        return bool(self._gaps(motion, centers, ahead, lo, hi).min() < 0.0)
+
+    def shaft_threat(self, t: float, motion: ObstacleMotion | None, centers: np.ndarray) -> bool:
+        """Is a recorded shaft point predicted too close within the horizon's time?"""
+        if not self._shaft or not len(self.required):
+            return False
+        pts = np.array(self._shaft)
+        lo = np.full(len(pts), t)
+        hi = lo + self.p.horizon_mm / self.v_d
+        return bool(self._gaps(motion, centers, pts, lo, hi).min() < -self.p.margin_mm)
+
+    # -- pauses ----------------------------------------------------------------------------
+
+    def pause(self, t: float) -> None:
+        if self.paused_since is None:
+            self.paused_since = t
+            self.stats.pauses += 1
+            self.stats.pause_t.append(t)
+
+    def resume(self, t: float) -> None:
+        if self.paused_since is not None:
+            self.stats.pause_time_s += t - self.paused_since
+            self.paused_since = None
+
+    def pause_expired(self, t: float) -> bool:
+        return self.paused_since is not None and t - self.paused_since >= self.p.pause_limit_s

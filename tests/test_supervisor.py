@@ -1,0 +1,80 @@
+"""The safety supervisor: pause, resume, abort; the whole-needle default on the paper scenario."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from ccs_mj.controllers.reference import ArcReference
+
+from ccs_mj import scenario as S
+from ccs_mj.environment import Environment, MovingPoints
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.runner import run, run_commander
+from ccs_mj.supervisor import SafetySupervisor, SupervisorParams
+from ccs_mj.tracker import ChainedTracker, TrackerParams
+
+
+def _scene(obstacle: list[float], radius: float) -> S.Scenario:
+    return S.from_dict({"targets": [{"position": [80.0, 0.0, 0.0]}],
+                        "obstacles": [{"center": obstacle, "radius": radius}], "sim": {"max_time": 120.0}},
+                       source="supervisor-test", name="supervisor-test")
+
+
+def _env(p0, radius, amplitude=0.0, period=1.0, direction=(0.0, 1.0, 0.0)) -> Environment:
+    halves = 64
+    obs = MovingPoints(np.array([p0], float), np.array([amplitude]), np.array([period]),
+                       np.tile(np.array(direction, float), (1, halves, 1)))
+    tgt = MovingPoints(np.array([[80.0, 0.0, 0.0]]), np.zeros(1), np.ones(1), np.zeros((1, 1, 3)))
+    return Environment(obs, np.array([radius]), tgt, 1.0)
+
+
+def _tracker(env: Environment, params: SupervisorParams) -> ChainedTracker:
+    ref = ArcReference.from_arcs([0.0, 0.0, 0.0], [1.0, 0, 0], [[0.0, 0.0, -1.0]], [0.0], [100.0])
+    ob = env.obstacles
+    sup = SafetySupervisor(params, env.obstacle_radius, 0.216, 1.0, env.obstacle_radius + ob.amplitude, ob.p0)
+    return ChainedTracker(env, None, None, "preop", TrackerParams(), PlannerParams(), np.random.default_rng(0),
+                          k=3e-3, v_d=1.0, dt=0.01, reference=ref, supervisor=sup)
+
+
+def test_a_static_obstacle_on_the_path_pauses_then_aborts_before_contact():
+    """Case I cannot replan: the supervisor stops in front of the obstacle and gives up after the limit."""
+    env = _env([30.0, 0.0, 0.0], 2.0)
+    tr = _tracker(env, SupervisorParams(pause_limit_s=2.0))
+    res = run_commander(_scene([30.0, 0.0, 0.0], 2.0), 1, tr, np.random.default_rng(0), case="preop", env=env)
+    s, st = res.summary, tr.supervisor.stats
+    assert s["stop_reason"] == "aborted_unsafe" and s["outcome"] == "aborted_unsafe" and not s["collided"]
+    assert st.pauses == 1 and st.pause_time_s == pytest.approx(2.0, abs=0.02)
+    assert 27.5 - 5.5 < s["tip_final"][0] < 27.5  # stopped within the horizon in front of the surface
+    assert s["min_clearance_mm"]["tip"] > 0.0
+
+
+def test_a_pause_resumes_when_the_obstacle_has_moved_out_of_the_way():
+    """An obstacle on the path drifts off it (known direction, slow period): the insertion waits for it,
+    then goes on along the same plan, and never touches it."""
+    env = _env([12.0, 0.0, 0.0], 1.5, amplitude=5.0, period=400.0, direction=(0.0, 1.0, 0.0))
+    tr = _tracker(env, SupervisorParams(pause_limit_s=60.0))
+    res = run_commander(_scene([12.0, 0.0, 0.0], 1.5), 1, tr, np.random.default_rng(0), case="preop", env=env)
+    s, st = res.summary, tr.supervisor.stats
+    assert st.pauses >= 1 and st.pause_time_s > 5.0
+    assert s["stop_reason"] == "trajectory_end" and not s["collided"]
+    assert s["min_clearance_mm"]["tip"] > 0.0 and s["min_clearance_mm"]["shaft"] > 0.0
+    assert s["tip_final"][0] > 95.0
+
+
+def test_an_obstacle_moving_into_the_shaft_aborts_before_it_reaches_the_needle():
+    """Behind the tip nothing can be avoided by waiting: abort before the predicted contact."""
+    env = _env([10.0, 6.0, 0.0], 2.0, amplitude=5.0, period=60.0, direction=(0.0, -1.0, 0.0))
+    tr = _tracker(env, SupervisorParams())
+    res = run_commander(_scene([10.0, 6.0, 0.0], 2.0), 1, tr, np.random.default_rng(0), case="preop", env=env)
+    s = res.summary
+    assert s["stop_reason"] == "aborted_unsafe" and not s["collided"]
+    assert "shaft" in tr.supervisor.stats.abort_reason
+    assert s["min_clearance_mm"]["shaft"] > 0.0
+
+
+@pytest.mark.parametrize("target", [1, 2, 3])
+def test_paper_case2_whole_needle_keeps_the_shaft_clear(target):
+    """The default (whole-needle) semantics on the paper scenario: reached or aborted, never a contact."""
+    s = run(S.load("paper"), target, 0, "intraop").summary
+    assert s["outcome"] in ("reached", "aborted_unsafe")
+    assert s["min_clearance_mm"]["tip"] > 0.0 and s["min_clearance_mm"]["shaft"] > 0.0

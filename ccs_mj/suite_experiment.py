@@ -44,8 +44,8 @@ METRICS: dict[str, tuple[str, ...]] = {
     "replans": ("replans",),
     "replan_failures": ("replan_failures",),
     "replan_ms_median": ("replan_ms.median",),
-    "pauses": ("safety.pauses",),
-    "pause_time_s": ("safety.pause_time_s",),
+    "pauses": ("supervisor.pauses", "safety.pauses"),
+    "pause_time_s": ("supervisor.pause_time_s", "safety.pause_time_s"),
     "stylet_rotation_deg": ("stylet_rotation_total_deg",),
     "stylet_travel_mm": ("stylet_translation_travel_mm",),
 }
@@ -256,7 +256,9 @@ def check_feasible(raw: dict[str, Any], source: str, name: str, seed: int, trees
     motion_aware = bool(getattr(getattr(sc.controller, "replan", None), "motion_aware", True))
     moving = bool(env.obstacles.amplitude.any())
     if moving and motion_aware:
-        problem = problem.with_environment(motion=motion_from_environment(env, 0.0, sc.needle.speed))
+        # the scene's own safety semantics: whole-needle (default) or the paper's tip-only check
+        problem = problem.with_environment(motion=motion_from_environment(env, 0.0, sc.needle.speed),
+                                           clearance=sc.controller.safety)
     grown, valid, status = 0, 0, None
     while grown < trees and valid == 0:
         n = min(chunk, trees - grown)

@@ -8,6 +8,8 @@ Run ``python benchmarks/bench_sweep.py [--quick] [--runs N] [--no-resume] [--no-
   every job, the results table), each configuration into a fresh folder;
 * 1 worker runs in this process; 2 workers are a ``ProcessPoolExecutor``; Dask is a
   ``LocalCluster(n_workers=2, threads_per_worker=1, processes=True)``;
+* the 1-minute load average is sampled during each phase and reported: on a shared machine a
+  load above the phase's own workers means other work took cores and the rates are not clean;
 * resume: ``python -m ccs_mj.sweep`` in a subprocess (2 workers) is killed with SIGKILL once half
   the rows are on disk, the sweep is rerun, and its table is compared with the 2-worker table
   (all columns but timings, worker and time stamps).
@@ -47,12 +49,38 @@ def row(name: str, value: float | None, unit: str, target: str, holds: bool | No
     return {"name": name, "value": value, "unit": unit, "target": target, "holds": holds}
 
 
-def timed_sweep(path: Path, out: Path, **kw: Any) -> tuple[float, Any]:
-    """(wall seconds, table) of one sweep into a fresh folder."""
+LOADS: dict[str, float] = {}  # phase → mean 1-min load average while it ran (the machine is shared)
+
+
+def _loadavg() -> float:
+    try:
+        return float(Path("/proc/loadavg").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
+def timed_sweep(path: Path, out: Path, phase: str, **kw: Any) -> tuple[float, Any]:
+    """(wall seconds, table) of one sweep into a fresh folder; records the machine's load meanwhile."""
+    import threading
+
     from ccs_mj.sweep import run as run_sweep
 
+    samples: list[float] = []
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.wait(5.0):
+            samples.append(_loadavg())
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
     t0 = time.perf_counter()
-    df = run_sweep(path, out_dir=out, progress="lines", **kw)
+    try:
+        df = run_sweep(path, out_dir=out, progress="lines", **kw)
+    finally:
+        stop.set()
+        th.join()
+    LOADS[phase] = sum(samples) / len(samples) if samples else _loadavg()
     return time.perf_counter() - t0, df
 
 
@@ -69,7 +97,7 @@ def resume_demo(path: Path, work: Path, reference: Any, n: int) -> list[Row]:
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     kept = len(load_rows(out)[0])
-    _, df = timed_sweep(path, out, workers=2)
+    _, df = timed_sweep(path, out, "resume", workers=2)
     session = json.loads((out / "sweep.json").read_text())["sessions"][-1]
     equal = comparable(df).equals(comparable(reference))
     return [row("resume: rows on disk after SIGKILL of the parent", kept, "rows", "info", None),
@@ -98,14 +126,15 @@ def run(quick: bool = False, runs: int | None = None, resume: bool = True, dask:
 
 
 def _measure(quick: bool, n: int, resume: bool, dask: bool) -> list[Row]:
+    LOADS.clear()
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
         work = Path(tmp)
         path = work / "bench-sweep.toml"
         path.write_text(sweep_text(n, quick))
         label = f"{2 * max(1, n // 2)} Case II runs" + (" (quick: 30 s simulated)" if quick else "")
-        t1, _ = timed_sweep(path, work / "w1", workers=1)
-        t2, ref = timed_sweep(path, work / "w2", workers=2)
+        t1, _ = timed_sweep(path, work / "w1", "1 worker", workers=1)
+        t2, ref = timed_sweep(path, work / "w2", "2 workers", workers=2)
         m = len(ref)
         r1, r2 = m / t1, m / t2
         rows += [row(f"sweep, 1 worker (in-process), {label}", r1, "runs/s", "info", None),
@@ -117,12 +146,14 @@ def _measure(quick: bool, n: int, resume: bool, dask: bool) -> list[Row]:
             except ImportError:
                 rows.append(row("sweep --dask local: skipped, pip install 'ccs-mj[dask]'", None, "", "info", None))
             else:
-                td, dfd = timed_sweep(path, work / "dask", dask="local", workers=2)
+                td, dfd = timed_sweep(path, work / "dask", "dask", dask="local", workers=2)
                 rd = len(dfd) / td
                 rows += [row("sweep --dask local, 2 workers", rd, "runs/s", "info", None),
                          row("sweep rate Dask / process pool", rd / r2, "ratio", ">= 0.9", rd / r2 >= 0.9)]
         if resume:
             rows += resume_demo(path, work, ref, m)
+    rows += [row(f"load average during '{phase}' (its own workers: {1 if phase == '1 worker' else 2})", load,
+                 "", "info", None) for phase, load in LOADS.items()]
     return rows
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -28,9 +28,11 @@ import numpy as np
 from ccs_mj.clearance import ShaftMonitor
 from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
+from ccs_mj.estimation import TipEKF
 from ccs_mj.kinematics import advance_tip
 from ccs_mj.robot import plant
 from ccs_mj.runlog import Recorder, atomic_write_json, atomic_write_npz
+from ccs_mj.sensing import SensingParams, TipTracker
 from ccs_mj.tissue import TissueParams
 
 
@@ -80,6 +82,7 @@ class CosimSetup:
     max_time: float  # [s]
     gains: PDGains = field(default_factory=PDGains)
     tissue: TissueParams = field(default_factory=TissueParams)
+    sensing: SensingParams = field(default_factory=SensingParams)
 
     @property
     def steps_per_tick(self) -> int:
@@ -106,13 +109,15 @@ class _Run:
     """The state of one run that its summary and its log are made from."""
 
     def __init__(self, setup: CosimSetup, env: Environment, dist: Disturbances, commander: Commander,
-                 sim: plant.SimModel, meta: dict[str, Any], setup_s: float) -> None:
+                 sim: plant.SimModel, meta: dict[str, Any], setup_s: float,
+                 sensor_rng: np.random.Generator | None = None) -> None:
         self.setup, self.env, self.dist, self.commander, self.sim = setup, env, dist, commander, sim
         self.meta, self.setup_s = meta, setup_s
         m = len(env.obstacle_radius)
         self.rec = Recorder({"t": (), "tip": (5,), "delta": (2,), "joints": (3,), "joints_ref": (3,),
                              "joint_force": (3,), "disturbance_offset": (3,), "target": (3,),
-                             "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": ()},
+                             "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": (),
+                             **({} if setup.sensing.perfect else {"tip_measured": (5,), "tip_estimate": (5,)})},
                             capacity=int(setup.max_time / setup.control_dt) + 2)
         self.q = np.array([*setup.entry, 0.0, 0.0])
         self.joints, _ = plant.read_joints(sim)
@@ -123,6 +128,13 @@ class _Run:
         self.collision: dict[str, Any] | None = None  # the first contact not caused by a disturbance
         self.disturbance_contacts = 0
         self.in_disturbance_contact = False
+        # what the robot knows of the tip: the truth itself with a perfect sensor, else the EKF's estimate
+        self.tracker_sensor: TipTracker | None = None
+        self.ekf: TipEKF | None = None
+        if not setup.sensing.perfect:
+            rng = sensor_rng if sensor_rng is not None else np.random.default_rng()
+            self.tracker_sensor = TipTracker(setup.sensing, setup.control_dt, rng)
+            self.ekf = TipEKF(self.q, setup.needle_k, setup.sensing.measurement_sigma)
         self.t = 0.0
         self.wall0 = time.perf_counter()
 
@@ -155,6 +167,9 @@ class _Run:
             "target_error_mm": err,
             "disturbances_applied": [{"depth_mm": dd, "offset_mm": o.tolist()} for dd, o in self.dist.applied],
             "physics_dt": self.setup.physics_dt, "control_dt": self.setup.control_dt,
+            "sensing": {f.name: getattr(self.setup.sensing, f.name) for f in fields(SensingParams)},
+            "k_scale": self.setup.tissue.k_scale,
+            "estimation_error_mm": _estimation_error(log),
             "mujoco_warnings": plant.warnings(self.sim),
         }
         report = getattr(self.commander, "report", None)
@@ -170,6 +185,15 @@ class _Run:
             atomic_write_npz(Path(out_dir) / "log.npz", log)
             atomic_write_json(Path(out_dir) / "summary.json", s)
         return RunResult(s, log, out_dir)
+
+
+def _estimation_error(log: dict[str, np.ndarray]) -> dict[str, float]:
+    """|estimated − true tip position| over the run (0 with a perfect sensor) [mm]."""
+    if "tip_estimate" not in log or not len(log["t"]):
+        return {"mean": 0.0, "rms": 0.0, "p99": 0.0, "max": 0.0}
+    e = np.linalg.norm(log["tip_estimate"][:, :3] - log["tip"][:, :3], axis=1)
+    return {"mean": float(e.mean()), "rms": float(np.sqrt((e * e).mean())), "p99": float(np.percentile(e, 99)),
+            "max": float(e.max())}
 
 
 def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm: float, tolerance_mm: float) -> str:
@@ -203,7 +227,10 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                on_tick: Callable[[Tick, Command], None] | None) -> None:
     """The control loop: read, integrate the tip, disturb, log, command, check stops, step."""
     setup, env, dist, commander, sim, rec = run.setup, run.env, run.dist, run.commander, run.sim, run.rec
-    n_sub, dt, k = setup.steps_per_tick, setup.control_dt, setup.needle_k
+    n_sub, dt = setup.steps_per_tick, setup.control_dt
+    k = setup.needle_k * setup.tissue.k_scale  # the tissue's true k (the robot's models keep needle_k)
+    sensor, ekf = run.tracker_sensor, run.ekf
+    nan5 = np.full(5, np.nan)
     radius = env.obstacle_radius
     max_ticks = int(round(setup.max_time / dt))
     next_ckpt = checkpoint_every_s
@@ -229,6 +256,8 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         joints_new, rates = np.array(jl), np.array(rl)
         if i > 0:
             q = run.q = advance_tip(q, joints, joints_new, k)
+            if ekf is not None:
+                ekf.predict(t, joints, joints_new)
         monitor.advance(q[:3], t, obs)
         joints = run.joints = joints_new
         disturbed = False
@@ -244,12 +273,20 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                 disturbed = True
         tip_c, shaft_c = monitor.tip_clearance(q, obs), monitor.shaft_clearance(t, obs)
         _check_contact(run, t, tip_c, shaft_c, disturbed)
-        tick = Tick(i, t, q, joints, rates, obs, radius, tgt_now)
+        known, sensed = q, None
+        if ekf is not None:
+            for sample in sensor.observe(t, q):
+                ekf.update(sample.t_taken, sample.z)
+                sensed = sample.z
+            known = ekf.state()
+        tick = Tick(i, t, known, joints, rates, obs, radius, tgt_now)
         cmd = commander.command(tick)
+        sensing = {} if ekf is None else {"tip_measured": nan5 if sensed is None else sensed, "tip_estimate": known[:5]}
         rec.append(t=t, tip=q[:5], delta=q[5:], joints=joints, joints_ref=cmd.q_ref,
                    joint_force=sim.data.actuator_force[sim.act_ids], disturbance_offset=offset_total,
                    target=tgt_now, obstacles=obs, desired=nan3 if cmd.desired is None else cmd.desired,
-                   tip_clearance=tip_c.min(initial=math.inf), shaft_clearance=shaft_c.min(initial=math.inf))
+                   tip_clearance=tip_c.min(initial=math.inf), shaft_clearance=shaft_c.min(initial=math.inf),
+                   **sensing)
         if on_tick is not None:
             on_tick(tick, cmd)
         if cmd.stop is not None:
@@ -284,6 +321,7 @@ def run_cosim(
     out_dir: Path | None = None,
     checkpoint_every_s: float = 30.0,
     on_tick: Callable[[Tick, Command], None] | None = None,
+    sensor_rng: np.random.Generator | None = None,
 ) -> RunResult:
     """Run one co-simulation and (if ``out_dir``) write ``log.npz`` and ``summary.json``.
 
@@ -295,7 +333,7 @@ def run_cosim(
     wall0 = time.perf_counter()
     sim = build_plant(setup, env)
     run = _Run(setup, env, disturbances, commander, sim, dict(meta or {}),
-               setup_time_s + time.perf_counter() - wall0)
+               setup_time_s + time.perf_counter() - wall0, sensor_rng)
     complete = False
     try:
         _run_ticks(run, out_dir, checkpoint_every_s, on_tick)

@@ -86,11 +86,21 @@ def open_loop_program(sc: S.Scenario, target: int, spec: str | None, length: flo
         raise UserError(str(exc)) from None
 
 
-def run(sc: S.Scenario, target: int, seed: int, case: str, *, open_loop: str | None = None,
+def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_loop: str | None = None,
         length: float | None = None, static: bool = False, disturbances: bool = True,
         out_dir: Path | None = None) -> RunResult:
-    """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given)."""
-    sc.target(target)  # validates the index with a clear message
+    """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given).
+
+    ``sc`` is a :class:`~ccs_mj.scenario.Scenario`, a built-in scenario name or a path to a TOML file.
+    An ``out_dir`` from an earlier run loses that run's outputs first (its ``trajectories.json`` and
+    videos must not sit beside the new log)."""
+    if not isinstance(sc, S.Scenario):
+        sc = S.load(sc)
+    if case not in CASES:
+        raise UserError(f"case {case!r} is unknown: use one of {', '.join(CASES)}")
+    sc.target(target)
+    if out_dir is not None:
+        clear_run_outputs(Path(out_dir))  # validates the index with a clear message
     rng = np.random.default_rng(seed)
     if case == "open-loop":
         cmd = open_loop_program(sc, target, open_loop, length)
@@ -99,20 +109,33 @@ def run(sc: S.Scenario, target: int, seed: int, case: str, *, open_loop: str | N
     return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances, out_dir=out_dir)
 
 
+RUN_OUTPUTS = ("log.npz", "summary.json", "trajectories.json", "trajectories.npz")
+
+
+def clear_run_outputs(out_dir: Path) -> None:
+    """Remove an earlier run's outputs from ``out_dir`` (log, summary, trajectories, videos)."""
+    if not out_dir.is_dir():
+        return
+    for p in [*(out_dir / n for n in RUN_OUTPUTS), *out_dir.glob("video*.mp4"), *out_dir.glob("video*.gif")]:
+        if p.is_file():
+            p.unlink()
+
+
 def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.random.Generator, *,
                   seed: int | None = None, case: str = "open-loop", static: bool = False, disturbances: bool = True,
                   out_dir: Path | None = None, setup_time_s: float = 0.0, env: Environment | None = None,
                   dist: Disturbances | None = None, on_tick: Callable[[Tick, Command], None] | None = None,
-                  ) -> RunResult:
+                  sensor_rng: np.random.Generator | None = None) -> RunResult:
     """Co-simulate ``sc`` with any commander (open-loop program, tracker, your own).
 
     The environment and the disturbances are drawn from ``rng`` in that order unless given.
     """
+    sensor_rng = rng.spawn(1)[0] if sensor_rng is None else sensor_rng  # spawning leaves rng's stream as is
     env = environment_from_scenario(sc, target, rng, static=static) if env is None else env
     dist = disturbances_from_scenario(sc, rng, disturbances) if dist is None else dist
     meta = {"scenario": sc.name, "seed": seed, "case": case, "target_index": target}
     return run_cosim(cosim_setup(sc), env, dist, commander, meta=meta, setup_time_s=setup_time_s,
-                     out_dir=out_dir, on_tick=on_tick)
+                     out_dir=out_dir, on_tick=on_tick, sensor_rng=sensor_rng)
 
 
 def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: str, rng: np.random.Generator, *,
@@ -122,13 +145,13 @@ def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: s
     ``rng`` is split in two: the plan and the tracker's replans draw from one, the environment
     and the disturbances from the other.
     """
-    plan_rng, run_rng = rng.spawn(2)
+    plan_rng, run_rng, sensor_rng = rng.spawn(3)  # the first two are what spawn(2) gave
     env = environment_from_scenario(sc, target_index, run_rng, static=static)
     dist = disturbances_from_scenario(sc, run_rng, disturbances)
     t0 = time.perf_counter()
     tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng)
     res = run_commander(sc, target_index, tracker, run_rng, seed=seed, case=case, out_dir=out_dir,
-                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist)
+                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng)
     res.extra["tracker"] = tracker
     res.extra["plan"] = tracker.plan
     if out_dir is not None:

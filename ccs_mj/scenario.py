@@ -11,26 +11,29 @@ Sections (all optional; omitted ones take the defaults of ``paper.toml``'s datac
 
 from __future__ import annotations
 
+import copy
 import importlib.resources
 import math
 import tomllib
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields
+from dataclasses import replace as _dc_replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ccs_mj.controllers.pd import PDGains
+from ccs_mj.controllers.pd import JOINT_NAMES, PDGains
 from ccs_mj.environment import Disturbance, Motion
 from ccs_mj.errors import ScenarioError
 from ccs_mj.open_loop import ProgramStep
 from ccs_mj.planning.params import PlannerParams
+from ccs_mj.sensing import SensingParams
 from ccs_mj.tissue import TissueParams
 from ccs_mj.tracker import TrackerParams
 
 __all__ = ["Disturbance", "Entry", "Motion", "Needle", "Obstacle", "ProgramStep", "Scenario", "ScenarioError",
-           "Sim", "Target", "Workspace", "builtin_scenarios", "from_dict", "load", "resolve"]
+           "Sim", "Target", "Workspace", "builtin_scenarios", "from_dict", "load", "replace", "resolve"]
 
 
 # --- value objects ----------------------------------------------------------------------
@@ -118,6 +121,7 @@ class Scenario:
     controller: TrackerParams = field(default_factory=TrackerParams)
     joints: PDGains = field(default_factory=PDGains)
     tissue: TissueParams = field(default_factory=TissueParams)
+    sensing: SensingParams = field(default_factory=SensingParams)
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
     def target(self, index: int) -> Target:
@@ -130,7 +134,35 @@ class Scenario:
         return self.targets[index - 1]
 
     def with_sim(self, **kw: Any) -> Scenario:
-        return replace(self, sim=replace(self.sim, **kw))
+        return _dc_replace(self, sim=_dc_replace(self.sim, **kw))
+
+    def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
+        """A copy with dotted keys of the TOML document set (``{"needle.k": 2e-3, "sim.max_time": 60}``),
+        validated exactly as a file would be (:func:`from_dict` on the edited raw document): the way to
+        edit a scenario in code. ``dataclasses.replace`` on the value objects is not validated."""
+        raw = copy.deepcopy(self.raw)
+        for dotted, value in overrides.items():
+            *path, last = str(dotted).split(".")
+            node = raw
+            for part in path:
+                if "[" in part and part.endswith("]"):
+                    arr, idx = part[:-1].split("[")
+                    seq = node.get(arr)
+                    if not isinstance(seq, list) or not idx.isdigit() or int(idx) >= len(seq):
+                        raise ScenarioError(f"{self.source}: override '{dotted}': no element {part} to set")
+                    node = seq[int(idx)]
+                else:
+                    node = node.setdefault(part, {})
+                if not isinstance(node, dict):
+                    raise ScenarioError(f"{self.source}: override '{dotted}': '{part}' is not a table")
+            node[last] = value
+        return from_dict(raw, source=f"{self.source} (edited in code)", name=self.name)
+
+
+def replace(sc: Scenario, **overrides: Any) -> Scenario:
+    """``replace(sc, **{"needle.k": 2e-3})``: :meth:`Scenario.with_overrides` as a function (validated,
+    unlike :func:`dataclasses.replace`)."""
+    return sc.with_overrides(overrides)
 
 
 # --- parsing helpers ----------------------------------------------------------------
@@ -144,7 +176,21 @@ class _Ctx:
         return ScenarioError(f"{self.source}: [{key}] {msg}")
 
 
-def _num(ctx: _Ctx, key: str, v: Any, *, lo: float | None = None, lo_open: bool = False) -> float:
+# Sane ranges of the scenario's own keys (README "Scenario keys"); values outside are typos or unit
+# mistakes that would overflow later (a tick count from max_time = 1e308, a sample count, ...).
+COORD_MAX = 1e5  # |any coordinate| [mm]
+RANGES: dict[str, tuple[float, float]] = {
+    "needle.k": (0.0, 1.0), "needle.delta_min": (0.0, 100.0), "needle.delta_max": (0.0, 100.0),
+    "needle.diameter": (0.0, 20.0), "needle.speed": (0.0, 100.0),
+    "target.tolerance": (0.0, 100.0), "motion.amplitude": (0.0, 1e3), "motion.period": (0.0, 1e6),
+    "obstacle.radius": (0.0, 1e4), "disturbance.depths": (0.0, COORD_MAX), "disturbance.magnitude": (0.0, 1e3),
+    "sim.physics_dt": (1e-6, 0.1), "sim.control_dt": (1e-6, 10.0), "sim.max_time": (0.0, 1e6),
+    "program.until_mm": (0.0, COORD_MAX), "program.delta": (0.0, 100.0), "program.theta_deg": (-1e5, 1e5),
+}
+
+
+def _num(ctx: _Ctx, key: str, v: Any, *, lo: float | None = None, lo_open: bool = False,
+         hi: float | None = COORD_MAX) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise ctx.fail(key, f"must be a number, got {v!r}")
     v = float(v)
@@ -152,7 +198,14 @@ def _num(ctx: _Ctx, key: str, v: Any, *, lo: float | None = None, lo_open: bool 
         raise ctx.fail(key, f"must be finite, got {v!r}")
     if lo is not None and (v <= lo if lo_open else v < lo):
         raise ctx.fail(key, f"must be {'>' if lo_open else '>='} {lo}, got {v!r}")
+    if hi is not None and abs(v) > hi:
+        raise ctx.fail(key, f"must be <= {hi:g} in magnitude (its sane range), got {v!r}")
     return v
+
+
+def _rng(ctx: _Ctx, key: str, v: Any, range_key: str, *, lo_open: bool = False) -> float:
+    lo, hi = RANGES[range_key]
+    return _num(ctx, key, v, lo=lo, lo_open=lo_open, hi=hi)
 
 
 def _vec(ctx: _Ctx, key: str, v: Any, n: int) -> tuple[float, ...]:
@@ -182,14 +235,17 @@ def _closest(word: str, options: set[str]) -> str | None:
 
 def _motion(ctx: _Ctx, key: str, d: Any) -> Motion:
     d = _table(ctx, key, d, {"amplitude", "period"})
-    amp = _num(ctx, f"{key}.amplitude", d.get("amplitude", 0.0), lo=0.0)
-    per = _num(ctx, f"{key}.period", d.get("period", 1.0), lo=0.0, lo_open=True)
+    amp = _rng(ctx, f"{key}.amplitude", d.get("amplitude", 0.0), "motion.amplitude")
+    per = _rng(ctx, f"{key}.period", d.get("period", 1.0), "motion.period", lo_open=True)
     return Motion(amp, per)
 
 
-def _delegated(ctx: _Ctx, key: str, d: Any, builder: Callable[[dict], Any]) -> Any:
+def _delegated(ctx: _Ctx, key: str, d: Any, builder: Callable[[dict], Any],
+               keys: set[str] | None = None) -> Any:
     if not isinstance(d, dict):
         raise ctx.fail(key, f"must be a table, got {type(d).__name__}")
+    if keys is not None:
+        _table(ctx, key, d, keys)
     try:
         return builder(d)
     except (ValueError, TypeError) as exc:
@@ -199,7 +255,7 @@ def _delegated(ctx: _Ctx, key: str, d: Any, builder: Callable[[dict], Any]) -> A
 # --- the loader ---------------------------------------------------------------------
 
 _SECTIONS = {"name", "description", "needle", "entry", "workspace", "targets", "obstacles", "disturbance",
-             "planner", "controller", "joints", "tissue", "sim"}
+             "planner", "controller", "joints", "tissue", "sim", "sensing"}
 
 
 def builtin_scenarios() -> list[str]:
@@ -229,7 +285,14 @@ def load(name_or_path: str | Path) -> Scenario:
     """Load and validate a scenario (built-in name or path)."""
     path = resolve(name_or_path)
     try:
-        raw = tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason}); a scenario is a "
+                            "TOML file: save it as UTF-8") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror}): check the path and its permissions") from None
+    try:
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     return from_dict(raw, source=str(path), name=path.stem)
@@ -239,7 +302,12 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     """Validate a parsed TOML document into a :class:`Scenario`."""
     ctx = _Ctx(source)
     _table(ctx, "top level", raw, _SECTIONS)
-    name = str(raw.get("name", name))
+    name = raw.get("name", name)
+    if not isinstance(name, str) or not name:
+        raise ctx.fail("name", f"must be a non-empty string, got {name!r}: write name = \"...\"")
+    desc = raw.get("description", "")
+    if not isinstance(desc, str):
+        raise ctx.fail("description", f"must be a string, got {desc!r}")
 
     needle = _parse_needle(ctx, raw)
     entry = _parse_entry(ctx, raw)
@@ -248,25 +316,35 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     obstacles = _parse_obstacles(ctx, raw, needle, entry, targets)
     dist = _parse_disturbance(ctx, raw)
     sim = _parse_sim(ctx, raw)
-    planner = _delegated(ctx, "planner", raw.get("planner", {}), PlannerParams.from_dict)
+    planner = _delegated(ctx, "planner", raw.get("planner", {}), PlannerParams.from_dict,
+                         {f.name for f in fields(PlannerParams)})
     controller = _delegated(ctx, "controller", raw.get("controller", {}), TrackerParams.from_dict)
-    joints = _delegated(ctx, "joints", raw.get("joints", {}), PDGains.from_dict)
-    tissue = _delegated(ctx, "tissue", raw.get("tissue", {}), TissueParams.from_dict)
+    jt = raw.get("joints", {})
+    if isinstance(jt, dict):
+        _table(ctx, "joints", jt, set(JOINT_NAMES))
+        for jn, jd in jt.items():
+            if isinstance(jd, dict):
+                _table(ctx, f"joints.{jn}", jd, {"kp", "kd"})
+    joints = _delegated(ctx, "joints", jt, PDGains.from_dict)
+    tissue = _delegated(ctx, "tissue", raw.get("tissue", {}), TissueParams.from_dict,
+                        {f.name for f in fields(TissueParams)})
+    sensing = _delegated(ctx, "sensing", raw.get("sensing", {}), SensingParams.from_dict)
 
     return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
                     targets=targets, obstacles=obstacles, disturbance=dist, sim=sim,
-                    planner=planner, controller=controller, joints=joints, tissue=tissue, raw=raw)
+                    planner=planner, controller=controller, joints=joints, tissue=tissue, sensing=sensing,
+                    raw=raw)
 
 
 def _parse_needle(ctx: _Ctx, raw: dict) -> Needle:
     d = _table(ctx, "needle", raw.get("needle", {}), {"k", "delta_min", "delta_max", "diameter", "speed"})
     base = Needle()
     needle = Needle(
-        k=_num(ctx, "needle.k", d.get("k", base.k), lo=0.0, lo_open=True),
-        delta_min=_num(ctx, "needle.delta_min", d.get("delta_min", base.delta_min), lo=0.0, lo_open=True),
-        delta_max=_num(ctx, "needle.delta_max", d.get("delta_max", base.delta_max), lo=0.0, lo_open=True),
-        diameter=_num(ctx, "needle.diameter", d.get("diameter", base.diameter), lo=0.0, lo_open=True),
-        speed=_num(ctx, "needle.speed", d.get("speed", base.speed), lo=0.0, lo_open=True),
+        k=_rng(ctx, "needle.k", d.get("k", base.k), "needle.k", lo_open=True),
+        delta_min=_rng(ctx, "needle.delta_min", d.get("delta_min", base.delta_min), "needle.delta_min", lo_open=True),
+        delta_max=_rng(ctx, "needle.delta_max", d.get("delta_max", base.delta_max), "needle.delta_max", lo_open=True),
+        diameter=_rng(ctx, "needle.diameter", d.get("diameter", base.diameter), "needle.diameter", lo_open=True),
+        speed=_rng(ctx, "needle.speed", d.get("speed", base.speed), "needle.speed", lo_open=True),
     )
     if needle.delta_min >= needle.delta_max:
         raise ctx.fail("needle.delta_min", f"must be < delta_max ({needle.delta_max}), got {needle.delta_min}")
@@ -308,7 +386,7 @@ def _parse_targets(ctx: _Ctx, raw: dict, entry: Entry, ws: Workspace) -> tuple[T
             raise ctx.fail(key, "missing 'position' = [x, y, z] in mm")
         tgt = Target(
             position=_vec(ctx, f"{key}.position", t["position"], 3),
-            tolerance=_num(ctx, f"{key}.tolerance", t.get("tolerance", 1.0), lo=0.0, lo_open=True),
+            tolerance=_rng(ctx, f"{key}.tolerance", t.get("tolerance", 1.0), "target.tolerance", lo_open=True),
             motion=_motion(ctx, f"{key}.motion", t.get("motion", {})),
         )
         if not ws.contains(np.array(tgt.position), margin=tgt.motion.amplitude_mm):
@@ -335,7 +413,7 @@ def _parse_obstacles(ctx: _Ctx, raw: dict, needle: Needle, entry: Entry,
                 raise ctx.fail(key, f"missing '{req}'")
         ob = Obstacle(
             center=_vec(ctx, f"{key}.center", o["center"], 3),
-            radius=_num(ctx, f"{key}.radius", o["radius"], lo=0.0, lo_open=True),
+            radius=_rng(ctx, f"{key}.radius", o["radius"], "obstacle.radius", lo_open=True),
             motion=_motion(ctx, f"{key}.motion", o.get("motion", {})),
         )
         reach = ob.radius + ob.motion.amplitude_mm + needle.diameter / 2
@@ -344,10 +422,13 @@ def _parse_obstacles(ctx: _Ctx, raw: dict, needle: Needle, entry: Entry,
                            f"{ob.motion.amplitude_mm} mm) covers the entry point {list(entry.position)}: "
                            "move it away or shrink it")
         for j, tgt in enumerate(targets):
+            # checked like the entry: the obstacle's and the target's motions can bring them together
             dist = np.linalg.norm(np.subtract(ob.center, tgt.position))
-            if dist <= ob.radius + tgt.tolerance:
+            if dist <= ob.radius + ob.motion.amplitude_mm + tgt.motion.amplitude_mm + tgt.tolerance:
                 raise ctx.fail(f"{key}.center", f"target {j + 1} at {list(tgt.position)} lies inside this "
-                               f"obstacle (distance {dist:.2f} mm <= radius {ob.radius} mm)")
+                               f"obstacle or its motion (distance {dist:.2f} mm <= radius {ob.radius} mm + motion ± "
+                               f"{ob.motion.amplitude_mm} mm + target motion ± {tgt.motion.amplitude_mm} mm + "
+                               f"tolerance {tgt.tolerance} mm): move it away or shrink it")
         obstacles.append(ob)
     return tuple(obstacles)
 
@@ -357,27 +438,31 @@ def _parse_disturbance(ctx: _Ctx, raw: dict) -> Disturbance:
     depths = d.get("depths", [])
     if not isinstance(depths, list):
         raise ctx.fail("disturbance.depths", f"must be a list of depths in mm, got {depths!r}")
-    dist = Disturbance(tuple(_num(ctx, "disturbance.depths", x, lo=0.0) for x in depths),
-                       _num(ctx, "disturbance.magnitude", d.get("magnitude", 0.0), lo=0.0))
+    dist = Disturbance(tuple(_rng(ctx, "disturbance.depths", x, "disturbance.depths") for x in depths),
+                       _rng(ctx, "disturbance.magnitude", d.get("magnitude", 0.0), "disturbance.magnitude"))
     return dist
 
 
 def _parse_sim(ctx: _Ctx, raw: dict) -> Sim:
     d = _table(ctx, "sim", raw.get("sim", {}), {"physics_dt", "control_dt", "max_time", "program"})
     program = []
-    for i, st in enumerate(d.get("program", [])):
+    prog = d.get("program", [])
+    if not isinstance(prog, list) or not all(isinstance(st, dict) for st in prog):
+        raise ctx.fail("sim.program", f"must be an array of tables [[sim.program]] with until_mm, delta and "
+                       f"theta_deg, got {prog!r}")
+    for i, st in enumerate(prog):
         key = f"sim.program[{i}]"
         st = _table(ctx, key, st, {"until_mm", "delta", "theta_deg"})
         for req in ("until_mm", "delta", "theta_deg"):
             if req not in st:
                 raise ctx.fail(key, f"missing '{req}'")
-        program.append(ProgramStep(_num(ctx, f"{key}.until_mm", st["until_mm"], lo=0.0),
-                                   _num(ctx, f"{key}.delta", st["delta"], lo=0.0),
-                                   _num(ctx, f"{key}.theta_deg", st["theta_deg"])))
+        program.append(ProgramStep(_rng(ctx, f"{key}.until_mm", st["until_mm"], "program.until_mm"),
+                                   _rng(ctx, f"{key}.delta", st["delta"], "program.delta"),
+                                   _rng(ctx, f"{key}.theta_deg", st["theta_deg"], "program.theta_deg")))
     sim = Sim(
-        physics_dt=_num(ctx, "sim.physics_dt", d.get("physics_dt", Sim.physics_dt), lo=0.0, lo_open=True),
-        control_dt=_num(ctx, "sim.control_dt", d.get("control_dt", Sim.control_dt), lo=0.0, lo_open=True),
-        max_time=_num(ctx, "sim.max_time", d.get("max_time", Sim.max_time), lo=0.0, lo_open=True),
+        physics_dt=_rng(ctx, "sim.physics_dt", d.get("physics_dt", Sim.physics_dt), "sim.physics_dt"),
+        control_dt=_rng(ctx, "sim.control_dt", d.get("control_dt", Sim.control_dt), "sim.control_dt"),
+        max_time=_rng(ctx, "sim.max_time", d.get("max_time", Sim.max_time), "sim.max_time", lo_open=True),
         program=tuple(program),
     )
     ratio = sim.control_dt / sim.physics_dt

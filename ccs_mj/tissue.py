@@ -41,6 +41,12 @@ from typing import Any
 _CANNULA, _STYLET, _ROTATION = 0, 1, 2
 
 
+# Sane upper bounds of the tissue parameters (the defaults are 100-1000x below them): a value above
+# its bound is a typo or a unit mistake, and would make the joints' friction overflow the solver.
+TISSUE_MAX = {"cutting_force_n": 1e3, "friction_n_per_mm": 1e2, "viscous_ns_per_m_per_mm": 1e3,
+              "torsion_nm_per_mm": 1.0}
+
+
 @dataclass(frozen=True)
 class TissueParams:
     """Needle--tissue load parameters (every value finite and >= 0).
@@ -59,23 +65,32 @@ class TissueParams:
     torsion_nm_per_mm:
         Torsional (Coulomb) friction on the stylet rotation per mm inserted [N*m/mm].
         Assumption: 2.5e-6 N*m/mm = friction_n_per_mm times a 0.5 mm shaft radius.
+    k_scale:
+        The tissue's true steering coefficient relative to the model's: the simulated tip bends with
+        k_scale × [needle] k while the planner, controller and estimator keep [needle] k (mismatch).
     """
 
     cutting_force_n: float = 0.5
     friction_n_per_mm: float = 0.005
     viscous_ns_per_m_per_mm: float = 0.05
     torsion_nm_per_mm: float = 2.5e-6
+    k_scale: float = 1.0  # the tissue bends the needle with k_scale × [needle] k (the model's k is unchanged)
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if isinstance(v, bool | str | bytes):
+                raise ValueError(f"tissue parameter {f.name!r} must be a number, got {v!r}")
             try:
                 fv = float(v)
             except (TypeError, ValueError):
                 raise ValueError(f"tissue parameter {f.name!r} must be a number, got {v!r}") from None
-            if not math.isfinite(fv) or fv < 0.0:
-                raise ValueError(f"tissue parameter {f.name!r} must be finite and >= 0, got {v!r}")
+            hi = TISSUE_MAX.get(f.name, 1e3)
+            if not math.isfinite(fv) or fv < 0.0 or fv > hi:
+                raise ValueError(f"tissue parameter {f.name!r} must be finite and in [0, {hi:g}], got {v!r}")
             object.__setattr__(self, f.name, fv)
+        if not self.k_scale > 0.0:
+            raise ValueError(f"tissue parameter 'k_scale' must be > 0, got {self.k_scale!r}")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TissueParams:

@@ -12,6 +12,13 @@ The layers (README, *Architecture*), bottom up:
 6. assembly and applications: run, experiments, tuning, bench, render, sweeps
 7. the CLI
 
+The package ``ccs_mj`` itself (``ccs_mj/__init__.py``) is a facade with two faces: what it defines
+eagerly (``__version__``) is layer 1, so any module may read ``ccs_mj.__version__``; its lazy
+re-exports of the entry points (``run``, ``load_scenario``, ``log_frame``, ``main``, imported inside
+its module ``__getattr__`` on first access) sit at the top, so its own outgoing edges count as layer
+``FACADE_LAYER`` (7). Edges *to* the bare package are not dependencies on those re-exports (see
+``_edges_without_package_inits``), so they do not create cycles either.
+
 The graph is read from the source with an AST walk, so function-local and ``TYPE_CHECKING`` imports
 count; a ``importlib.import_module("ccs_mj...")`` string import is allowed only in the CLI.
 """
@@ -30,7 +37,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj", 1),
     ("ccs_mj.errors", 1), ("ccs_mj.units", 1), ("ccs_mj.runlog", 1), ("ccs_mj.models", 1),
     ("ccs_mj.controllers", 2), ("ccs_mj.kinematics", 2), ("ccs_mj.tissue", 2), ("ccs_mj.environment", 2),
-    ("ccs_mj.kinematic_loop", 2), ("ccs_mj.clearance", 2),
+    ("ccs_mj.kinematic_loop", 2), ("ccs_mj.clearance", 2), ("ccs_mj.sensing", 2), ("ccs_mj.estimation", 2),
     ("ccs_mj.planning", 3), ("ccs_mj.ompl_peer", 3),
     ("ccs_mj.robot", 4), ("ccs_mj.cosim", 4), ("ccs_mj.open_loop", 4), ("ccs_mj.tracker", 4),
     ("ccs_mj.world_model", 4), ("ccs_mj.supervisor", 4),
@@ -40,6 +47,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj.sweep", 6), ("ccs_mj.suite", 6), ("ccs_mj.suite_experiment", 6),
     ("ccs_mj.cli", 7), ("ccs_mj.__main__", 7),
 )
+FACADE, FACADE_LAYER = "ccs_mj", 7  # the package __init__'s lazy exports import from the top (see docstring)
 PURE = "ccs_mj.controllers"  # may import nothing from ccs_mj outside itself
 STRING_IMPORTS_ALLOWED = {"ccs_mj.cli"}
 
@@ -118,7 +126,7 @@ def upward_imports(graph: dict[str, set[str]]) -> list[str]:
         for d in sorted(deps):
             if m.startswith(PURE) and not (d == PURE or d.startswith(PURE + ".")) and d != "ccs_mj":
                 bad.append(f"{m} (pure math) imports {d}")
-            elif layer_of(d) > layer_of(m):
+            elif layer_of(d) > (FACADE_LAYER if m == FACADE else layer_of(m)):
                 bad.append(f"{m} (layer {layer_of(m)}) imports {d} (layer {layer_of(d)})")
     return bad
 

@@ -1,0 +1,100 @@
+"""What the robot can know: sensor models of the tip tracker (seeded, noisy, delayed, with dropouts).
+
+Units: mm, s, rad; world frame W. An electromagnetic tracker measures the tip's position and the
+two angles (β, γ) of its axis (5-DOF: the roll about the needle is not observable) at
+``tip_rate_hz``, each sample delivered ``tip_latency_ms`` after it was taken, lost with
+probability ``tip_dropout``. Joint encoders are exact here (they are orders of magnitude better
+than the tracker). The scenario's ``[sensing]`` section holds the settings; the defaults are a
+perfect sensor (no noise, every tick, no delay), which reproduces the unsensed loop exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SensingParams:
+    """The scenario's ``[sensing]`` section (defaults: a perfect sensor)."""
+
+    tip_position_noise_mm: float = 0.0  # 1σ per axis
+    tip_angle_noise_deg: float = 0.0  # 1σ on β and γ
+    tip_rate_hz: float = math.inf  # inf: every control tick
+    tip_latency_ms: float = 0.0
+    tip_dropout: float = 0.0  # probability that a sample is lost
+    obstacle_motion: str = "oracle"  # the planner is given the obstacles' true motion (the paper's setting)
+
+    @property
+    def perfect(self) -> bool:
+        """No noise, no delay, no loss and a sample every tick: the estimate is the truth."""
+        return (self.tip_position_noise_mm == 0.0 and self.tip_angle_noise_deg == 0.0
+                and math.isinf(self.tip_rate_hz) and self.tip_latency_ms == 0.0 and self.tip_dropout == 0.0)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SensingParams:
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown key '{sorted(unknown)[0]}' (allowed: {', '.join(sorted(names))})")
+        kw: dict[str, Any] = {}
+        for key, v in d.items():
+            if key == "obstacle_motion":
+                if v != "oracle":
+                    raise ValueError(f"'obstacle_motion' = {v!r} is not available yet; use \"oracle\"")
+                kw[key] = v
+                continue
+            if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or v < 0:
+                raise ValueError(f"'{key}' must be a number >= 0, got {v!r}")
+            kw[key] = float(v)
+        p = cls(**kw)
+        if p.tip_dropout >= 1.0:
+            raise ValueError(f"'tip_dropout' must be < 1 (a probability), got {p.tip_dropout!r}")
+        if not p.tip_rate_hz > 0:
+            raise ValueError(f"'tip_rate_hz' must be > 0, got {p.tip_rate_hz!r}")
+        if p.tip_position_noise_mm > 50 or p.tip_angle_noise_deg > 45 or p.tip_latency_ms > 10_000:
+            raise ValueError("a sensing value is out of range (noise ≤ 50 mm, ≤ 45°, latency ≤ 10 s)")
+        return p
+
+    @property
+    def measurement_sigma(self) -> np.ndarray:
+        """1σ of a tip sample (x, y, z [mm], β, γ [rad])."""
+        a = math.radians(self.tip_angle_noise_deg)
+        p = self.tip_position_noise_mm
+        return np.array([p, p, p, a, a])
+
+
+@dataclass(frozen=True)
+class TipSample:
+    """A tracker sample of the tip (x, y, z, β, γ) taken at ``t_taken`` and available at ``t_ready``."""
+
+    t_taken: float
+    t_ready: float
+    z: np.ndarray  # (5,)
+
+
+class TipTracker:
+    """The electromagnetic tracker: takes noisy samples of the true tip and delivers them late."""
+
+    def __init__(self, params: SensingParams, dt: float, rng: np.random.Generator) -> None:
+        self.p, self.dt, self.rng = params, dt, rng
+        self.sigma = params.measurement_sigma
+        self.period = 0.0 if math.isinf(params.tip_rate_hz) else 1.0 / params.tip_rate_hz
+        self._next = 0.0
+        self._queue: list[TipSample] = []
+
+    def observe(self, t: float, truth: np.ndarray) -> list[TipSample]:
+        """Take a sample now if one is due; return the samples that have arrived by ``t`` (oldest first)."""
+        if t + 1e-9 >= self._next:
+            self._next += self.period if self.period > 0 else self.dt
+            lost = self.p.tip_dropout > 0 and self.rng.random() < self.p.tip_dropout
+            noise = self.rng.standard_normal(5) * self.sigma
+            if not lost:
+                self._queue.append(TipSample(t, t + 1e-3 * self.p.tip_latency_ms, np.asarray(truth[:5], float) + noise))
+        ready = [s for s in self._queue if s.t_ready <= t + 1e-9]
+        if ready:
+            self._queue = [s for s in self._queue if s.t_ready > t + 1e-9]
+        return ready

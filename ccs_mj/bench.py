@@ -8,7 +8,8 @@ Sections (``--only`` takes a comma-separated subset; default all):
   (targeted timers installed by monkeypatching, in the benchmark only) and the intraoperative
   replan latency (median, p95, p99, max) of those runs;
 * ``planner``    — ``benchmarks/bench_planner.py`` (static 200-tree plan, intraop replans);
-* ``render``     — ``benchmarks/bench_render.py`` (render + encode fps at 640×480), if present;
+* ``render``     — ``benchmarks/bench_render.py`` (render + encode fps of the composed 1280×720 frame, with
+  its time per panel, and of one 640×480 camera; the default videos of a 185 s run), if present;
 * ``table2``     — a time estimate of ``ccs-mj experiment table2`` (18 runs, 2 workers),
   extrapolated from measured single Case I and Case II runs.
 

@@ -112,18 +112,19 @@ def test_shaft_follows_the_path(run):
 def test_video_frame_count_and_size(run_dir, tmp_path):
     import imageio.v3 as iio
 
-    out = render_run(run_dir, tmp_path / "v.mp4", width=W, height=H, fps=10, duration_s=2.0, progress=False)
+    out = render_run(run_dir, tmp_path / "v.mp4", width=W, height=H, fps=10, duration_s=2.0, progress=False,
+                     layout="single")
     assert out == tmp_path / "v.mp4" and out.is_file()
     frames = list(iio.imiter(out, plugin="pyav")) if _has_pyav() else list(iio.imiter(out))
     assert len(frames) == 20
     assert frames[0].shape == (H, W, 3)
     assert not list(tmp_path.glob(".*tmp*")), "temporary file left behind"
     gif = render_run(run_dir, tmp_path / "v.gif", width=160, height=120, fps=5, duration_s=1.0, fmt="gif",
-                     progress=False)
+                     progress=False, layout="single")
     g = iio.imread(gif, index=None)
     assert g.shape[0] == 5 and g.shape[1:3] == (120, 160)
     png = render_run(run_dir, tmp_path / "frames", width=160, height=120, fps=4, duration_s=1.0, fmt="png",
-                     hud=False, progress=False)
+                     hud=False, progress=False, layout="single")
     assert len(sorted(png.glob("frame_*.png"))) == 4
 
 
@@ -142,8 +143,13 @@ def test_default_output_and_cli(run_dir, capsys):
     rc = main(["render", str(run_dir), "--width", "160", "--height", "120", "--fps", "5", "--duration", "1",
                "--camera", "follow"])
     assert rc == 0
-    assert Path(capsys.readouterr().out.strip()) == run_dir / "video.mp4"
-    assert (run_dir / "video.mp4").stat().st_size > 0
+    assert Path(capsys.readouterr().out.strip()) == run_dir / "video-follow.mp4"  # --camera alone: single
+    assert (run_dir / "video-follow.mp4").stat().st_size > 0
+    rc = main(["render", str(run_dir), "--width", "320", "--height", "180", "--fps", "5", "--duration", "0.4"])
+    assert rc == 0 and Path(capsys.readouterr().out.strip()) == run_dir / "video.mp4"  # composed default
+    rc = main(["render", str(run_dir), "--layout", "single", "--width", "160", "--height", "120", "--fps", "5",
+               "--duration", "0.4"])
+    assert rc == 0 and Path(capsys.readouterr().out.strip()) == run_dir / "video-iso.mp4"
     rc = main(["render", str(run_dir), "--width", "161", "--height", "121", "--fps", "5", "--duration", "0.4",
                "--out", str(run_dir / "odd.mp4")])
     assert rc == 0  # odd sizes are padded for H.264
@@ -315,3 +321,78 @@ def test_backend_choice(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
     with pytest.raises(gl.GLUnavailable, match="libosmesa6"):
         gl.check_backend_importable()
+
+
+@pytest.mark.render
+def test_composed_frame_tip_in_closeup_pixels(run):
+    """The logged tip, projected into the composed frame's close-up panel, is where the tip is drawn."""
+    from ccs_mj.render.layout import ComposedReplay
+
+    size = (640, 360)
+    with ComposedReplay(run, size, style=_tip_style(), hud=False) as comp:
+        for i in (run.n // 3, run.n * 2 // 3):
+            frame = comp.frame(i)
+            assert frame.shape == (360, 640, 3) and frame.dtype == np.uint8
+            x, y, w, h = comp.layout.closeup
+            fovy = float(comp.closeup.sim.model.vis.global_.fovy)
+            # a point 3 mm off the tip (the tip itself is the follow camera's centre) and the tip
+            off = run.tip[i] + np.array([3.0, -2.0, 1.5])
+            e_off = _project_free(comp.closeup.follow, run.tip[i] * 1e-3, fovy, off * 1e-3, w, h) + np.array([x, y])
+            assert np.allclose(comp.project_mm(off), e_off, atol=0.6), (comp.project_mm(off), e_off)
+            expect = _project_free(comp.closeup.follow, run.tip[i] * 1e-3, fovy, run.tip[i] * 1e-3, w, h)
+            expect = expect + np.array([x, y])
+            got = comp.project_mm(run.tip[i])
+            assert np.allclose(got, expect, atol=0.6), (got, expect)
+            c, r = np.round(got).astype(int)
+            assert x <= c < x + w and y <= r < y + h
+            panel = frame[y:y + h, x:x + w]
+            rows, cols = np.nonzero(_is_magenta(panel))
+            assert rows.size, "no tip pixels in the close-up"
+            assert abs(cols.mean() + x - got[0]) < 2.0 and abs(rows.mean() + y - got[1]) < 2.0
+            # the overview shows the tip too (its own projection)
+            oc, orow = np.round(comp.project_mm(run.tip[i], panel="overview")).astype(int)
+            ox, oy, ow, oh = comp.layout.overview
+            assert ox <= oc < ox + ow and oy <= orow < oy + oh
+            assert _is_magenta(frame[orow - 2:orow + 3, oc - 2:oc + 3]).any()
+        # the strip-chart cursor is a white column at the current depth
+        cx = int(round(comp.charts._cols[i])) + comp.layout.charts[0]
+        cy = comp.layout.charts[1] + 10
+        assert (frame[cy, cx] == 255).all()
+
+
+def _project_free(fc, lookat_m: np.ndarray, fovy_deg: float, p_m: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Pinhole projection through a free camera (lookat, distance, azimuth, elevation; MuJoCo's conventions)."""
+    az, el = math.radians(fc.azimuth_deg), math.radians(fc.elevation_deg)
+    fwd = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    up = np.array([-math.sin(el) * math.cos(az), -math.sin(el) * math.sin(az), math.cos(el)])
+    right = np.cross(fwd, up)
+    rel = p_m - (lookat_m - fc.distance_m * fwd)
+    f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2.0)
+    z = rel @ fwd
+    return np.array([0.5 * width + f * (rel @ right) / z - 0.5, 0.5 * height - f * (rel @ up) / z - 0.5])
+
+
+def test_chart_events_from_summary(run):
+    """Replans, disturbances, pauses, an abort and a collision are placed at their depth."""
+    from dataclasses import replace
+
+    from ccs_mj.render.charts import StripCharts, run_events
+
+    joints = run.joints.copy()
+    k0, k1 = run.n // 2, run.n // 2 + 30  # depth stands still for 30 samples (1.5 s)
+    joints[k0:k1, 0] = joints[k0, 0]
+    joints[k1:, 0] -= joints[k1, 0] - joints[k0, 0]
+    summ = dict(run.summary, supervisor={"pauses": 1, "pause_time_s": 1.5, "abort_reason": "shaft"},
+                stop_reason="aborted_unsafe", collision={"t_s": 30.0, "part": "shaft", "obstacle": 2, "depth_mm": 0.1},
+                disturbances_applied=[{"depth_mm": 12.0, "offset_mm": [0, 1, 0]}])
+    r2 = replace(run, joints=joints, summary=summ)
+    kinds = {e.kind: e for e in run_events(r2)}
+    assert set(kinds) >= {"replan", "disturbance", "pause", "abort", "collision"}
+    assert kinds["disturbance"].depth_mm == 12.0
+    assert abs(kinds["pause"].t_s - run.t[k0]) <= run.t[1] - run.t[0] + 1e-9  # first sample standing still
+    assert abs(kinds["collision"].depth_mm - joints[int(run.index_at(30.0)), 0]) < 1e-9
+    ch = StripCharts(r2, 640, 160)
+    assert ch.background.shape == (160, 640, 3)
+    buf = np.zeros_like(ch.background)
+    ch.blit(buf, run.n - 1)
+    assert (buf != ch.background).any()

@@ -6,8 +6,10 @@ works when ``mujoco`` was imported earlier without ``MUJOCO_GL``.
 
 Public API::
 
-    render_run(run_dir, out=None, camera="iso", width=640, height=480, fps=30,
-               duration_s=20.0, fmt="mp4", candidates=None, ...) -> Path
+    render_run(run_dir, out=None, camera="iso", width=None, height=None, fps=30,
+               duration_s=20.0, fmt="mp4", candidates=None, layout="composed", ...) -> Path
+    ComposedReplay (layout: close-up, overview, legend, strip charts), StripCharts (charts)
+    view_run(run_dir) (viewer: MuJoCo's interactive viewer; needs a display)
     OffscreenRenderer, RunReplay, RunData, load_run, Style, CAMERAS
     figure_fig8(plan_json, ...), figure_fig9(run_a, run_b, ...), figure_errors(run_a, run_b, ...)
 """

@@ -8,6 +8,7 @@ from pathlib import Path
 from ccs_mj.errors import UserError
 from ccs_mj.render.cameras import CAMERAS
 from ccs_mj.render.decorations import Style
+from ccs_mj.render.layout import LAYOUTS
 from ccs_mj.render.video import FORMATS
 
 FIGURES = ("fig8", "fig9", "errors")
@@ -17,11 +18,16 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``ccs-mj render RUN_DIR``."""
     p.add_argument("run_dir", type=Path, help="run directory written by 'ccs-mj run' (log.npz, summary.json)")
     p.add_argument("--out", type=Path, default=None,
-                   help="output file (PNG: a folder); default RUN_DIR/video.mp4, video.gif or frames/")
-    p.add_argument("--camera", choices=CAMERAS, default="iso",
-                   help="scene camera (iso, side, top), 'follow' (tracks the tip) or 'workspace' (default: iso)")
-    p.add_argument("--width", type=int, default=640, help="image width [px] (default 640)")
-    p.add_argument("--height", type=int, default=480, help="image height [px] (default 480)")
+                   help="output file (PNG: a folder); default RUN_DIR/video.mp4 (composed), "
+                        "RUN_DIR/video-CAMERA.mp4 (single camera), .gif, or frames/")
+    p.add_argument("--layout", choices=LAYOUTS, default=None,
+                   help="composed (default: close-up following the tip, overview, legend, strip charts vs depth; "
+                        "1280x720) or single (one --camera, 640x480; the default when only --camera is given)")
+    p.add_argument("--camera", choices=CAMERAS, default=None,
+                   help="single layout: scene camera (iso, side, top), 'follow' (tracks the tip) or 'workspace'; "
+                        "composed layout: the overview's camera (default: iso)")
+    p.add_argument("--width", type=int, default=None, help="image width [px] (default 1280 composed, 640 single)")
+    p.add_argument("--height", type=int, default=None, help="image height [px] (default 720 composed, 480 single)")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second of video (default 30)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--duration", type=float, default=20.0, help="video length [s] (default 20: the whole run)")
@@ -52,7 +58,9 @@ def cmd_render(args: argparse.Namespace) -> int:
             if "candidates" not in z.files:
                 raise UserError(f"{args.candidates} has no 'candidates' array (has: {', '.join(z.files)})")
             cand = z["candidates"]
-    out = render_run(args.run_dir, out=args.out, camera=args.camera, width=args.width, height=args.height,
+    layout = args.layout or ("single" if args.camera else "composed")
+    out = render_run(args.run_dir, out=args.out, camera=args.camera, layout=layout, width=args.width,
+                     height=args.height,
                      fps=args.fps, duration_s=args.duration, fmt=args.fmt, candidates=cand, speed=args.speed,
                      hud=args.hud, msaa=args.msaa, style=Style(floor=args.floor))
     print(out)

@@ -50,6 +50,7 @@ class RunReplay:
         style: Style | None = None,
         follow: FollowCamera | None = None,
         msaa: int = 0,
+        offscreen: bool = True,
     ) -> None:
         self.run = run
         self.style = style or Style()
@@ -92,7 +93,9 @@ class RunReplay:
         m.vis.quality.shadowsize = 16
         w, h = renderer_size
         m.vis.global_.offwidth, m.vis.global_.offheight = int(w), int(h)
-        self.renderer = OffscreenRenderer(m, w, h)
+        self._height = int(h)
+        # offscreen=False: no GL context (the interactive viewer draws the decorations into its own scene)
+        self.renderer: OffscreenRenderer | None = OffscreenRenderer(m, w, h) if offscreen else None
         self._fixed = None if camera in ("follow", "workspace") else fixed_camera(m, camera)
         # Precomputed decimations (indices into the log).
         self._shaft_keep = arc_keep(run.tip, self.style.max_shaft_segments)
@@ -127,7 +130,8 @@ class RunReplay:
         self.close()
 
     def close(self) -> None:
-        self.renderer.close()
+        if self.renderer is not None:
+            self.renderer.close()
 
     # state
     def pose(self, i: int) -> None:
@@ -170,7 +174,7 @@ class RunReplay:
             if not np.all(np.isfinite(mid)):
                 mid = np.array([0.1, 0.0, 0.0])
             dist, fovy = float(np.linalg.norm(d.cam_xpos[cid] - mid)), float(m.cam_fovy[cid])
-        self._px_m = 2.0 * dist * math.tan(math.radians(fovy) / 2.0) / self.renderer.height
+        self._px_m = 2.0 * dist * math.tan(math.radians(fovy) / 2.0) / self._height
         return self._px_m
 
     def tip_radius_m(self) -> float:
@@ -185,9 +189,13 @@ class RunReplay:
             return st.shaft_radius_mm * _M_PER_MM
         return max(self._needle_r_m, st.shaft_px * self._pixel_m())
 
-    def decorate(self, i: int) -> None:
-        """Append the shaft, lines and tip marker of sample ``i`` to the renderer's scene."""
-        r, run, st = self.renderer, self.run, self.style
+    def decorate(self, i: int, sink: object | None = None) -> None:
+        """Append the shaft, lines and tip marker of sample ``i`` to the renderer's scene.
+
+        ``sink`` (anything with ``add_tube``, ``add_polyline``, ``add_sphere`` in metres, e.g.
+        :class:`ccs_mj.render.viewer.SceneSink`) receives them instead.
+        """
+        r, run, st = (sink or self.renderer), self.run, self.style
         shaft_r = self.shaft_radius_m()
         # Straight cannula from the carriage to the entry point, while it is outside.
         entry = run.tip[0] * _M_PER_MM

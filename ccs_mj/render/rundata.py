@@ -38,7 +38,9 @@ class RunData:
 
     ``t`` (N) [s]; ``tip`` (N×3) [mm]; ``joints`` (N×3) ``[s mm, δ mm, θ rad]``;
     ``target`` (N×3) [mm]; ``obstacles`` (N×M×3) [mm]; ``obstacle_radius`` (M) [mm];
-    ``desired`` (N×3, NaN where none) [mm] or None; ``replan_t`` (R) [s].
+    ``desired`` (N×3, NaN where none) [mm] or None; ``replan_t`` (R) [s]; optional
+    ``tip_clearance`` / ``shaft_clearance`` (N) [mm], inf where no obstacle is near;
+    ``replan_failed_t`` (F) [s] (a log key of the same name, if present).
     """
 
     t: np.ndarray
@@ -50,6 +52,9 @@ class RunData:
     desired: np.ndarray | None = None
     replan_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     summary: dict[str, Any] = field(default_factory=dict)
+    tip_clearance: np.ndarray | None = None
+    shaft_clearance: np.ndarray | None = None
+    replan_failed_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @classmethod
     def from_log(cls, log: dict[str, np.ndarray], summary: dict[str, Any] | None = None) -> RunData:
@@ -73,9 +78,13 @@ class RunData:
         if desired is not None and not np.any(np.isfinite(desired)):
             desired = None
         replan = np.asarray(log.get("replan_t", np.zeros(0)), dtype=float).reshape(-1)
+        failed = np.asarray(log.get("replan_failed_t", np.zeros(0)), dtype=float).reshape(-1)
+        clear = {k: _arr(log, k, (), n, required=False) for k in ("tip_clearance", "shaft_clearance")}
+        clear = {k: (v if v is not None and v.ndim == 1 else None) for k, v in clear.items()}
         return cls(t=t, tip=tip[:, :3].copy(), joints=_arr(log, "joints", (3,), n),
                    target=_arr(log, "target", (3,), n), obstacles=obstacles, obstacle_radius=radius,
-                   desired=desired, replan_t=replan[np.isfinite(replan)], summary=dict(summary or {}))
+                   desired=desired, replan_t=replan[np.isfinite(replan)], summary=dict(summary or {}),
+                   replan_failed_t=failed[np.isfinite(failed)], **clear)
 
     @property
     def n(self) -> int:

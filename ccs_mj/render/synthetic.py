@@ -46,10 +46,16 @@ def synthetic_log(duration_s: float = 185.0, rate_hz: float = 100.0, speed_mm_s:
     obstacles = centers[None] + 8.0 * np.sin(np.pi * t / 25.0)[:, None, None] * dirs[None]
     target0 = tip[-1, :3] + np.array([0.0, 0.0, 0.0])
     target = target0[None] + 5.0 * np.sin(np.pi * t / 300.0)[:, None] * np.array([0.0, 0.6, 0.8])
+    gap = np.linalg.norm(tip[:, None, :3] - obstacles, axis=2) - radius[None]
+    tip_c = gap.min(axis=1)
+    tip_c[tip_c > 20.0] = np.inf  # the monitor reports inf where no obstacle is near
+    win = max(1, int(round(30.0 * rate_hz)))
+    shaft_c = np.array([tip_c[max(0, k - win):k + 1].min() for k in range(0, n, 10)])
+    out_c = np.repeat(shaft_c, 10)[:n]
     out = {
         "t": t, "tip": tip, "delta": np.zeros((n, 2)), "joints": joints, "joints_ref": joints.copy(),
         "joint_force": np.zeros((n, 3)), "disturbance_offset": np.zeros((n, 3)), "target": target,
-        "obstacles": obstacles, "obstacle_radius": radius,
+        "obstacles": obstacles, "obstacle_radius": radius, "tip_clearance": tip_c, "shaft_clearance": out_c,
     }
     if closed_loop:
         desired = tip[:, :3] + 0.3 * np.sin(t / 7.0)[:, None] * np.array([0.0, 1.0, 0.0])
@@ -73,5 +79,8 @@ def write_synthetic_run(run_dir: Path | str, duration_s: float = 185.0, rate_hz:
         "tracking_error_mm": {"mean": float(np.nanmean(err)), "std": float(np.nanstd(err)),
                               "max": float(np.nanmax(err))} if closed_loop else None,
         "replans": int(log.get("replan_t", np.zeros(0)).size), "needle_diameter_mm": 0.432,
+        "outcome": "reached", "collision": None,
+        "disturbances_applied": [{"depth_mm": 0.45 * float(log["joints"][-1, 0]), "offset_mm": [0.0, 2.0, 0.0]}],
+        "supervisor": {"pauses": 0, "pause_time_s": 0.0, "abort_reason": None},
     })
     return run_dir

@@ -219,24 +219,33 @@ def iter_frames(replay: RunReplay, times_s: np.ndarray, hud: bool = True) -> Ite
         yield frame
 
 
-def default_output(run_dir: Path | str, fmt: str) -> Path:
-    """Where :func:`render_run` writes when ``out`` is None: ``RUN_DIR/video.mp4`` etc."""
+def default_output(run_dir: Path | str, fmt: str, layout: str = "composed", camera: str = "iso") -> Path:
+    """Where :func:`render_run` writes when ``out`` is None.
+
+    Composed layout: ``RUN_DIR/video.mp4`` (``video.gif``, ``frames/``); single camera:
+    ``RUN_DIR/video-CAMERA.mp4`` (``video-CAMERA.gif``, ``frames-CAMERA/``).
+    """
     if fmt not in FORMATS:
         raise UserError(f"unknown video format {fmt!r}; choose one of {', '.join(FORMATS)}")
-    return Path(run_dir) / _DEFAULT_NAMES[fmt]
+    name = _DEFAULT_NAMES[fmt]
+    if layout == "single":
+        stem, dot, ext = name.partition(".")
+        name = f"{stem}-{camera}{dot}{ext}"
+    return Path(run_dir) / name
 
 
 def render_run(
     run_dir: Path | str,
     out: Path | str | None = None,
-    camera: str = "iso",
-    width: int = 640,
-    height: int = 480,
+    camera: str | None = "iso",
+    width: int | None = None,
+    height: int | None = None,
     fps: float = 30,
     duration_s: float = 20.0,
     fmt: str = "mp4",
     candidates: np.ndarray | bool | None = None,
     *,
+    layout: str = "composed",
     trajectory: np.ndarray | Tracked | None = None,
     speed: float | None = None,
     hud: bool = True,
@@ -244,20 +253,37 @@ def render_run(
     msaa: int = 0,
     style: Style | None = None,
     run: RunData | None = None,
+    timings: dict[str, float] | None = None,
+    overview_every: int = 2,
 ) -> Path:
     """Render the run in ``run_dir`` to a video; returns the path written.
 
-    ``out`` defaults to ``RUN_DIR/video.mp4`` (``video.gif``, ``frames/`` for the other
-    formats).  ``camera``: ``iso``/``side``/``top`` (scene cameras) or ``follow`` (tracks the
-    tip).  ``width``×``height`` [px], ``fps`` [1/s], ``duration_s`` [s of video] or ``speed``
-    [simulated s per video s].  ``trajectory`` is the tracked trajectory (P×3 mm, or a list of
-    ``(t_switch s, P×3 mm)``); when None it is read from ``RUN_DIR/trajectories.json`` /
-    ``trajectories.npz`` if present.  ``candidates`` (K×P×3 mm, NaN-padded) are drawn as thin
-    faint lines; ``True`` reads them from the same file (the preoperative candidates), None or
-    False draws none.  ``progress`` (default: when stderr is a terminal or the video has more
-    than 300 frames) prints a progress bar on stderr.  ``run`` passes an already loaded log.
+    ``layout="composed"`` (default, 1280×720): close-up following the tip, an overview seen
+    by ``camera`` (``iso`` default; ``follow`` means ``iso`` here, the close-up already
+    follows), a legend and strip charts against depth (:mod:`ccs_mj.render.layout`), written
+    to ``RUN_DIR/video.mp4``.  ``layout="single"`` (640×480): one ``camera`` —
+    ``iso``/``side``/``top``/``workspace`` or ``follow`` — written to ``RUN_DIR/video-CAMERA.mp4``.
+    ``out`` overrides the file (PNG: a folder).  ``width``×``height`` [px], ``fps`` [1/s],
+    ``duration_s`` [s of video] or ``speed`` [simulated s per video s].  ``trajectory`` is the
+    tracked trajectory (P×3 mm, or a list of ``(t_switch s, P×3 mm)``); when None it is read
+    from ``RUN_DIR/trajectories.json`` / ``trajectories.npz`` if present.  ``candidates``
+    (K×P×3 mm, NaN-padded) are drawn as thin faint lines; ``True`` reads them from the same
+    file (the preoperative candidates), None or False draws none.  ``progress`` (default: when
+    stderr is a terminal or the video has more than 300 frames) prints a progress bar on
+    stderr.  ``run`` passes an already loaded log; ``timings`` (composed) collects seconds per
+    panel; ``overview_every`` (composed): the overview panel is rendered on every k-th frame
+    (default 2: at 15 frames/s in a 30 fps video) and repeated in between.
     """
-    check_camera(camera)
+    from ccs_mj.render.layout import LAYOUTS, ComposedReplay
+
+    if layout not in LAYOUTS:
+        raise UserError(f"unknown layout {layout!r}; choose one of {', '.join(LAYOUTS)}")
+    camera = check_camera(camera or "iso")
+    if layout == "composed" and camera == "follow":
+        camera = "iso"
+    if width is None or height is None:
+        dw, dh = (1280, 720) if layout == "composed" else (640, 480)
+        width, height = width or dw, height or dh
     if fmt not in FORMATS:
         raise UserError(f"unknown video format {fmt!r}; choose one of {', '.join(FORMATS)}")
     run = load_run(run_dir) if run is None else run
@@ -266,7 +292,7 @@ def render_run(
             raise UserError(f"playback speed must be > 0, got {speed!r}")
         duration_s = max(run.duration_s / float(speed), 1.0 / float(fps))
     n = n_frames_for(duration_s, float(fps))
-    out_path = default_output(run_dir, fmt) if out is None else Path(out)
+    out_path = default_output(run_dir, fmt, layout, camera) if out is None else Path(out)
     if trajectory is None or candidates is True:
         file_traj, file_cand = load_trajectories(run_dir)
         trajectory = file_traj if trajectory is None else trajectory
@@ -278,6 +304,19 @@ def render_run(
         progress = sys.stderr.isatty() or n > 300
     bar = Progress(n, label=f"render {out_path.name}", enabled=bool(progress))
     times = frame_times(float(run.t[0]), float(run.t[-1]), n)
+    if layout == "composed":
+        with ComposedReplay(run, (int(width), int(height)), overview_camera=camera, trajectory=trajectory,
+                            candidates=candidates, style=style, msaa=msaa, hud=hud, timings=timings,
+                            overview_every=overview_every) as comp, \
+                FrameSink(out_path, fmt, fps) as sink:
+            for k, i in enumerate(np.atleast_1d(run.index_at(times))):
+                frame = comp.frame(int(i))
+                t0 = time.perf_counter()
+                sink.append(frame)
+                if timings is not None:
+                    timings["sink"] = timings.get("sink", 0.0) + time.perf_counter() - t0
+                bar.update(k + 1)
+        return out_path
     with RunReplay(run, (width, height), camera, trajectory=trajectory, candidates=candidates,
                    style=style, msaa=msaa) as replay, FrameSink(out_path, fmt, fps) as sink:
         for k, frame in enumerate(iter_frames(replay, times, hud=hud)):

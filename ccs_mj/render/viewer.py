@@ -1,0 +1,220 @@
+"""Interactive replay of a run in MuJoCo's viewer (``ccs-mj view RUN_DIR``).
+
+The run is replayed through :class:`~ccs_mj.render.replay.RunReplay` (the same pose and
+decorations as the videos: shaft, tip, desired point and history, tracked trajectory) in
+``mujoco.viewer.launch_passive``; the decorations go into the viewer's ``user_scn``.
+
+Keys (besides the viewer's own mouse camera controls):
+
+=============  ==========================================================
+space          play / pause
+→ / ←          step one sample forward / back (pauses)
+↑ / ↓          playback speed × 2 / ÷ 2
+PgDn / PgUp    scrub ± 5 % of the run
+Home / End     jump to the start / end
+=============  ==========================================================
+
+(Digits and brackets are the viewer's own: geom groups and camera cycling.)
+
+Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) :func:`view_run` fails at once with a
+:class:`~ccs_mj.errors.UserError` saying how to get one (``xvfb-run``) or to use ``ccs-mj render``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ccs_mj.errors import UserError
+from ccs_mj.render import decorations
+from ccs_mj.render.cameras import WORKSPACE_LOOKAT_M, WORKSPACE_VIEW
+from ccs_mj.render.hud import hud_lines, run_title
+from ccs_mj.render.paths import load_trajectories
+from ccs_mj.render.rundata import RunData, load_run
+
+NO_DISPLAY = ("ccs-mj view needs a display (no DISPLAY or WAYLAND_DISPLAY is set). On a machine without one, "
+              "run it under a virtual X server: xvfb-run -a ccs-mj view RUN_DIR (apt-get install xvfb), "
+              "or render a video instead: ccs-mj render RUN_DIR")
+
+# GLFW key codes
+KEY_SPACE, KEY_RIGHT, KEY_LEFT, KEY_DOWN, KEY_UP = 32, 262, 263, 264, 265
+KEY_PAGE_UP, KEY_PAGE_DOWN, KEY_HOME, KEY_END = 266, 267, 268, 269
+
+
+def has_display(env: dict[str, str] | None = None) -> bool:
+    """True when a window can be opened (an X11 or Wayland display; always on macOS/Windows)."""
+    env = os.environ if env is None else env
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
+
+
+def check_display() -> None:
+    if not has_display():
+        raise UserError(NO_DISPLAY)
+
+
+class SceneSink:
+    """Decoration target writing into an ``MjvScene`` (the viewer's ``user_scn``), SI metres."""
+
+    def __init__(self, scene) -> None:
+        self.scene = scene
+
+    def add_sphere(self, center_m, radius_m: float, rgba: Sequence[float], emission: float = 0.0) -> None:
+        decorations.add_sphere(self.scene, center_m, radius_m, rgba, emission)
+
+    def add_tube(self, points_m, radius_m: float, rgba: Sequence[float], emission: float = 0.0) -> None:
+        decorations.add_tube(self.scene, points_m, radius_m, rgba, emission)
+
+    def add_polyline(self, points_m, width_px: float, rgba: Sequence[float]) -> None:
+        decorations.add_polyline(self.scene, points_m, width_px, rgba)
+
+
+@dataclass
+class PlayState:
+    """Playback state: simulated time [s], playing, speed [simulated s per wall s]."""
+
+    t0: float
+    t1: float
+    t: float
+    speed: float
+    playing: bool = True
+    step: int = 0  # pending single-sample steps (±)
+
+    def advance(self, dt_wall: float) -> None:
+        if self.playing:
+            self.t = min(self.t1, self.t + dt_wall * self.speed)
+            if self.t >= self.t1:
+                self.playing = False
+
+    def key(self, keycode: int) -> None:
+        span = self.t1 - self.t0
+        if keycode == KEY_SPACE:
+            if not self.playing and self.t >= self.t1:
+                self.t = self.t0
+            self.playing = not self.playing
+        elif keycode in (KEY_RIGHT, KEY_LEFT):
+            self.playing = False
+            self.step += 1 if keycode == KEY_RIGHT else -1
+        elif keycode == KEY_UP:
+            self.speed *= 2.0
+        elif keycode == KEY_DOWN:
+            self.speed /= 2.0
+        elif keycode in (KEY_PAGE_DOWN, KEY_PAGE_UP):
+            self.t = min(self.t1, max(self.t0, self.t + (0.05 if keycode == KEY_PAGE_DOWN else -0.05) * span))
+        elif keycode == KEY_HOME:
+            self.t = self.t0
+        elif keycode == KEY_END:
+            self.t = self.t1
+
+
+def _sample(run: RunData, st: PlayState) -> int:
+    i = int(run.index_at(st.t))
+    if st.step:
+        i = int(np.clip(i + st.step, 0, run.n - 1))
+        st.step = 0
+        st.t = float(run.t[i])
+    return i
+
+
+def view_run(run_dir: Path | str, *, speed: float | None = None, max_wall_s: float | None = None,
+             on_frame: Callable[[object, int], None] | None = None, run: RunData | None = None) -> int:
+    """Replay ``run_dir`` in MuJoCo's viewer until the window is closed (or ``max_wall_s`` [s] pass).
+
+    ``speed`` [simulated s per wall s] defaults to the video's (the whole run in 20 s);
+    ``on_frame(handle, i)`` is called after each synced frame (tests).  Returns the number of
+    frames shown.
+    """
+    check_display()
+    try:
+        import mujoco
+        import mujoco.viewer
+    except (ImportError, RuntimeError) as exc:
+        raise UserError(f"MuJoCo's viewer is unavailable ({exc}); it needs glfw (pip install glfw) and a display. "
+                        "Use ccs-mj render RUN_DIR for a video instead") from exc
+    from ccs_mj.render.replay import RunReplay
+
+    run = load_run(run_dir) if run is None else run
+    tracked, _ = load_trajectories(run_dir)
+    replay = RunReplay(run, (1280, 720), "workspace", trajectory=tracked, offscreen=False)
+    t0, t1 = float(run.t[0]), float(run.t[-1])
+    st = PlayState(t0, t1, t0, speed if speed else max(run.duration_s / 20.0, 1e-3))
+    lock = threading.Lock()
+
+    def on_key(keycode: int) -> None:
+        with lock:
+            st.key(int(keycode))
+
+    m, d = replay.sim.model, replay.sim.data
+    replay.pose(0)
+    title = run_title(run)
+    frames = 0
+    before = set(threading.enumerate())
+    try:
+        handle = mujoco.viewer.launch_passive(m, d, key_callback=on_key, show_left_ui=False, show_right_ui=False)
+    except Exception as exc:  # glfw could not open a window
+        raise UserError(f"could not open MuJoCo's viewer window ({exc}). " + NO_DISPLAY) from exc
+    with handle as v:
+        cam = WORKSPACE_VIEW.camera(WORKSPACE_LOOKAT_M)
+        with v.lock():
+            v.cam.type, v.cam.distance = cam.type, cam.distance
+            v.cam.azimuth, v.cam.elevation = cam.azimuth, cam.elevation
+            v.cam.lookat[:] = cam.lookat
+        start = last = time.perf_counter()
+        while v.is_running():
+            now = time.perf_counter()
+            if max_wall_s is not None and now - start > max_wall_s:
+                break
+            with lock:
+                st.advance(now - last)
+                i = _sample(run, st)
+                status = "playing" if st.playing else "paused"
+                spd = st.speed
+            last = now
+            with v.lock():
+                replay.pose(i)
+                replay._grow_target()
+                v.user_scn.ngeom = 0
+                replay.decorate(i, sink=SceneSink(v.user_scn))
+                lines = hud_lines(run, i, title)
+                lines.append(f"{status}  x{spd:.3g}   space play/pause, arrows step/speed, PgUp/PgDn scrub, Home/End")
+            v.set_texts((None, mujoco.mjtGridPos.mjGRID_TOPLEFT, "\n".join(lines), None))  # takes the lock itself
+            v.sync()
+            frames += 1
+            if on_frame is not None:
+                on_frame(v, i)
+            time.sleep(max(0.0, 1.0 / 60.0 - (time.perf_counter() - now)))
+    # Let the viewer's threads finish their last frame before glfw.terminate runs at exit.
+    for th in set(threading.enumerate()) - before:
+        th.join(timeout=5.0)
+    return frames
+
+
+def view_live(*args: object, **kwargs: object) -> None:
+    """Show a run live while it is simulated: not provided yet (``ccs-mj run`` then ``ccs-mj view RUN_DIR``)."""
+    raise UserError("live viewing is not available yet: run with 'ccs-mj run --out DIR', then 'ccs-mj view DIR'")
+
+
+def add_view_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``ccs-mj view RUN_DIR``."""
+    p.add_argument("run_dir", type=Path, help="run directory written by 'ccs-mj run' (log.npz, summary.json)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="playback speed: simulated s per wall s (default: the whole run in 20 s)")
+    p.add_argument("--seconds", type=float, default=None, help="close the window after this many wall seconds")
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Replay a run in MuJoCo's interactive viewer."""
+    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
+        raise UserError(f"--speed must be > 0, got {args.speed}")
+    view_run(args.run_dir, speed=args.speed, max_wall_s=args.seconds)
+    return 0

@@ -27,6 +27,8 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
                "render a video of an existing run directory"),
     "figure": ("ccs_mj.render.commands", "add_figure_arguments", "cmd_figure",
                "make the paper's figures (fig8, fig9, errors)"),
+    "view": ("ccs_mj.render.viewer", "add_view_arguments", "cmd_view",
+             "replay a run directory in MuJoCo's interactive viewer (needs a display)"),
     "tune-pd": ("ccs_mj.tuning.command", "add_tune_arguments", "cmd_tune",
                 "test and tune the joint PD gains in the MuJoCo model"),
     "sweep": ("ccs_mj.sweep.cli", "add_sweep_arguments", "cmd_sweep",

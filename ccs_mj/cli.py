@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
+import signal
 import sys
 import textwrap
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from ccs_mj.errors import ScenarioError, UserError
 
@@ -49,25 +52,104 @@ def _experiments() -> dict[str, tuple[Callable, Callable]]:
     return exps
 
 
+class DefaultsFormatter(argparse.HelpFormatter):
+    """Every option's help shows its default, "(default: …)", unless the help text already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return text + " (default: %(default)s)"
+
+
+def _workers_default() -> int:
+    from ccs_mj.sweep.cli import default_workers
+
+    return default_workers()
+
+
+def _harmonise(parser: argparse.ArgumentParser) -> None:
+    """One default for one option across subcommands: ``--workers`` is the cores available everywhere."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for p in action.choices.values():
+                _harmonise(p)
+        elif action.dest == "workers" and action.option_strings and action.default is not None:
+            action.default = _workers_default()
+            action.help = f"local worker processes (default: the cores available, {action.default})"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="ccs-mj", description=__doc__.splitlines()[0])
+    from ccs_mj import __version__
+
+    parser = argparse.ArgumentParser(prog="ccs-mj", description=__doc__.splitlines()[0],
+                                     formatter_class=DefaultsFormatter)
+    parser.add_argument("--version", action="version", version=f"ccs-mj {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (mod, add, _run, help_) in _COMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
+        p = sub.add_parser(name, help=help_, description=help_, formatter_class=DefaultsFormatter)
         try:
             getattr(importlib.import_module(mod), add)(p)
         except ImportError as exc:
             p.set_defaults(_unavailable=f"'{name}' is unavailable: {exc}")
         p.set_defaults(_module=mod, _func=_run)
-    exp = sub.add_parser("experiment", help="reproduce the paper's experiments")
+    exp = sub.add_parser("experiment", help="reproduce the paper's experiments", formatter_class=DefaultsFormatter)
     exp_sub = exp.add_subparsers(dest="experiment", metavar="NAME")
     for name, (add, run) in _experiments().items():
-        p = exp_sub.add_parser(name, help=(run.__doc__ or "").strip().splitlines()[0] if run.__doc__ else None)
+        p = exp_sub.add_parser(name, help=(run.__doc__ or "").strip().splitlines()[0] if run.__doc__ else None,
+                               formatter_class=DefaultsFormatter)
         add(p)
         p.set_defaults(_callable=run)
     sc = sub.add_parser("scenarios", help="list the built-in scenarios")
     sc.set_defaults(_callable=_cmd_scenarios)
+    _harmonise(parser)
     return parser
+
+
+def check_out_dir(out: Path, option: str = "--out") -> None:
+    """Refuse an output folder that cannot be created or written, before any work is done."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{option} {out} is an existing file, not a folder: give a folder path (it is created "
+                        "if missing)")
+    parent = out
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise UserError(f"{option} {out} lies under {parent}, which is a file: give a folder path")
+    if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
+        raise UserError(f"{option} {out}: {parent} is not writable: choose a folder you can write to")
+
+
+def _check_run(args: argparse.Namespace) -> None:
+    """``ccs-mj run``'s argument checks that must come before the simulation."""
+    from ccs_mj.render.cameras import CAMERAS
+
+    case = args.case or ("open-loop" if args.open_loop else "intraop")
+    if args.length is not None and case != "open-loop":
+        raise UserError(f"--length {args.length} only applies to an open-loop insertion; case {case} stops at the "
+                        "target: drop --length or use --case open-loop")
+    if args.length is not None and not (math.isfinite(args.length) and 0 < args.length <= 1e5):
+        raise UserError(f"--length must be a length in (0, 1e5] mm, got {args.length}")
+    if args.open_loop is not None:
+        try:
+            delta, theta = (float(x) for x in args.open_loop.split(","))
+        except ValueError:
+            raise UserError(f"--open-loop expects DELTA_MM,THETA_DEG (e.g. 3.0,90), got '{args.open_loop}'") from None
+        if not (math.isfinite(delta) and math.isfinite(theta)) or not (0 <= delta <= 100 and abs(theta) <= 1e5):
+            raise UserError(f"--open-loop {args.open_loop}: DELTA_MM must be in [0, 100] and |THETA_DEG| <= 1e5 "
+                            "(e.g. 3.0,90)")
+    if not getattr(args, "no_video", True) and args.camera not in CAMERAS:
+        raise UserError(f"--camera {args.camera!r} is unknown: use one of {', '.join(CAMERAS)}")
+    if args.out is not None:
+        check_out_dir(args.out)
+
+
+_PRECHECKS: dict[str, Callable[[argparse.Namespace], None]] = {"run": _check_run}
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # SIGTERM ends a run like Ctrl-C: the partial log is kept
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -104,12 +186,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return 2
+    previous = None
+    if getattr(args, "command", None) == "run":  # other long commands (sweep) handle SIGTERM themselves
+        try:
+            previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        except ValueError:  # not the main thread
+            pass
     try:
+        check = _PRECHECKS.get(getattr(args, "command", None) or "")
+        if check is not None:
+            check(args)
         return int(func(args) or 0)
     except (ScenarioError, UserError, FileNotFoundError) as exc:
         return _fail(str(exc))
     except KeyboardInterrupt:
         return _fail("interrupted; outputs written so far are kept (a partial log says \"complete\": false)")
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -51,18 +51,37 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
+# The log.npz/summary.json pair: each ``log.npz`` written is fingerprinted (sha256 of its bytes),
+# and the next ``summary.json`` written into the same folder records that fingerprint as
+# ``log_sha256``. :func:`load_log` refuses a pair whose fingerprints differ (a run interrupted between
+# the two writes), so a reader never mixes a log and a summary from different moments.
+_LOG_DIGEST: dict[str, str] = {}
+
+
+def _dir_key(path: Path) -> str:
+    return str(Path(path).parent.resolve())
+
+
 def atomic_write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as indented JSON atomically; NaN/inf become null."""
+    """Write ``obj`` as indented JSON atomically; NaN/inf become null. A ``summary.json`` written after
+    a ``log.npz`` in the same folder records the log's fingerprint ``log_sha256``."""
+    path = Path(path)
+    if path.name == "summary.json" and isinstance(obj, dict) and _dir_key(path) in _LOG_DIGEST:
+        obj = {**obj, "log_sha256": _LOG_DIGEST[_dir_key(path)]}
     atomic_write_bytes(path, (json.dumps(_jsonable(obj), indent=2) + "\n").encode())
 
 
 def atomic_write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write arrays to an uncompressed ``.npz`` atomically."""
+    import hashlib
     import io
 
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    data = buf.getvalue()
+    atomic_write_bytes(path, data)
+    if Path(path).name == "log.npz":
+        _LOG_DIGEST[_dir_key(path)] = hashlib.sha256(data).hexdigest()
 
 
 class Recorder:
@@ -99,7 +118,70 @@ def load_log(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     log_path, sum_path = run_dir / "log.npz", run_dir / "summary.json"
     if not log_path.is_file():
         raise FileNotFoundError(f"{log_path} not found: is '{run_dir}' a run directory written by 'ccs-mj run'?")
-    with np.load(log_path) as z:
-        log = {k: z[k] for k in z.files}
-    summary = json.loads(sum_path.read_text()) if sum_path.is_file() else {}
+    import hashlib
+
+    from ccs_mj.errors import UserError
+
+    data = log_path.read_bytes()
+    try:
+        import io
+
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            log = {k: z[k] for k in z.files}
+    except Exception as exc:  # empty, truncated, not a zip, a pickled object, a bad member
+        raise UserError(f"{log_path} is not a readable run log ({type(exc).__name__}: {exc}); it is empty, "
+                        "truncated or corrupted: rerun 'ccs-mj run' into this folder") from None
+    summary: dict[str, Any] = {}
+    if sum_path.is_file():
+        try:
+            summary = json.loads(sum_path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise UserError(f"{sum_path} is not valid JSON ({exc}): it is corrupted; delete it (the log alone "
+                            "can be rendered) or rerun 'ccs-mj run'") from None
+        if not isinstance(summary, dict):
+            raise UserError(f"{sum_path} must hold a JSON object, got {type(summary).__name__}: delete it or "
+                            "rerun 'ccs-mj run'")
+        want = summary.get("log_sha256")
+        if want is not None and want != hashlib.sha256(data).hexdigest():
+            raise UserError(f"{log_path} and {sum_path} are from different moments (the run was interrupted "
+                            "between the two writes): delete summary.json to use the log alone, or rerun")
     return log, summary
+
+
+def log_frame(run_dir: Path) -> Any:
+    """``log.npz`` of a run directory as one :class:`pandas.DataFrame`, one row per control tick.
+
+    1-D arrays of the tick count keep their name; (N, 3) arrays become named columns (``tip`` →
+    ``tip_x, tip_y, tip_z``; a 5-wide ``tip`` also ``tip_beta, tip_gamma``; ``joints`` →
+    ``joints_s, joints_delta, joints_theta``); (N, M, 3) arrays (the obstacles) become
+    ``obstacles_0_x … obstacles_{M-1}_z``; other widths are numbered (``name_0 …``). Arrays of
+    another length (events such as ``replan_t``) are left out. Needs pandas (``pip install
+    'ccs-mj[sweep]'``).
+    """
+    try:
+        import pandas as pd
+    except ImportError:
+        from ccs_mj.errors import UserError
+
+        raise UserError("log_frame needs pandas, which is not installed: pip install 'ccs-mj[sweep]'") from None
+    log, _ = load_log(run_dir)
+    n = len(log["t"]) if "t" in log else max((len(v) for v in log.values() if v.ndim), default=0)
+    names = {3: ("x", "y", "z"), 5: ("x", "y", "z", "beta", "gamma"), 7: ("x", "y", "z", "beta", "gamma",
+                                                                            "delta_in", "delta_off")}
+    cols: dict[str, np.ndarray] = {}
+    for key, a in log.items():
+        if a.ndim == 0 or len(a) != n:
+            continue
+        if a.ndim == 1:
+            cols[key] = a
+        elif a.ndim == 2:
+            sub = ("s", "delta", "theta") if key in ("joints", "joints_ref") else names.get(a.shape[1],
+                                                                              tuple(map(str, range(a.shape[1]))))
+            for j, suffix in enumerate(sub):
+                cols[f"{key}_{suffix}"] = a[:, j]
+        elif a.ndim == 3:
+            sub = names.get(a.shape[2], tuple(map(str, range(a.shape[2]))))
+            for m in range(a.shape[1]):
+                for j, suffix in enumerate(sub):
+                    cols[f"{key}_{m}_{suffix}"] = a[:, m, j]
+    return pd.DataFrame(cols)

@@ -96,11 +96,19 @@ class TrackerParams:
         sup_keys = {f"supervisor_{k}" for k in _SUPERVISOR_KEYS} | {"supervisor", "pause_limit_s"}
         unknown = set(d) - own - policy - _GAIN_KEYS - sup_keys - {"safety"}
         if unknown:
-            allowed = ", ".join(sorted(own | policy | _GAIN_KEYS | sup_keys | {"safety"}))
-            raise ValueError(f"unknown key '{sorted(unknown)[0]}' (allowed: {allowed})")
+            import difflib
+
+            names = sorted(own | policy | _GAIN_KEYS | sup_keys | {"safety"})
+            bad = sorted(unknown)[0]
+            hint = difflib.get_close_matches(bad, names, n=1, cutoff=0.6)
+            raise ValueError(f"unknown key '{bad}'" + (f"; did you mean '{hint[0]}'?" if hint else "")
+                             + f" (allowed: {', '.join(names)})")
         gains = ChainedGains.from_dict({k: v for k, v in d.items() if k in _GAIN_KEYS})
         rp: dict[str, Any] = {}
         for key in policy & set(d):
+            if key == "handover_ticks" and (isinstance(d[key], bool) or not isinstance(d[key], int)
+                                            or not 0 <= d[key] <= 1000):
+                raise ValueError(f"'handover_ticks' must be a whole number of ticks in [0, 1000], got {d[key]!r}")
             rp[key] = _flag(key, d[key]) if key == "motion_aware" else (
                 int(_number(key, d[key])) if key == "handover_ticks" else _number(key, d[key]))
         safety = d.get("safety", "whole-needle")

@@ -239,8 +239,8 @@ class ChainedGains:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
                 raise ValueError(f"gain {name!r} must be a number, got {value!r}")
-            if not math.isfinite(value) or value <= 0.0:
-                raise ValueError(f"gain {name!r} must be finite and > 0, got {value!r}")
+            if not math.isfinite(value) or value <= 0.0 or value > 1e6:
+                raise ValueError(f"gain {name!r} must be finite, > 0 and <= 1e6, got {value!r}")
             object.__setattr__(self, name, float(value))
         if not isinstance(self.normalised, bool | np.bool_):
             raise ValueError(f"gain 'normalised' must be a bool, got {self.normalised!r}")

@@ -51,6 +51,9 @@ OMEGA_N_DEFAULT = 60.0  # rad/s
 ZETA_DEFAULT = 1.0
 
 
+GAIN_MAX = 1e9  # sane upper bound of a PD gain (SI); the paper's are below 1e5
+
+
 @dataclass(frozen=True)
 class JointGains:
     """PD gains of one joint.
@@ -65,12 +68,14 @@ class JointGains:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if isinstance(v, bool | str | bytes):
+                raise ValueError(f"gain {f.name!r} must be a number, got {v!r}")
             try:
                 fv = float(v)
             except (TypeError, ValueError):
                 raise ValueError(f"gain {f.name!r} must be a number, got {v!r}") from None
-            if not math.isfinite(fv) or fv <= 0.0:
-                raise ValueError(f"gain {f.name!r} must be finite and > 0, got {v!r}")
+            if not math.isfinite(fv) or fv <= 0.0 or fv > GAIN_MAX:
+                raise ValueError(f"gain {f.name!r} must be finite, > 0 and <= {GAIN_MAX:g}, got {v!r}")
             object.__setattr__(self, f.name, fv)
 
     @classmethod

@@ -94,7 +94,7 @@ def test_control_period_must_be_whole_physics_steps():
 
 
 def test_delegated_section_errors_name_the_section():
-    _bad(lambda r: r["planner"].update(goal_bais=0.2), r"\[planner\].*goal_bais")
+    _bad(lambda r: r["planner"].update(goal_bais=0.2), r"\[planner\.goal_bais\] unknown key; did you mean .goal_bias.")
     _bad(lambda r: r["planner"].update(goal_bias=1.5), r"\[planner\].*goal_bias")
 
 

@@ -8,6 +8,14 @@ from typing import Any
 
 import numpy as np
 
+# Documented sane ranges [lo, hi] of every key (README "Scenario keys"): a value outside is a typo or
+# a unit mistake that would overflow an allocation (max_iterations near 2**63) or a sample count
+# (sample_spacing_mm = 1e-300). Keys without an entry take the defaults below.
+INT_RANGE = {"max_iterations": (1, 100_000), "trees_static": (1, 100_000), "trees_intraop": (1, 10_000),
+             "thresnum": (1, 100_000)}
+FLOAT_RANGE = {"sample_spacing_mm": (1e-3, 100.0), "goal_bias": (0.0, 1.0)}
+FLOAT_MAX = 1e6  # any other length [mm] or weight
+
 
 @dataclass(frozen=True)
 class PlannerParams:
@@ -52,13 +60,15 @@ class PlannerParams:
                 raise ValueError(f"unknown key '{key}' (known: {', '.join(known)})")
             default = known[key].default
             if isinstance(default, int) and not isinstance(default, bool):
-                if not isinstance(val, int) or isinstance(val, bool) or val < 1:
-                    raise ValueError(f"'{key}' must be a positive integer, got {val!r}")
+                lo, hi = INT_RANGE.get(key, (1, 100_000))
+                if not isinstance(val, int) or isinstance(val, bool) or not lo <= val <= hi:
+                    raise ValueError(f"'{key}' must be an integer in [{lo}, {hi}], got {val!r}")
             else:
                 if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(val):
                     raise ValueError(f"'{key}' must be a finite number, got {val!r}")
-                if val < 0:
-                    raise ValueError(f"'{key}' must be >= 0, got {val!r}")
+                lo, hi = FLOAT_RANGE.get(key, (0.0, FLOAT_MAX))
+                if not lo <= val <= hi:
+                    raise ValueError(f"'{key}' must be in [{lo:g}, {hi:g}], got {val!r}")
                 val = float(val)
             out[key] = val
         p = cls(**out)

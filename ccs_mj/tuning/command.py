@@ -352,7 +352,9 @@ def plot_responses(path: Path, before: Sequence[JointReport], after: Sequence[Jo
 
     n = len(before)
     fig, axes = plt.subplots(n, 3, figsize=(12, 2.6 * n + 0.6), squeeze=False)
-    sets = [("before", before, "0.55", "--")] + ([("after", after, "tab:blue", "-")] if after else [])
+    # "before"/"after" only when something was tuned; a plain test shows the gains it tested
+    sets = ([("before", before, "0.55", "--"), ("after", after, "tab:blue", "-")] if after
+            else [("tested", before, "tab:blue", "-")])
     for i in range(n):
         j = JOINT_NAMES.index(before[i].joint)
         unit, k = _u(j)
@@ -409,8 +411,9 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--replay-start", type=float, default=0.0, metavar="S", help="replay from this log time [s]")
     p.add_argument("--replay-window", type=float, default=20.0, metavar="S",
                    help="replay at most this many seconds of the log (default 20; 0 = all)")
-    p.add_argument("--scenario", metavar="NAME_OR_PATH",
-                   help="take starting gains [joints], [tissue] and physics_dt from this scenario")
+    p.add_argument("--scenario", metavar="NAME_OR_PATH", default="paper",
+                   help="take starting gains [joints], [tissue] and physics_dt from this scenario (default: paper, "
+                        "the gains the runs use)")
     p.add_argument("--gains", metavar="TOML", help="starting gains from a file with a [joints] table")
     p.add_argument("--no-tissue", action="store_true", help="test without the tissue load")
     p.add_argument("--auto", action="store_true", help="tune (Kp, Kd) per joint automatically")

@@ -1,0 +1,378 @@
+"""A corpus of malformed scenarios and bad command lines (issue 14, section 1).
+
+Every case goes through ``ccs_mj.cli.main([...])`` as a user would type it and must end with exit
+status 2 and a one-paragraph message on stderr that names the file or the argument, with no
+traceback. README ("Using it") counts the cases: keep the two in step (``test_corpus_size``).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ccs_mj import scenario as S
+from ccs_mj.cli import main
+
+PAPER = tomllib.loads(Path(S.resolve("paper")).read_text())
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, float):
+        return repr(v) if np.isfinite(v) else ("inf" if v > 0 else "-inf") if not np.isnan(v) else "nan"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    return str(v)
+
+
+def dump_toml(doc: dict) -> str:
+    """Enough of a TOML writer for scenario documents (tables, arrays of tables, inline values)."""
+    out: list[str] = []
+    for k, v in doc.items():
+        if not isinstance(v, dict) and not (isinstance(v, list) and v and all(isinstance(x, dict) for x in v)):
+            out.append(f"{json.dumps(k)} = {_toml_value(v)}")
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            out.append(f"\n[{k}]")
+            for kk, vv in v.items():
+                out.append(f"{json.dumps(kk)} = {_toml_value(vv)}")
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for item in v:
+                out.append(f"\n[[{k}]]")
+                for kk, vv in item.items():
+                    out.append(f"{json.dumps(kk)} = {_toml_value(vv)}")
+    return "\n".join(out) + "\n"
+
+
+def _set(path: str, value):
+    def mutate(raw: dict) -> None:
+        *parts, last = path.split(".")
+        node = raw
+        for p in parts:
+            if p.endswith("]"):
+                name, idx = p[:-1].split("[")
+                node = node[name][int(idx)]
+            else:
+                node = node.setdefault(p, {})
+        node[last] = value
+    return mutate
+
+
+def _many(*muts):
+    def mutate(raw: dict) -> None:
+        for m in muts:
+            m(raw)
+    return mutate
+
+
+def _obstacle_sweeping_target(raw: dict) -> None:
+    t = raw["targets"][0]["position"]
+    raw["obstacles"].append({"center": [t[0], t[1] + 9.0, t[2]], "radius": 5.0,
+                             "motion": {"amplitude": 5.0, "period": 10.0}})
+
+
+def _obstacle_sweeping_entry(raw: dict) -> None:
+    raw["obstacles"].append({"center": [0.0, 9.0, 0.0], "radius": 5.0, "motion": {"amplitude": 5.0, "period": 10.0}})
+
+
+# (id, mutation of paper.toml's document, a fragment the message must contain)
+SCENARIOS = [
+    ("max_iterations-2**63", _set("planner.max_iterations", 2**63 - 1), "max_iterations"),
+    ("max_iterations-huge", _set("planner.max_iterations", 10**9), "max_iterations"),
+    ("sample_spacing-1e-300", _set("planner.sample_spacing_mm", 1e-300), "sample_spacing_mm"),
+    ("step_mm-1e308", _set("planner.step_mm", 1e308), "step_mm"),
+    ("trees_static-float", _set("planner.trees_static", 2.5), "trees_static"),
+    ("goal_bias-string", _set("planner.goal_bias", "0.1"), "goal_bias"),
+    ("max_time-1e308", _set("sim.max_time", 1e308), "sim.max_time"),
+    ("dt-1e308", _many(_set("sim.physics_dt", 1e308), _set("sim.control_dt", 1e308)), "sim.physics_dt"),
+    ("physics_dt-tiny", _set("sim.physics_dt", 1e-300), "sim.physics_dt"),
+    ("max_time-bool", _set("sim.max_time", True), "sim.max_time"),
+    ("disturbance-magnitude-1e308", _set("disturbance.magnitude", 1e308), "disturbance.magnitude"),
+    ("disturbance-depth-1e308", _set("disturbance.depths", [1e308]), "disturbance.depths"),
+    ("disturbance-depths-string", _set("disturbance.depths", "61"), "disturbance.depths"),
+    ("cutting_force-1e308", _set("tissue.cutting_force_n", 1e308), "cutting_force_n"),
+    ("tissue-string", _set("tissue.friction_n_per_mm", "0.01"), "friction_n_per_mm"),
+    ("tissue-bool", _set("tissue.cutting_force_n", True), "cutting_force_n"),
+    ("gain-string", _set("joints.cannula_translation", {"kp": "100", "kd": 10.0}), "kp"),
+    ("gain-bool", _set("joints.stylet_rotation", {"kp": True, "kd": 1.0}), "kp"),
+    ("gain-1e308", _set("joints.stylet_translation", {"kp": 1e308, "kd": 1.0}), "kp"),
+    ("chained-gain-string", _set("controller.k1", "0.1"), "k1"),
+    ("chained-gain-huge", _set("controller.k2", 1e300), "k2"),
+    ("name-int", _set("name", 5), "[name]"),
+    ("name-empty", _set("name", ""), "[name]"),
+    ("description-list", _set("description", ["a"]), "description"),
+    ("handover_ticks-0.5", _set("controller.handover_ticks", 0.5), "handover_ticks"),
+    ("handover_ticks-bool", _set("controller.handover_ticks", True), "handover_ticks"),
+    ("program-not-list", _set("sim.program", 5), "sim.program"),
+    ("program-list-of-numbers", _set("sim.program", [1, 2, 3]), "sim.program"),
+    ("program-theta-1e300", _set("sim.program", [{"until_mm": 10.0, "delta": 3.0, "theta_deg": 1e300}]),
+     "theta_deg"),
+    ("program-delta-huge", _set("sim.program", [{"until_mm": 10.0, "delta": 1e9, "theta_deg": 0.0}]), "delta"),
+    ("needle-k-1e308", _set("needle.k", 1e308), "needle.k"),
+    ("needle-k-negative", _set("needle.k", -1.0), "needle.k"),
+    ("needle-speed-huge", _set("needle.speed", 1e12), "needle.speed"),
+    ("needle-diameter-string", _set("needle.diameter", "0.4"), "needle.diameter"),
+    ("entry-huge", _set("entry.position", [1e308, 0.0, 0.0]), "entry.position"),
+    ("target-tolerance-huge", _set("targets[0].tolerance", 1e300), "tolerance"),
+    ("motion-period-1e308", _set("targets[0].motion", {"amplitude": 1.0, "period": 1e308}), "period"),
+    ("motion-amplitude-huge", _set("obstacles[0].motion", {"amplitude": 1e200, "period": 10.0}), "amplitude"),
+    ("obstacle-radius-huge", _set("obstacles[0].radius", 1e300), "radius"),
+    ("obstacle-radius-string", _set("obstacles[0].radius", "5"), "radius"),
+    ("obstacle-sweeps-target", _obstacle_sweeping_target, "target 1"),
+    ("obstacle-sweeps-entry", _obstacle_sweeping_entry, "entry point"),
+    ("typo-needle", _set("needle.kk", 1.0), "did you mean 'k'"),
+    ("typo-sim", _set("sim.max_tme", 1.0), "did you mean 'max_time'"),
+    ("typo-planner", _set("planner.goal_bais", 0.1), "did you mean 'goal_bias'"),
+    ("typo-controller", _set("controller.k11", 0.1), "did you mean"),
+    ("typo-tissue", _set("tissue.cutting_force", 0.1), "did you mean 'cutting_force_n'"),
+    ("typo-joints", _set("joints.canula_translation", {"kp": 1.0, "kd": 1.0}), "did you mean 'cannula_translation'"),
+    ("typo-joint-field", _set("joints.cannula_translation", {"kpp": 1.0}), "did you mean 'kp'"),
+    ("typo-disturbance", _set("disturbance.magnitud", 1.0), "did you mean 'magnitude'"),
+    ("typo-entry", _set("entry.positon", [0.0, 0.0, 0.0]), "did you mean 'position'"),
+    ("typo-workspace", _set("workspace.maxx", [1.0, 1.0, 1.0]), "did you mean 'max'"),
+    ("typo-target", _set("targets[0].tolerence", 1.0), "did you mean 'tolerance'"),
+    ("typo-obstacle", _set("obstacles[0].radis", 1.0), "did you mean 'radius'"),
+    ("typo-motion", _set("targets[0].motion", {"amplitud": 1.0}), "did you mean 'amplitude'"),
+    ("typo-section", _set("neddle", {"k": 1.0}), "did you mean 'needle'"),
+    ("typo-program-step", _set("sim.program", [{"until_mm": 10.0, "delta": 3.0, "theta": 0.0}]),
+     "did you mean 'theta_deg'"),
+]
+
+
+def _run(argv: list[str], capsys) -> tuple[int, str]:
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own usage errors
+        code = exc.code
+    err = capsys.readouterr().err
+    return code, err
+
+
+def _check(code: int, err: str, *fragments: str) -> None:
+    assert code == 2, err
+    assert "Traceback" not in err, err
+    assert err.strip(), "no message"
+    assert "\n\n" not in err.strip(), f"more than one paragraph: {err}"
+    for f in fragments:
+        assert f in err, f"{f!r} not in {err!r}"
+
+
+@pytest.mark.parametrize("mutate, fragment", [c[1:] for c in SCENARIOS], ids=[c[0] for c in SCENARIOS])
+def test_malformed_scenario(tmp_path, capsys, mutate, fragment):
+    raw = copy.deepcopy(PAPER)
+    mutate(raw)
+    path = tmp_path / "bad.toml"
+    path.write_text(dump_toml(raw))
+    code, err = _run(["run", "--scenario", str(path), "--no-video", "--out", str(tmp_path / "out")], capsys)
+    _check(code, err, str(path), fragment)
+    assert not (tmp_path / "out").exists()
+
+
+def _bytes_file(data: bytes):
+    def make(tmp: Path) -> list[str]:
+        p = tmp / "bad.toml"
+        p.write_bytes(data)
+        return ["run", "--scenario", str(p), "--no-video", "--out", str(tmp / "out")]
+    return make
+
+
+def _run_log(tmp: Path, log: bytes | None = None, summary: bytes | None = None) -> Path:
+    d = tmp / "run"
+    d.mkdir(exist_ok=True)
+    if log is not None:
+        (d / "log.npz").write_bytes(log)
+    if summary is not None:
+        (d / "summary.json").write_bytes(summary)
+    return d
+
+
+def _good_npz() -> bytes:
+    import io
+
+    n = 20
+    buf = io.BytesIO()
+    np.savez(buf, t=np.linspace(0, 1, n), tip=np.zeros((n, 5)), joints=np.zeros((n, 3)),
+             joints_ref=np.zeros((n, 3)), target=np.ones((n, 3)), obstacles=np.zeros((n, 1, 3)),
+             obstacle_radius=np.ones(1))
+    return buf.getvalue()
+
+
+def _render(log: bytes | None, summary: bytes | None):
+    def make(tmp: Path) -> list[str]:
+        return ["render", str(_run_log(tmp, log, summary)), "--out", str(tmp / "v.mp4")]
+    return make
+
+
+def _replay(log: bytes | None, summary: bytes | None):
+    def make(tmp: Path) -> list[str]:
+        return ["tune-pd", "--replay", str(_run_log(tmp, log, summary)), "--no-plot", "--out", str(tmp / "t")]
+    return make
+
+
+def _pair_mismatch(cmd: str):
+    """A log.npz newer than its summary.json (a run interrupted between the two writes)."""
+    def make(tmp: Path) -> list[str]:
+        import io
+
+        from ccs_mj.runlog import atomic_write_json, atomic_write_npz
+
+        d = tmp / "run"
+        old = dict(np.load(io.BytesIO(_good_npz())))
+        atomic_write_npz(d / "log.npz", old)
+        atomic_write_json(d / "summary.json", {"outcome": "reached"})
+        buf = io.BytesIO()
+        np.savez(buf, **{**old, "t": np.linspace(0, 2, 20)})
+        (d / "log.npz").write_bytes(buf.getvalue())
+        return (["render", str(d), "--out", str(tmp / "v.mp4")] if cmd == "render"
+                else ["tune-pd", "--replay", str(d), "--no-plot", "--out", str(tmp / "t")])
+    return make
+
+
+def _existing_file_out(tmp: Path) -> list[str]:
+    (tmp / "f").write_text("x")
+    return ["run", "--open-loop", "3,90", "--no-video", "--out", str(tmp / "f")]
+
+
+def _under_file_out(tmp: Path) -> list[str]:
+    (tmp / "f").write_text("x")
+    return ["run", "--open-loop", "3,90", "--no-video", "--out", str(tmp / "f" / "sub")]
+
+
+def _unwritable_out(tmp: Path) -> list[str]:
+    ro = tmp / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    return ["run", "--open-loop", "3,90", "--no-video", "--out", str(ro / "sub")]
+
+
+def _argv(*a: str):
+    def make(tmp: Path) -> list[str]:
+        return [x.replace("{tmp}", str(tmp)) for x in a]
+    return make
+
+
+# (id, argv builder, fragments the message must contain)
+COMMAND_LINES = [
+    ("not-utf8-binary", _bytes_file(b"\x00\xff\xfe\x89PNG\r\n"), ("bad.toml", "UTF-8")),
+    ("not-utf8-latin1", _bytes_file('name = "café"\n'.encode("latin-1")), ("bad.toml", "UTF-8")),
+    ("not-toml", _bytes_file(b"[needle\nk = 1"), ("bad.toml", "TOML")),
+    ("scenario-missing", _argv("run", "--scenario", "{tmp}/none.toml", "--no-video"), ("none.toml",)),
+    ("scenario-unknown-name", _argv("run", "--scenario", "papr", "--no-video"), ("papr", "paper")),
+    ("open-loop-theta-1e300", _argv("run", "--open-loop", "3,1e300", "--no-video", "--out", "{tmp}/o"),
+     ("--open-loop", "THETA_DEG")),
+    ("open-loop-delta-huge", _argv("run", "--open-loop", "1e9,0", "--no-video", "--out", "{tmp}/o"),
+     ("--open-loop", "DELTA_MM")),
+    ("open-loop-nan", _argv("run", "--open-loop", "nan,0", "--no-video", "--out", "{tmp}/o"), ("--open-loop",)),
+    ("open-loop-garbage", _argv("run", "--open-loop", "three", "--no-video", "--out", "{tmp}/o"), ("--open-loop",)),
+    ("open-loop-contradicts-case", _argv("run", "--open-loop", "3,0", "--case", "preop", "--no-video",
+                                         "--out", "{tmp}/o"), ("--open-loop",)),
+    ("length-closed-loop", _argv("run", "--length", "50", "--no-video", "--out", "{tmp}/o"), ("--length",)),
+    ("length-1e308", _argv("run", "--open-loop", "3,0", "--length", "1e308", "--no-video", "--out", "{tmp}/o"),
+     ("--length",)),
+    ("out-existing-file", _existing_file_out, ("--out", "existing file")),
+    ("out-under-file", _under_file_out, ("--out", "which is a file")),
+    ("camera-unknown", _argv("run", "--open-loop", "3,0", "--camera", "fisheye", "--out", "{tmp}/o"),
+     ("--camera", "fisheye", "iso")),
+    ("target-out-of-range", _argv("run", "--target", "9", "--no-video", "--out", "{tmp}/o"), ("--target 9",)),
+    ("render-no-log", _render(None, None), ("log.npz",)),
+    ("render-empty-log", _render(b"", None), ("log.npz",)),
+    ("render-truncated-log", _render(_good_npz()[:100], None), ("log.npz",)),
+    ("render-corrupted-log", _render(b"PK\x03\x04" + b"\x00" * 200, None), ("log.npz",)),
+    ("render-garbage-summary", _render(_good_npz(), b"{not json"), ("summary.json",)),
+    ("render-summary-not-object", _render(_good_npz(), b"[1, 2]"), ("summary.json",)),
+    ("render-summary-binary", _render(_good_npz(), b"\xff\xfe\x00"), ("summary.json",)),
+    ("render-pair-mismatch", _pair_mismatch("render"), ("log.npz", "summary.json", "different moments")),
+    ("replay-empty-log", _replay(b"", None), ("log.npz",)),
+    ("replay-truncated-log", _replay(_good_npz()[:300], None), ("log.npz",)),
+    ("replay-garbage-summary", _replay(_good_npz(), b"\x00garbage"), ("summary.json",)),
+    ("replay-pair-mismatch", _pair_mismatch("replay"), ("different moments",)),
+    ("unknown-subcommand", _argv("runn"), ("runn",)),
+    ("unknown-option", _argv("run", "--sead", "1"), ("--sead",)),
+    ("seed-negative", _argv("run", "--seed", "-1", "--no-video"), ("--seed",)),
+    ("case-unknown", _argv("run", "--case", "closed"), ("--case",)),
+]
+if os.geteuid() != 0:  # root writes anywhere
+    COMMAND_LINES.append(("out-not-writable", _unwritable_out, ("--out", "not writable")))
+
+
+@pytest.mark.parametrize("make, fragments", [c[1:] for c in COMMAND_LINES], ids=[c[0] for c in COMMAND_LINES])
+def test_bad_command_line(tmp_path, capsys, make, fragments):
+    argv = make(tmp_path)
+    code, err = _run(argv, capsys)
+    _check(code, err, *fragments)
+
+
+def test_corpus_size():
+    """README's "Using it" states the corpus size; keep it in step with this file."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    n_cl = len(COMMAND_LINES) + (1 if os.geteuid() == 0 else 0)  # the unwritable case is skipped as root
+    assert f"{len(SCENARIOS)} malformed scenarios and {n_cl} bad command lines" in readme
+
+
+def test_validated_replace():
+    """A scenario edited in code is validated as a file would be."""
+    sc = S.load("paper")
+    assert S.replace(sc, **{"needle.k": 2e-3}).needle.k == 2e-3
+    assert sc.with_overrides({"sim.max_time": 60.0}).sim.max_time == 60.0
+    with pytest.raises(S.ScenarioError, match=r"needle\.k"):
+        sc.with_overrides({"needle.k": -1.0})
+    with pytest.raises(S.ScenarioError, match="entry point"):
+        sc.with_overrides({"obstacles[0].center": [0.0, 0.0, 0.0]})
+
+
+def test_import_ccs_mj_does_not_import_mujoco():
+    import subprocess
+    import sys
+
+    code = ("import sys, ccs_mj; assert 'mujoco' not in sys.modules; assert ccs_mj.__version__; "
+            "assert callable(ccs_mj.run) and callable(ccs_mj.log_frame)")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_rerun_into_an_old_folder_removes_the_old_runs_files(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    for stale in ("trajectories.json", "video.mp4", "video-follow.mp4"):
+        (out / stale).write_text("old run")
+    assert main(["run", "--open-loop", "3,0", "--length", "5", "--no-video", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["log.npz", "summary.json"]
+    from ccs_mj.runlog import load_log, log_frame
+
+    log, summary = load_log(out)
+    assert summary["log_sha256"] and summary["complete"] is True
+    df = log_frame(out)
+    assert len(df) == len(log["t"]) and {"tip_x", "tip_y", "tip_z", "tip_beta", "joints_s"} <= set(df.columns)
+
+
+def test_sigterm_is_handled_like_ctrl_c(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "ccs_mj", "run", "--open-loop", "3,0", "--no-video",
+                             "--out", str(out)], stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and not (out / "log.npz").exists():
+        time.sleep(0.2)  # until the first checkpoint: the simulation runs, the handler is installed
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 2, err
+    assert "interrupted" in err and "Traceback" not in err
+    from ccs_mj.runlog import load_log
+
+    log, summary = load_log(out)
+    assert summary["complete"] is False and len(log["t"]) > 0

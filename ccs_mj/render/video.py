@@ -36,6 +36,10 @@ from ccs_mj.render.rundata import RunData, load_run
 FORMATS = ("mp4", "gif", "png")
 GIF_MAX_BYTES = 1 << 30  # GIF frames are kept (RGB) until the palette is built
 _DEFAULT_NAMES = {"mp4": "video.mp4", "gif": "video.gif", "png": "frames"}
+# x264 options of the composed video: diamond motion search, sub-pixel refinement 1, a short
+# look-ahead.  At 1280×720 on 2 cores this encodes ≈ 30 % faster than plain ``veryfast`` for
+# ≈ 8 % larger files (most of a composed frame is the static chart area or a smooth sky).
+FAST_X264 = "me=dia:subme=1:rc-lookahead=10"
 
 
 class Progress:
@@ -79,7 +83,8 @@ class FrameSink:
     output is renamed to ``out``; on an exception it is deleted.
     """
 
-    def __init__(self, out: Path, fmt: str, fps: float, quality: float = 7.0, preset: str = "veryfast") -> None:
+    def __init__(self, out: Path, fmt: str, fps: float, quality: float = 7.0, preset: str = "veryfast",
+                 x264_params: str | None = None) -> None:
         if fmt not in FORMATS:
             raise UserError(f"unknown video format {fmt!r}; choose one of {', '.join(FORMATS)}")
         self.out, self.fmt, self.fps = Path(out), fmt, float(fps)
@@ -107,7 +112,7 @@ class FrameSink:
             self._writer = iio.get_writer(
                 str(self._tmp), format="FFMPEG", mode="I", fps=self.fps, codec="libx264", quality=quality,
                 macro_block_size=1, pixelformat="yuv420p", ffmpeg_log_level="error",
-                ffmpeg_params=["-preset", preset],
+                ffmpeg_params=["-preset", preset] + (["-x264-params", x264_params] if x264_params else []),
             )
 
     def __enter__(self) -> FrameSink:
@@ -308,7 +313,7 @@ def render_run(
         with ComposedReplay(run, (int(width), int(height)), overview_camera=camera, trajectory=trajectory,
                             candidates=candidates, style=style, msaa=msaa, hud=hud, timings=timings,
                             overview_every=overview_every) as comp, \
-                FrameSink(out_path, fmt, fps) as sink:
+                FrameSink(out_path, fmt, fps, x264_params=FAST_X264) as sink:
             for k, i in enumerate(np.atleast_1d(run.index_at(times))):
                 frame = comp.frame(int(i))
                 t0 = time.perf_counter()

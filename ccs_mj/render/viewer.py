@@ -199,11 +199,6 @@ def view_run(run_dir: Path | str, *, speed: float | None = None, max_wall_s: flo
     return frames
 
 
-def view_live(*args: object, **kwargs: object) -> None:
-    """Show a run live while it is simulated: not provided yet (``ccs-mj run`` then ``ccs-mj view RUN_DIR``)."""
-    raise UserError("live viewing is not available yet: run with 'ccs-mj run --out DIR', then 'ccs-mj view DIR'")
-
-
 def add_view_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``ccs-mj view RUN_DIR``."""
     p.add_argument("run_dir", type=Path, help="run directory written by 'ccs-mj run' (log.npz, summary.json)")

@@ -57,7 +57,8 @@ class DefaultsFormatter(argparse.HelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+        if ("default" in text.lower() or action.default in (None, False, argparse.SUPPRESS)
+                or not action.option_strings or f"({action.default})" in text):
             return text
         return text + " (default: %(default)s)"
 
@@ -96,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("experiment", help="reproduce the paper's experiments", formatter_class=DefaultsFormatter)
     exp_sub = exp.add_subparsers(dest="experiment", metavar="NAME")
     for name, (add, run) in _experiments().items():
-        p = exp_sub.add_parser(name, help=(run.__doc__ or "").strip().splitlines()[0] if run.__doc__ else None,
+        doc = (run.__doc__ or "").strip().splitlines()[0].replace("%", "%%") if run.__doc__ else None
+        p = exp_sub.add_parser(name, help=doc,
                                formatter_class=DefaultsFormatter)
         add(p)
         p.set_defaults(_callable=run)

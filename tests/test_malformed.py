@@ -376,3 +376,73 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path):
 
     log, summary = load_log(out)
     assert summary["complete"] is False and len(log["t"]) > 0
+
+
+def _subcommands() -> list[list[str]]:
+    from ccs_mj.cli import build_parser
+
+    parser = build_parser()
+    out: list[list[str]] = []
+    for action in parser._actions:
+        if action.__class__.__name__ == "_SubParsersAction":
+            for name, sub in action.choices.items():
+                out.append([name])
+                for a in sub._actions:
+                    if a.__class__.__name__ == "_SubParsersAction":
+                        out += [[name, n] for n in a.choices]
+    return out
+
+
+@pytest.mark.parametrize("cmd", _subcommands(), ids=lambda c: " ".join(c))
+def test_every_help_shows_its_defaults(cmd, capsys):
+    with pytest.raises(SystemExit) as ei:
+        main([*cmd, "--help"])
+    assert ei.value.code == 0
+    text = capsys.readouterr().out
+    from ccs_mj.cli import build_parser
+
+    # every option with a non-trivial default says it
+    parser = build_parser()
+    for part in cmd:
+        sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+        parser = sub.choices[part]
+    from ccs_mj.cli import DefaultsFormatter
+
+    fmt = DefaultsFormatter("ccs-mj")
+    for a in parser._actions:
+        if a.option_strings and a.help and a.default not in (None, False) and a.dest != "help":
+            h = fmt._get_help_string(a)
+            assert "default" in h.lower() or f"({a.default})" in h, (cmd, a.option_strings, h)
+    assert "usage:" in text
+
+
+def test_version(capsys):
+    import ccs_mj
+
+    with pytest.raises(SystemExit) as ei:
+        main(["--version"])
+    assert ei.value.code == 0 and ccs_mj.__version__ in capsys.readouterr().out
+
+
+def test_workers_has_one_default_everywhere():
+    from ccs_mj.cli import build_parser
+    from ccs_mj.sweep.cli import default_workers
+
+    seen = []
+
+    def walk(p):
+        for a in p._actions:
+            if a.__class__.__name__ == "_SubParsersAction":
+                for sub in a.choices.values():
+                    walk(sub)
+            elif a.dest == "workers":
+                seen.append(a.default if a.default is not None else default_workers())
+    walk(build_parser())
+    assert len(seen) >= 3 and set(seen) == {default_workers()}
+
+
+def test_run_accepts_a_scenario_name():
+    from ccs_mj.runner import run
+
+    res = run("paper", 1, 0, "open-loop", open_loop="3,0", length=2.0)
+    assert res.summary["scenario"] == "paper"

@@ -228,10 +228,25 @@ class ChainedTracker:
 
     # -- the safety supervisor -----------------------------------------------------------------
 
-    def _ahead(self, sigma: float) -> np.ndarray:
-        """Points of the tracked trajectory from σ to σ + horizon (every 0.5 mm) [mm]."""
+    def _ahead(self, tick: Tick, sigma: float) -> np.ndarray:
+        """Where the tip will be over the next horizon [mm]: the tracked path when the tip is on it,
+        else the tip under the tracker's own law (the pure kinematics, 0.1 s steps, offsets capped)."""
         h = self.supervisor.p.horizon_mm
-        return np.array([self.sampler.sample(sigma + d)[0] for d in np.arange(0.0, h + 1e-9, 0.5)])
+        if math.dist(self.sampler.sample(sigma)[0], tick.tip[:3]) <= 0.2:
+            return np.array([self.sampler.sample(sigma + d)[0] for d in np.arange(0.0, h + 1e-9, 0.5)])
+        step = 0.1
+        q, t, pts = np.array(tick.tip, float), tick.t, [np.array(tick.tip[:3], float)]
+        for _ in range(max(1, int(round(h / (self.v_d * step))))):
+            (vx, wy, wz), _ = chained.track(q.tolist(), self.sampler, t, self.t0, self.v_d, self.ctrl.gains, self.k)
+            if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
+                break
+            q = kin.rk4_step(q, np.array([max(vx, 0.0), wy, wz]), self.k, step)
+            mag = math.hypot(q[5], q[6])
+            if mag > self.ctrl.delta_cap_mm:
+                q[5:] *= self.ctrl.delta_cap_mm / mag
+            t += step
+            pts.append(q[:3].copy())
+        return np.array(pts)
 
     def _supervise(self, tick: Tick, sigma: float) -> Command | None:
         """Look ahead; replan, pause or abort when the prediction says so (None: carry on)."""
@@ -240,7 +255,7 @@ class ChainedTracker:
         if sup.shaft_threat(tick.t, motion, tick.obstacles):
             sup.stats.abort_reason = "an obstacle is predicted to reach the inserted shaft"
             return self._hold(tick, "aborted_unsafe")
-        if not sup.tip_threat(tick.t, self._ahead(sigma), motion, tick.obstacles):
+        if not sup.tip_threat(tick.t, self._ahead(tick, sigma), motion, tick.obstacles):
             return None
         sup.stats.threats += 1
         if self.case == "intraop" and self.pending is None:
@@ -269,7 +284,7 @@ class ChainedTracker:
                     self._replan(tick, (0.0, 0.0, 0.0))
                 if self.pending is not None:
                     sup.resume(tick.t)  # the fresh plan takes over at the hand-over tick
-            elif not sup.tip_threat(tick.t, self._ahead(self.sigma_paused), motion, tick.obstacles):
+            elif not sup.tip_threat(tick.t, self._ahead(tick, self.sigma_paused), motion, tick.obstacles):
                 sup.resume(tick.t)
                 self.t0 = tick.t - self.sigma_paused / self.v_d  # the same plan, from where it stopped
         return self._hold(tick, None, self.sigma_paused)

@@ -78,3 +78,22 @@ def test_paper_case2_whole_needle_keeps_the_shaft_clear(target):
     s = run(S.load("paper"), target, 0, "intraop").summary
     assert s["outcome"] in ("reached", "aborted_unsafe")
     assert s["min_clearance_mm"]["tip"] > 0.0 and s["min_clearance_mm"]["shaft"] > 0.0
+
+
+def _ring_with_disturbance() -> S.Scenario:
+    """Four static spheres ringing the straight path at 62 mm, 1 mm of channel; a 3 mm disturbance
+    at 58 mm: back into the channel within 4 mm is beyond the needle's curvature."""
+    ring = [{"center": c, "radius": 2.0} for c in ([62.0, 3.2, 0.0], [62.0, -3.2, 0.0], [62.0, 0.0, 3.2],
+                                                   [62.0, 0.0, -3.2])]
+    return S.from_dict({"targets": [{"position": [120.0, 0.0, 0.0]}], "obstacles": ring,
+                        "disturbance": {"depths": [58.0], "magnitude": 3.0}, "planner": {"trees_static": 100},
+                        "sim": {"max_time": 200.0}}, source="ring", name="ring")
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_a_disturbance_next_to_obstacles_reaches_or_aborts_never_collides(seed):
+    """Every replan after the disturbance may fail; the tracker must not converge back onto its old path
+    through an obstacle: the supervisor predicts the tip under the tracker's own law and stops first."""
+    s = run(_ring_with_disturbance(), 1, seed, "intraop").summary
+    assert s["outcome"] in ("reached", "aborted_unsafe") and not s["collided"]
+    assert s["min_clearance_mm"]["tip"] > 0.0 and s["min_clearance_mm"]["shaft"] > 0.0

@@ -147,7 +147,14 @@ def _check_run(args: argparse.Namespace) -> None:
         check_out_dir(args.out)
 
 
-_PRECHECKS: dict[str, Callable[[argparse.Namespace], None]] = {"run": _check_run}
+def _check_out_folder(args: argparse.Namespace) -> None:
+    """Commands whose ``--out`` is a folder: refuse a file, a path under a file or a read-only parent first."""
+    if getattr(args, "out", None) is not None:
+        check_out_dir(Path(args.out))
+
+
+_PRECHECKS: dict[str, Callable[[argparse.Namespace], None]] = {
+    "run": _check_run, **dict.fromkeys(("plan", "tune-pd", "bench", "sweep", "suite", "experiment"), _check_out_folder)}
 
 
 def _on_sigterm(signum: int, frame: object) -> None:

@@ -297,6 +297,9 @@ COMMAND_LINES = [
     ("replay-truncated-log", _replay(_good_npz()[:300], None), ("log.npz",)),
     ("replay-garbage-summary", _replay(_good_npz(), b"\x00garbage"), ("summary.json",)),
     ("replay-pair-mismatch", _pair_mismatch("replay"), ("different moments",)),
+    ("plan-out-existing-file", _argv("plan", "--out", __file__), ("--out", "existing file")),
+    ("tune-pd-out-existing-file", _argv("tune-pd", "--out", __file__), ("--out", "existing file")),
+    ("experiment-out-under-file", _argv("experiment", "table2", "--out", __file__ + "/sub"), ("--out", "a file")),
     ("unknown-subcommand", _argv("runn"), ("runn",)),
     ("unknown-option", _argv("run", "--sead", "1"), ("--sead",)),
     ("seed-negative", _argv("run", "--seed", "-1", "--no-video"), ("--seed",)),
@@ -446,3 +449,13 @@ def test_run_accepts_a_scenario_name():
 
     res = run("paper", 1, 0, "open-loop", open_loop="3,0", length=2.0)
     assert res.summary["scenario"] == "paper"
+
+
+def test_tune_pd_without_scenario_tests_the_gains_the_runs_use():
+    from ccs_mj.cli import build_parser
+    from ccs_mj.tuning.command import _starting_point
+
+    args = build_parser().parse_args(["tune-pd"])
+    gains, tissue, dt = _starting_point(args)
+    sc = S.load("paper")
+    assert gains == sc.joints and dt == sc.sim.physics_dt and tissue == sc.tissue

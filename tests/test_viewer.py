@@ -73,8 +73,9 @@ def _free_display() -> int:
     pytest.skip("no free X display number")
 
 
-@pytest.mark.render
-def test_viewer_under_xvfb(tmp_path):
+@pytest.fixture(scope="module")
+def xdisplay():
+    """A virtual X server for this module's tests (skips with the reason when there is none)."""
     xvfb = shutil.which("Xvfb")
     if xvfb is None:
         pytest.skip("Xvfb is not installed (apt-get install xvfb; .ci/run installs it when it can)")
@@ -93,17 +94,22 @@ def test_viewer_under_xvfb(tmp_path):
             time.sleep(0.1)
         else:
             pytest.skip("Xvfb did not start")
-        run_dir = write_synthetic_run(tmp_path / "r", duration_s=10.0, rate_hz=20.0)
-        shot = tmp_path / "shot.npy"
-        env = dict(os.environ, DISPLAY=f":{n}")
-        p = subprocess.run([sys.executable, "-c", _CHILD, str(run_dir), "1.2", str(shot)], env=env,
-                           capture_output=True, text=True, timeout=90)
-        assert p.returncode == 0, p.stderr[-2000:]
-        assert "frames" in p.stdout
-        img = np.load(shot)
+        yield f":{n}"
     finally:
         server.terminate()
         server.wait(timeout=10)
+
+
+@pytest.mark.render
+def test_viewer_under_xvfb(tmp_path, xdisplay):
+    run_dir = write_synthetic_run(tmp_path / "r", duration_s=10.0, rate_hz=20.0)
+    shot = tmp_path / "shot.npy"
+    env = dict(os.environ, DISPLAY=xdisplay)
+    p = subprocess.run([sys.executable, "-c", _CHILD, str(run_dir), "1.2", str(shot)], env=env,
+                       capture_output=True, text=True, timeout=90)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "frames" in p.stdout
+    img = np.load(shot)
     assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100
     # Not blank: many distinct colours and real contrast (sky, table, tissue, obstacles, text).
     assert img.std() > 15, img.std()
@@ -112,3 +118,29 @@ def test_viewer_under_xvfb(tmp_path):
     # The red obstacles are in view.
     px = img[..., :3].astype(int)
     assert ((px[..., 0] > 150) & (px[..., 1] < 90) & (px[..., 2] < 90)).sum() > 5
+
+
+_LIVE_CHILD = r"""
+import sys, threading, time
+from ccs_mj.render.synthetic import write_synthetic_run
+from ccs_mj.render.viewer import view_live
+run_dir = sys.argv[1]
+def grow():  # the "simulation": a first checkpoint, then a longer log
+    write_synthetic_run(run_dir, duration_s=10.0, rate_hz=20.0)
+    time.sleep(0.6)
+    write_synthetic_run(run_dir, duration_s=20.0, rate_hz=20.0)
+threading.Thread(target=grow, daemon=True).start()
+seen = []
+n = view_live(run_dir, max_wall_s=2.0, on_frame=lambda v, i: seen.append(i), poll_s=0.1)
+print("frames", n, "max", max(seen), flush=True)
+"""
+
+
+@pytest.mark.render
+def test_view_live_follows_a_growing_log(tmp_path, xdisplay):
+    env = dict(os.environ, DISPLAY=xdisplay)
+    p = subprocess.run([sys.executable, "-c", _LIVE_CHILD, str(tmp_path / "live")], env=env,
+                       capture_output=True, text=True, timeout=90)
+    assert p.returncode == 0, p.stderr[-2000:]
+    words = p.stdout.split()
+    assert int(words[words.index("max") + 1]) == 400, p.stdout  # the newest sample of the grown log

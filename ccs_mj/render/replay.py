@@ -111,6 +111,19 @@ class RunReplay:
         self.candidates = self._prep_candidates(candidates)
         self._px_m: float | None = None
 
+    def set_run(self, run: RunData) -> None:
+        """Replace the log by a longer one of the same run (live viewing of a run being written).
+
+        The scene (model, obstacles, target) stays the one built for the first log; only the
+        samples and the decimations of the shaft and desired history are recomputed.
+        """
+        if run.obstacles.shape[1:] != self.run.obstacles.shape[1:]:
+            raise UserError("the run's obstacle count changed; open it again")
+        self.run = run
+        self._shaft_keep = arc_keep(run.tip, self.style.max_shaft_segments)
+        self._desired_keep = (None if run.desired is None
+                              else subsample_idx(run.n, 4 * self.style.max_line_segments))
+
     def _prep_candidates(self, candidates: np.ndarray | None) -> list[np.ndarray]:
         if candidates is None:
             return []

@@ -16,6 +16,9 @@ Home / End     jump to the start / end
 
 (Digits and brackets are the viewer's own: geom groups and camera cycling.)
 
+:func:`view_live` follows a run directory that is still being written (the co-simulation's
+``log.npz`` checkpoints) and shows the newest sample (``ccs-mj view --live RUN_DIR``).
+
 Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) :func:`view_run` fails at once with a
 :class:`~ccs_mj.errors.UserError` saying how to get one (``xvfb-run``) or to use ``ccs-mj render``.
 """
@@ -127,12 +130,13 @@ def _sample(run: RunData, st: PlayState) -> int:
 
 
 def view_run(run_dir: Path | str, *, speed: float | None = None, max_wall_s: float | None = None,
-             on_frame: Callable[[object, int], None] | None = None, run: RunData | None = None) -> int:
+             on_frame: Callable[[object, int], None] | None = None, run: RunData | None = None,
+             live: bool = False, poll_s: float = 0.5) -> int:
     """Replay ``run_dir`` in MuJoCo's viewer until the window is closed (or ``max_wall_s`` [s] pass).
 
     ``speed`` [simulated s per wall s] defaults to the video's (the whole run in 20 s);
-    ``on_frame(handle, i)`` is called after each synced frame (tests).  Returns the number of
-    frames shown.
+    ``on_frame(handle, i)`` is called after each synced frame (tests).  ``live``: the run is
+    still being written (see :func:`view_live`).  Returns the number of frames shown.
     """
     check_display()
     try:
@@ -143,7 +147,11 @@ def view_run(run_dir: Path | str, *, speed: float | None = None, max_wall_s: flo
                         "Use ccs-mj render RUN_DIR for a video instead") from exc
     from ccs_mj.render.replay import RunReplay
 
+    log_path = Path(run_dir) / "log.npz"
+    if live:
+        run = _wait_for_log(run_dir, max_wall_s) if run is None else run
     run = load_run(run_dir) if run is None else run
+    log_mtime = log_path.stat().st_mtime_ns if log_path.exists() else 0
     tracked, _ = load_trajectories(run_dir)
     replay = RunReplay(run, (1280, 720), "workspace", trajectory=tracked, offscreen=False)
     t0, t1 = float(run.t[0]), float(run.t[-1])
@@ -169,13 +177,25 @@ def view_run(run_dir: Path | str, *, speed: float | None = None, max_wall_s: flo
             v.cam.type, v.cam.distance = cam.type, cam.distance
             v.cam.azimuth, v.cam.elevation = cam.azimuth, cam.elevation
             v.cam.lookat[:] = cam.lookat
-        start = last = time.perf_counter()
+        start = last = last_poll = time.perf_counter()
         while v.is_running():
             now = time.perf_counter()
             if max_wall_s is not None and now - start > max_wall_s:
                 break
+            if live and now - last_poll > poll_s:
+                last_poll = now
+                grown = _reload(log_path, log_mtime, run_dir)
+                if grown is not None:
+                    log_mtime, new_run = grown
+                    with lock:
+                        replay.set_run(new_run)
+                        run = new_run
+                        st.t1 = float(run.t[-1])
             with lock:
-                st.advance(now - last)
+                if live and st.playing:
+                    st.t = st.t1  # at the live edge until paused
+                else:
+                    st.advance(now - last)
                 i = _sample(run, st)
                 status = "playing" if st.playing else "paused"
                 spd = st.speed
@@ -199,17 +219,61 @@ def view_run(run_dir: Path | str, *, speed: float | None = None, max_wall_s: flo
     return frames
 
 
+def _wait_for_log(run_dir: Path | str, max_wall_s: float | None) -> RunData:
+    """The first readable log of a run being written (UserError after ``max_wall_s`` or 60 s)."""
+    t0 = time.perf_counter()
+    limit = 60.0 if max_wall_s is None else max_wall_s
+    while True:
+        try:
+            return load_run(run_dir)
+        except (UserError, OSError, ValueError, EOFError):
+            if time.perf_counter() - t0 > limit:
+                raise UserError(f"{run_dir}: no readable log.npz appeared within {limit:.0f} s") from None
+            time.sleep(0.2)
+
+
+def _reload(log_path: Path, mtime: int, run_dir: Path | str) -> tuple[int, RunData] | None:
+    """``(mtime, run)`` when ``log_path`` changed since ``mtime`` and reads cleanly, else None."""
+    try:
+        m = log_path.stat().st_mtime_ns
+        if m == mtime:
+            return None
+        return m, load_run(run_dir)
+    except (UserError, OSError, ValueError, EOFError):
+        return None
+
+
+def view_live(run_dir: Path | str, *, max_wall_s: float | None = None,
+              on_frame: Callable[[object, int], None] | None = None, poll_s: float = 0.5) -> int:
+    """Show a run live while it is being simulated into ``run_dir``.
+
+    The co-simulation writes ``log.npz`` checkpoints (``ccs_mj.cosim.run_cosim(...,
+    checkpoint_every_s=...)``, atomically); this viewer waits for the first one, then reloads
+    the log whenever the file changes (polled every ``poll_s`` [s]) and shows the newest
+    sample.  Space pauses (then the step, speed and scrub keys of :func:`view_run` work on what
+    has been written so far); space again returns to the live edge.  Call it from the thread
+    or process that does not run the simulation; it returns when the window is closed (or
+    after ``max_wall_s``) with the number of frames shown.
+    """
+    return view_run(run_dir, max_wall_s=max_wall_s, on_frame=on_frame, live=True, poll_s=poll_s)
+
+
 def add_view_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``ccs-mj view RUN_DIR``."""
     p.add_argument("run_dir", type=Path, help="run directory written by 'ccs-mj run' (log.npz, summary.json)")
     p.add_argument("--speed", type=float, default=None,
                    help="playback speed: simulated s per wall s (default: the whole run in 20 s)")
     p.add_argument("--seconds", type=float, default=None, help="close the window after this many wall seconds")
+    p.add_argument("--live", action="store_true",
+                   help="the run is still being written: follow its log.npz checkpoints (newest sample)")
 
 
 def cmd_view(args: argparse.Namespace) -> int:
     """Replay a run in MuJoCo's interactive viewer."""
     if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
         raise UserError(f"--speed must be > 0, got {args.speed}")
-    view_run(args.run_dir, speed=args.speed, max_wall_s=args.seconds)
+    if args.live:
+        view_live(args.run_dir, max_wall_s=args.seconds)
+    else:
+        view_run(args.run_dir, speed=args.speed, max_wall_s=args.seconds)
     return 0

@@ -375,3 +375,22 @@ def test_rows_of_another_code_version_are_recomputed_unless_keep_old(
     new = sweep.run(sw, out_dir=tmp_path, progress="off")
     assert set(new["code_version"]) == {project.code_version()} and last_session()["recomputed_other_version"] == 2
 
+
+
+@pytest.mark.parametrize("mode", ["bar", "lines"])
+def test_progress_reports_rate_and_eta(mode: str) -> None:
+    import io
+
+    from ccs_mj.sweep.progress import Progress
+
+    if mode == "bar":
+        pytest.importorskip("tqdm")
+    buf = io.StringIO()
+    p = Progress("demo", total=10, done_before=4, mode=mode, stream=buf, every_s=0.0)
+    p.update(True)
+    p.update(False)
+    p.close()
+    text = buf.getvalue()
+    assert "6/10" in text and "1 error(s)" in text and "runs/s" in text and "kept from before" in text
+    if mode == "lines":
+        assert "ETA" in text

@@ -86,6 +86,11 @@ class ComposedReplay:
         self.hud = hud
         self.timings = timings
         self._title = run_title(run)
+        # The charts and legend first (no GL): an error there leaves no GL context behind.
+        fpx = max(8, int(round(12 * L.height / 720)))
+        self.charts = StripCharts(run, *L.charts[2:], font_px=fpx)
+        self.legend = draw_legend(L.legend[2], L.legend[3], run, self.charts.events, font_px=fpx,
+                                  title="legend")
         kw = dict(trajectory=trajectory, candidates=candidates, style=style, msaa=msaa)
         self.closeup = RunReplay(run, L.closeup[2:], "follow", **kw)
         try:
@@ -93,10 +98,6 @@ class ComposedReplay:
         except BaseException:
             self.closeup.close()
             raise
-        fpx = max(8, int(round(12 * L.height / 720)))
-        self.charts = StripCharts(run, *L.charts[2:], font_px=fpx)
-        self.legend = draw_legend(L.legend[2], L.legend[3], run, self.charts.events, font_px=fpx,
-                                  title="legend")
         self.overview_every = max(1, int(overview_every))
         self._calls = 0
         self._overview_img: np.ndarray | None = None

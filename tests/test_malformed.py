@@ -208,6 +208,14 @@ def _good_npz() -> bytes:
     return buf.getvalue()
 
 
+def _npz_of(**arrays) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
 def _render(log: bytes | None, summary: bytes | None):
     def make(tmp: Path) -> list[str]:
         return ["render", str(_run_log(tmp, log, summary)), "--out", str(tmp / "v.mp4")]
@@ -289,6 +297,9 @@ COMMAND_LINES = [
     ("render-empty-log", _render(b"", None), ("log.npz",)),
     ("render-truncated-log", _render(_good_npz()[:100], None), ("log.npz",)),
     ("render-corrupted-log", _render(b"PK\x03\x04" + b"\x00" * 200, None), ("log.npz",)),
+    ("render-log-without-tip", _render(_npz_of(t=np.arange(3.0)), None), ("log.npz", "'tip'")),
+    ("replay-log-without-joints", _replay(_npz_of(t=np.arange(3.0), tip=np.zeros((3, 5))), None),
+     ("log.npz", "joints")),
     ("render-garbage-summary", _render(_good_npz(), b"{not json"), ("summary.json",)),
     ("render-summary-not-object", _render(_good_npz(), b"[1, 2]"), ("summary.json",)),
     ("render-summary-binary", _render(_good_npz(), b"\xff\xfe\x00"), ("summary.json",)),

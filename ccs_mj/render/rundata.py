@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -119,4 +120,7 @@ def load_run(run_dir: os.PathLike | str) -> RunData:
     from ccs_mj.runlog import load_log
 
     log, summary = load_log(run_dir)
-    return RunData.from_log(log, summary)
+    try:
+        return RunData.from_log(log, summary)
+    except UserError as exc:  # name the file: the array check alone does not know it
+        raise UserError(f"{Path(run_dir) / 'log.npz'}: {exc}") from None

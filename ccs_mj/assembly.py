@@ -111,7 +111,7 @@ def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
     if plan.best_trajectory is None and safety == "tip":
         raise UserError(
             f"no feasible trajectory to target {target_index} of scenario '{sc.name}' "
-            f"(planner status {plan.status.name}, {len(plan.trajectories)} trees of {params.max_iterations} "
+            f"(planner status {plan.status.value}, {len(plan.trajectories)} trees of {params.max_iterations} "
             "iterations): move the target or obstacles, or raise [planner] trees_static / max_iterations"
         )
     return problem, plan
@@ -135,7 +135,7 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
     if plan.best_trajectory is None:
         trees = len(plan.trajectories)
         reason = (f"no preoperative plan keeps the whole needle clear ({trees} trees of "
-                  f"{sc.planner.max_iterations} iterations, status {plan.status.name})")
+                  f"{sc.planner.max_iterations} iterations, status {plan.status.value})")
         return AbortBeforeInsertion(plan, reason, ctrl.gains)
     supervisor = None
     if ctrl.supervised:

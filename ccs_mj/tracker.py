@@ -216,7 +216,7 @@ class ChainedTracker:
         if traj is None:
             self.stats.failures += 1
             self.stats.failure_t.append(tick.t)
-            self.stats.failure_status.append(res.status.name)
+            self.stats.failure_status.append(res.status.value)
             return
         self.pending = (tick.index + self.ctrl.replan.handover_ticks, traj, reference_from_trajectory(traj))
 
@@ -439,7 +439,7 @@ class AbortBeforeInsertion:
 def preop_plan_summary(plan: PlanResult) -> dict[str, Any]:
     """``summary.json`` ``preop_plan``: status, time, whether motion-aware, valid trees, best nodes and cost."""
     best = plan.best_trajectory
-    return {"status": plan.status.name, "time_s": plan.time_s, "motion_aware": plan.info.get("motion_aware", False),
+    return {"status": plan.status.value, "time_s": plan.time_s, "motion_aware": plan.info.get("motion_aware", False),
             "valid_trees": sum(t.valid for t in plan.trajectories),
             "nodes": best.nodes if best is not None else None, "cost": best.cost if best is not None else None}
 

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 SECTIONS = ("openloop", "closedloop", "planner", "render", "table2")
+OPTIONAL_SECTIONS = ("sweep",)  # long (tens of minutes): only with --only
 Row = dict[str, Any]
 BENCH_DIR = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -348,7 +349,8 @@ def add_bench_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="tiny configuration (seconds; numbers not representative)")
     p.add_argument("--out", type=Path, default=Path("renders/bench"), help="output directory (default renders/bench)")
     p.add_argument("--only", default=None, metavar="NAMES",
-                   help=f"comma-separated sections to run: {','.join(SECTIONS)} (default: all)")
+                   help=f"comma-separated sections to run: {','.join(SECTIONS)} (default: all), "
+                        f"or the long {','.join(OPTIONAL_SECTIONS)}")
     p.add_argument("--peer", choices=("ompl",), default=None, help="also compare with OMPL (needs the ompl extra)")
     p.add_argument("--profile", action="store_true", help="print the cProfile hot spots of one Case II run")
 
@@ -358,9 +360,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from ccs_mj.runlog import atomic_write_json
 
     only = SECTIONS if not args.only else tuple(s.strip() for s in args.only.split(",") if s.strip())
-    bad = [s for s in only if s not in SECTIONS]
+    bad = [s for s in only if s not in SECTIONS + OPTIONAL_SECTIONS]
     if bad:
-        raise UserError(f"--only: unknown section '{bad[0]}' (choose from {', '.join(SECTIONS)})")
+        raise UserError(f"--only: unknown section '{bad[0]}' (choose from {', '.join(SECTIONS + OPTIONAL_SECTIONS)})")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -377,8 +379,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         "planner": lambda: bench_script("bench_planner", args.quick, notes),
         "render": lambda: bench_script("bench_render", args.quick, notes),
         "table2": lambda: bench_table2(args.quick, runs),
+        "sweep": lambda: bench_script("bench_sweep", args.quick, notes),
     }
-    for name in SECTIONS:
+    for name in SECTIONS + OPTIONAL_SECTIONS:
         if name not in only:
             continue
         t0 = time.perf_counter()

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 SECTIONS = ("openloop", "closedloop", "planner", "render", "table2")
-OPTIONAL_SECTIONS = ("sweep",)  # long (tens of minutes): only with --only
+OPTIONAL_SECTIONS = ("sweep", "suite")  # long (minutes to tens of minutes): only with --only
 Row = dict[str, Any]
 BENCH_DIR = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -380,6 +380,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         "render": lambda: bench_script("bench_render", args.quick, notes),
         "table2": lambda: bench_table2(args.quick, runs),
         "sweep": lambda: bench_script("bench_sweep", args.quick, notes),
+        "suite": lambda: bench_script("bench_suite", args.quick, notes),
     }
     for name in SECTIONS + OPTIONAL_SECTIONS:
         if name not in only:

@@ -626,3 +626,15 @@ def cmd_suite_experiment(args: argparse.Namespace) -> int:
 
 
 EXPERIMENTS = {"suite": (add_suite_experiment_arguments, cmd_suite_experiment)}
+
+
+def case2_replan_times(path: str) -> tuple[list[float], str, bool]:
+    """One Case II run of a suite scene (target 1, seed 0): every replan's wall time [ms], the outcome, collided.
+
+    Top level and importable, so that a process pool can run it (``benchmarks/bench_suite.py``).
+    """
+    from ccs_mj.runner import run as run_case
+    from ccs_mj.scenario import load
+
+    res = run_case(load(path), 1, 0, "intraop")
+    return list(res.extra["tracker"].stats.times_ms), res.summary["outcome"], bool(res.summary["collided"])

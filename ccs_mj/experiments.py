@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -32,51 +31,27 @@ PAPER_TABLE2 = {
 CASES = ("preop", "intraop")
 
 
-def _one(job: tuple[str, int, int, str, str | None, str]) -> dict[str, Any]:
-    scenario, target, seed, case, out, safety = job
-    from dataclasses import replace
-
-    from ccs_mj import scenario as S
-    from ccs_mj.runner import run_closed_loop
-
-    sc = S.load(scenario)
-    sc = replace(sc, controller=replace(sc.controller, safety=safety))
-    res = run_closed_loop(sc, target, seed, case, np.random.default_rng(seed),
-                          out_dir=Path(out) if out else None)
-    keep = ("case", "target_index", "seed", "stop_reason", "tracking_error_mm", "target_error_mm", "replans",
-            "replan_failures", "replan_ms", "stylet_rotation_total_deg", "stylet_translation_travel_mm",
-            "joint_tracking_rms", "min_clearance_mm", "collided", "collision", "outcome", "sim_time_s",
-            "wall_time_s", "realtime_factor")
-    return {k: res.summary[k] for k in keep}
-
-
 def run_table2(scenario: str = "paper", repeats: int = 3, seed: int = 0, workers: int = 1,
-               out_dir: Path | None = None, save_runs: bool = False, safety: str = "tip") -> dict[str, Any]:
-    """Run the 2 cases × targets × repeats; returns {"runs": [...], "rows": {...}, "time_s": ...}.
+               out_dir: Path | None = None, save_runs: bool = False, safety: str = "tip",
+               progress: str | None = None) -> dict[str, Any]:
+    """Run the 2 cases × targets × repeats as a sweep; returns {"runs": [...], "rows": {...}, "time_s": ...}.
 
-    ``safety`` = ``"tip"`` (default): the paper's semantics; ``"whole-needle"``: ours (plans keep the
-    shaft clear, the supervisor pauses or aborts).
+    Repeat r uses seed ``seed + r`` for both cases. The runs go through :mod:`ccs_mj.sweep`, so they
+    show progress and resume: with ``out_dir``, the sweep folder is ``out_dir/sweep`` and a rerun skips
+    the runs already in its table. ``safety`` = ``"tip"`` (default): the paper's semantics;
+    ``"whole-needle"``: ours (plans keep the shaft clear, the supervisor pauses or aborts).
     """
-    from ccs_mj import scenario as S
+    from ccs_mj import sweep
+    from ccs_mj.sweep.aggregate import table2_rows
 
-    n_targets = len(S.load(scenario).targets)
-    jobs = []
-    for target in range(1, n_targets + 1):
-        for r in range(repeats):
-            for case in CASES:
-                run_out = None
-                if save_runs and out_dir is not None:
-                    run_out = str(out_dir / f"{case}-t{target}-s{seed + r}")
-                jobs.append((scenario, target, seed + r, case, run_out, safety))
+    sw = sweep.make(scenario, cases=list(CASES), targets="all", seeds=list(range(seed, seed + repeats)),
+                    set={"controller.safety": safety}, name="table2")
     t0 = time.perf_counter()
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            runs = list(ex.map(_one, jobs))
-    else:
-        runs = [_one(j) for j in jobs]
+    df = sweep.run(sw, out_dir=None if out_dir is None else Path(out_dir) / "sweep", workers=workers,
+                   save_runs=save_runs and out_dir is not None, progress=progress)
     elapsed = time.perf_counter() - t0
     return {"scenario": scenario, "repeats": repeats, "seed": seed, "workers": workers, "time_s": elapsed,
-            "runs": runs, "rows": aggregate(runs, n_targets)}
+            "safety": safety, "runs": df.to_dict(orient="records"), "rows": table2_rows(df)}
 
 
 def aggregate(runs: list[dict[str, Any]], n_targets: int) -> dict[str, dict[str, dict[str, float]]]:

@@ -92,10 +92,12 @@ def resume_demo(path: Path, work: Path, reference: Any, n: int) -> list[Row]:
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     proc = subprocess.Popen([sys.executable, "-m", "ccs_mj.sweep", str(path), "--out", str(out), "--workers", "2",
                              "--progress", "off"], cwd=ROOT, env=env)
-    while len(load_rows(out)[0] if out.is_dir() else {}) < n // 2 and proc.poll() is None:
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    try:
+        while len(load_rows(out)[0] if out.is_dir() else {}) < n // 2 and proc.poll() is None:
+            time.sleep(0.2)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
     kept = len(load_rows(out)[0])
     _, df = timed_sweep(path, out, "resume", workers=2)
     session = json.loads((out / "sweep.json").read_text())["sessions"][-1]

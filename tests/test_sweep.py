@@ -394,3 +394,36 @@ def test_progress_reports_rate_and_eta(mode: str) -> None:
     assert "6/10" in text and "1 error(s)" in text and "runs/s" in text and "kept from before" in text
     if mode == "lines":
         assert "ETA" in text
+
+
+def test_reading_a_folder_while_it_is_rewritten(tmp_path: Path) -> None:
+    """``load_rows``/``read`` see whole versions of results.parquet while a sweep keeps replacing it
+    (a plain ``pandas.read_parquet(path)`` can mix two versions: pyarrow opens the path twice)."""
+    import threading
+    import time
+
+    from ccs_mj.sweep.table import ResultsStore, load_rows
+
+    store = ResultsStore(tmp_path)
+    for i in range(200):
+        store.rows[f"k{i}"] = {"key": f"k{i}", "job": i, **{f"c{j}": float(i * j) for j in range(40)}}
+    store.flush()
+    stop = threading.Event()
+
+    def writer() -> None:
+        n = 0
+        while not stop.is_set():
+            store.rows["k0"]["text"] = "x" * (n % 97)  # every version has other offsets
+            n += 1
+            store.flush()
+
+    th = threading.Thread(target=writer)
+    th.start()
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3.0:
+            assert len(load_rows(tmp_path)[0]) == 200
+    finally:
+        stop.set()
+        th.join()
+        store.close()

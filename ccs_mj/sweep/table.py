@@ -171,7 +171,10 @@ def load_rows(out_dir: Path) -> tuple[dict[str, dict[str, Any]], list[Path]]:
     out = Path(out_dir)
     rows: dict[str, dict[str, Any]] = {}
     if (out / "results.parquet").is_file():
-        for rec in pd.read_parquet(out / "results.parquet").to_dict("records"):
+        # one read of the whole file: pyarrow opens a path more than once, and a sweep that is running
+        # may replace the file in between (each version is whole: written aside, then renamed)
+        data = io.BytesIO((out / "results.parquet").read_bytes())
+        for rec in pd.read_parquet(data).to_dict("records"):
             row = {str(k): _native(v) for k, v in rec.items()}
             rows[str(row["key"])] = row
     parts = sorted((out / "parts").glob("*.json")) if (out / "parts").is_dir() else []

@@ -175,7 +175,7 @@ def dask(address: str, workers: int = 2) -> SweepExecutor:
     try:
         if address == "local":
             cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                               dashboard_address=None)
+                                               dashboard_address=":0")  # any free port: no clash, no warning
             client = distributed.Client(cluster)
         else:
             client = distributed.Client(address, timeout="20s")

@@ -205,10 +205,13 @@ def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm:
     return "reached" if target_error_mm <= tolerance_mm else "missed"
 
 
-def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray, disturbed: bool) -> None:
+def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray,
+                   disturbed: bool) -> tuple[float, float]:
     """Record the first contact (clearance ≤ 0) of the tip or the shaft; a tip pushed in by a
-    disturbance at its own tick is counted apart, for as long as that contact lasts."""
-    tip_in = bool(len(tip_c)) and tip_c.min() <= 0.0
+    disturbance at its own tick is counted apart, for as long as that contact lasts.
+    Returns the tick's tip and shaft clearances (the minima over the obstacles, inf without any)."""
+    tip_min, shaft_min = float(tip_c.min(initial=math.inf)), float(shaft_c.min(initial=math.inf))
+    tip_in = tip_min <= 0.0
     if tip_in and (disturbed or run.in_disturbance_contact):
         if not run.in_disturbance_contact:
             run.disturbance_contacts += 1
@@ -216,11 +219,12 @@ def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray, 
         tip_in = False
     elif not tip_in:
         run.in_disturbance_contact = False
-    shaft_in = bool(len(shaft_c)) and shaft_c.min() <= 0.0
+    shaft_in = shaft_min <= 0.0
     if run.collision is None and (tip_in or shaft_in):
         part, c = ("tip", tip_c) if tip_in else ("shaft", shaft_c)
         i = int(np.argmin(c))
         run.collision = {"t_s": t, "obstacle": i, "part": part, "depth_mm": float(-c[i]), "cause": "steering"}
+    return tip_min, shaft_min
 
 
 def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
@@ -272,7 +276,7 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                 monitor.jump(before, q[:3], t, obs)
                 disturbed = True
         tip_c, shaft_c = monitor.tip_clearance(q, obs), monitor.shaft_clearance(t, obs)
-        _check_contact(run, t, tip_c, shaft_c, disturbed)
+        tip_min, shaft_min = _check_contact(run, t, tip_c, shaft_c, disturbed)
         known, sensed = q, None
         if ekf is not None:
             for sample in sensor.observe(t, q):
@@ -285,7 +289,7 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         rec.append(t=t, tip=q[:5], delta=q[5:], joints=joints, joints_ref=cmd.q_ref,
                    joint_force=sim.data.actuator_force[sim.act_ids], disturbance_offset=offset_total,
                    target=tgt_now, obstacles=obs, desired=nan3 if cmd.desired is None else cmd.desired,
-                   tip_clearance=tip_c.min(initial=math.inf), shaft_clearance=shaft_c.min(initial=math.inf),
+                   tip_clearance=tip_min, shaft_clearance=shaft_min,
                    **sensing)
         if on_tick is not None:
             on_tick(tick, cmd)

@@ -167,6 +167,11 @@ def outcome_line(s: dict) -> str:
                 f"{c['depth_mm']:.2f} mm deep")
     extra = f" ({s['disturbance_contacts']} contact(s) caused by a disturbance at its own tick)" \
         if s.get("disturbance_contacts") else ""
+    reason = (s.get("supervisor") or {}).get("abort_reason")
+    if s["outcome"] == "aborted_unsafe" and reason:
+        extra = f": {reason}{extra}"
+    elif s["outcome"] == "missed":
+        extra = f": ended {s['target_error_mm']:.2f} mm from the target{extra}"
     return f"outcome: {s['outcome']}{extra}"
 
 

@@ -72,6 +72,7 @@ class SafetySupervisor:
         self.p0 = np.asarray(p0, float).reshape(-1, 3)
         self.reach = np.asarray(reach, float) + needle_radius + params.margin_mm + params.spacing_mm
         self._shaft: list[np.ndarray] = []  # shaft points that can ever be at risk
+        self._shaft_arr: np.ndarray | None = None  # the same, stacked (rebuilt when a point is added)
         self._last: np.ndarray | None = None
         self.stats = SupervisorStats()
         self.paused_since: float | None = None
@@ -84,6 +85,7 @@ class SafetySupervisor:
         self._last = p.copy()
         if len(self.p0) and (np.linalg.norm(self.p0 - p, axis=1) <= self.reach).any():
             self._shaft.append(p.copy())
+            self._shaft_arr = None
 
     def _gaps(self, motion: ObstacleMotion | None, centers: np.ndarray, pts: np.ndarray, lo: np.ndarray,
               hi: np.ndarray) -> np.ndarray:
@@ -104,7 +106,9 @@ class SafetySupervisor:
         """Is a recorded shaft point predicted too close within the horizon's time?"""
         if not self._shaft or not len(self.required):
             return False
-        pts = np.array(self._shaft)
+        if self._shaft_arr is None:
+            self._shaft_arr = np.array(self._shaft)
+        pts = self._shaft_arr
         lo = np.full(len(pts), t)
         hi = lo + self.p.horizon_mm / self.v_d
         return bool(self._gaps(motion, centers, pts, lo, hi).min() < -self.p.margin_mm)

@@ -148,7 +148,10 @@ def add_table2_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--seed", type=seed_arg, default=0)
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    from ccs_mj.sweep.cli import default_workers
+
+    p.add_argument("--workers", type=int, default=None,
+                   help=f"local worker processes (default: the cores available, {default_workers()})")
     p.add_argument("--out", type=Path, default=Path("renders/experiment-table2"))
     p.add_argument("--save-runs", action="store_true", help="also write every run's log under OUT")
     p.add_argument("--safety", choices=("tip", "whole-needle"), default="tip",
@@ -159,10 +162,12 @@ def add_table2_arguments(p: argparse.ArgumentParser) -> None:
 def cmd_table2(args: argparse.Namespace) -> int:
     """Reproduce Table 2: Case I vs Case II for every target (paper §5.3)."""
     from ccs_mj.errors import UserError
+    from ccs_mj.sweep.cli import default_workers
 
-    if args.repeats < 1 or args.workers < 1:
+    workers = default_workers() if args.workers is None else args.workers
+    if args.repeats < 1 or workers < 1:
         raise UserError("--repeats and --workers must be >= 1")
-    res = run_table2(args.scenario, args.repeats, args.seed, args.workers, args.out, args.save_runs, args.safety)
+    res = run_table2(args.scenario, args.repeats, args.seed, workers, args.out, args.save_runs, args.safety)
     md = markdown(res)
     atomic_write_json(args.out / "results.json", res)
     atomic_write_bytes(args.out / "results.md", md.encode())

@@ -14,6 +14,7 @@ from ccs_mj.assembly import problem_from_scenario
 from ccs_mj.errors import seed_arg
 from ccs_mj.planning.result import Status
 from ccs_mj.planning.rrtstar import plan_static
+from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
 from ccs_mj.scenario import ScenarioError, load
 
 
@@ -47,7 +48,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     out = Path(args.out or f"renders/plan-{sc.name}-t{args.target}-s{args.seed}")
     data = res.to_json()
     data.update({"scenario": sc.name, "target": args.target, "planner": args.planner, "seed": args.seed})
-    ex.write_json_atomic(out / "plan.json", data)
+    atomic_write_json(out / "plan.json", data)
     best = res.best_trajectory
     if res.status is not Status.EXACT_SOLUTION or best is None:
         return _fail(f"{res.status.value}: no valid trajectory from the entry to target {args.target} of "
@@ -66,27 +67,39 @@ _DEFAULT_REPEATS = {"planners": 5, "max-iteration": 3, "goal-bias": 3}
 
 def _experiment(name: str) -> tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]:
     def add(parser: argparse.ArgumentParser) -> None:
+        from ccs_mj.sweep.cli import default_workers
+
         parser.add_argument("--scenario", default="paper")
         parser.add_argument("--target", type=int, default=1)
         parser.add_argument("--repeats", type=int, default=_DEFAULT_REPEATS[name])
         parser.add_argument("--trees", type=int, default=100, help="trajectories per repeat")
         parser.add_argument("--seed", type=seed_arg, default=0)
-        parser.add_argument("--workers", type=int, default=1, help="worker processes")
-        parser.add_argument("--out", default=f"renders/experiment-{name}")
+        parser.add_argument("--workers", type=int, default=None,
+                            help=f"local worker processes (default: the cores available, {default_workers()})")
+        parser.add_argument("--dask", metavar="ADDRESS", default=None,
+                            help="run the plans on Dask ('local' or tcp://host:8786); needs ccs-mj[dask]")
+        parser.add_argument("--progress", choices=("bar", "lines", "off"), default=None,
+                            help="progress display (default: a bar on a terminal, lines otherwise)")
+        parser.add_argument("--out", type=Path, default=Path(f"renders/experiment-{name}"),
+                            help="results folder; its sweep/ subfolder lets a rerun resume")
 
     def run(args: argparse.Namespace) -> int:
-        if args.repeats < 1 or args.trees < 1 or args.workers < 1:
+        from ccs_mj.sweep.cli import default_workers
+
+        workers = default_workers() if args.workers is None else args.workers
+        if args.repeats < 1 or args.trees < 1 or workers < 1:
             return _fail("--repeats, --trees and --workers must be >= 1")
         try:
             load(args.scenario).target(args.target)
             res = ex.run_experiment(name, scenario=args.scenario, target=args.target, seed=args.seed,
-                                    repeats=args.repeats, trees=args.trees, workers=args.workers)
+                                    repeats=args.repeats, trees=args.trees, workers=workers, out_dir=args.out,
+                                    dask=args.dask, progress=args.progress)
         except ScenarioError as exc:
             return _fail(str(exc))
         out = Path(args.out)
-        ex.write_json_atomic(out / "results.json", res)
+        atomic_write_json(out / "results.json", res)
         md = ex.to_markdown(res)
-        ex.write_text_atomic(out / "results.md", md)
+        atomic_write_bytes(out / "results.md", md.encode())
         msg = ex.plot(res, out / f"{name}.png")
         print(md)
         print(msg or f"wrote {out / 'results.json'}, {out / 'results.md'}, {out / (name + '.png')}")

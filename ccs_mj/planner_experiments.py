@@ -1,26 +1,18 @@
 """Planner experiments of paper §5.2 (Fig. 6-7): planners, max-iteration, goal-bias.
 
-Each experiment is a list of independent tasks (setting × repeat); task k of an experiment
-uses ``numpy.random.default_rng([seed, k])``, so the numbers do not depend on how many worker
-processes run the tasks (timings of course do).
+Each experiment is the shipped plan sweep of the same name (``ccs_mj/sweeps/NAME.toml``) with the
+command line's scenario, target, seed, repeats and trees: it runs through :mod:`ccs_mj.sweep`, so it
+shows progress, resumes from ``OUT/sweep`` after an interruption and runs on Dask with ``--dask``.
+Job i plans with ``numpy.random.default_rng([seed, i])`` (i = setting × repeats + repeat), so the
+numbers do not depend on how many workers run the jobs (timings of course do).
 """
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
-
-import numpy as np
-
-from ccs_mj.assembly import problem_from_scenario
-from ccs_mj.planning.rrtstar import plan_static
-from ccs_mj.scenario import load
 
 # What the paper reports (§5.2, Fig. 6-7); None where it gives only a chart.
 PAPER = {
@@ -28,79 +20,45 @@ PAPER = {
     "max-iteration": "maxIteration = 40 chosen: success rate almost saturated, time and mean iterations acceptable",
     "goal-bias": "P_threshold = 15 % chosen; large values lose the exploration of unknown space",
 }
+NAMES = tuple(PAPER)
 
 
-def run_task(task: dict[str, Any]) -> dict[str, Any]:
-    """One plan of ``task['trees']`` trees; returns the Fig. 6-7 metrics (picklable, top level)."""
-    sc = load(task["scenario"])
-    base = sc.planner
-    params = replace(base, **task.get("overrides", {}))
-    prob = problem_from_scenario(sc, task["target"])
-    rng = np.random.default_rng([task["seed"], task["index"]])
+def experiment_sweep(name: str, scenario: Any = "paper", target: int = 1, seed: int = 0, repeats: int = 5,
+                     trees: int = 100) -> Any:
+    """The sweep of experiment ``name``: the shipped sweep's settings (variants, overrides) with these
+    scenario, target, seed, repeats and trees."""
+    from ccs_mj import sweep
+
+    if name not in PAPER:
+        raise ValueError(f"unknown experiment {name!r}: one of {', '.join(NAMES)}")
+    shipped = sweep.spec.load(name)
+    overrides = {o.name: list(o.values) for o in shipped.overrides}
+    return sweep.make(scenario, name=name, kind="plan", targets=[target], seeds=[seed],
+                      plan={"variant": list(shipped.plan.variants), "trees": trees, "repeats": repeats},
+                      overrides=overrides)
+
+
+def run_experiment(name: str, *, scenario: Any = "paper", target: int = 1, seed: int = 0, repeats: int = 5,
+                   trees: int = 100, workers: int = 1, out_dir: Path | None = None, dask: str | None = None,
+                   progress: str | None = "off") -> dict[str, Any]:
+    """Run experiment ``name``: per setting, means over ``repeats`` plans of ``trees`` trajectories.
+
+    With ``out_dir``, the sweep folder is ``out_dir/sweep`` (a rerun skips the plans already there).
+    Returns ``rows`` (per setting, :func:`ccs_mj.sweep.aggregate.experiment_rows`) and ``raw`` (one
+    row per plan, the sweep's table).
+    """
+    from ccs_mj import sweep
+    from ccs_mj.sweep.aggregate import experiment_rows
+
+    sw = experiment_sweep(name, scenario, target, seed, repeats, trees)
     t0 = time.perf_counter()
-    r = plan_static(prob, params, rng, variant=task["variant"], trees=task["trees"])
-    dt = time.perf_counter() - t0
-    valid = [t for t in r.trajectories if t.valid]
-    return {
-        "setting": task["setting"], "variant": task["variant"], "repeat": task["repeat"],
-        "success_rate": len(valid) / max(1, len(r.trajectories)),
-        "nodes": float(np.mean([t.nodes for t in valid])) if valid else None,
-        "cost": float(np.mean([t.cost for t in valid])) if valid else None,
-        "best_cost": float(min(t.cost for t in valid)) if valid else None,
-        "iterations": float(np.mean([t.iterations for t in valid])) if valid else None,
-        "time_s": dt, "rewires": int(r.info.get("rewires", 0)),
-    }
-
-
-def _run_all(tasks: list[dict[str, Any]], workers: int) -> list[dict[str, Any]]:
-    if workers <= 1:
-        return [run_task(t) for t in tasks]
-    with ProcessPoolExecutor(max_workers=workers) as ex:
-        return list(ex.map(run_task, tasks))
-
-
-def _mean(xs: list[Any]) -> float | None:
-    xs = [x for x in xs if x is not None]
-    return float(np.mean(xs)) if xs else None
-
-
-def build_tasks(name: str, scenario: str, target: int, seed: int, repeats: int, trees: int) -> list[dict]:
-    """The task list of experiment ``name`` (``planners``, ``max-iteration``, ``goal-bias``)."""
-    if name == "planners":
-        settings = [(v, v, {}) for v in ("proposed", "conventional")]
-    elif name == "max-iteration":
-        settings = [(m, "proposed", {"max_iterations": m}) for m in range(10, 101, 10)]
-    elif name == "goal-bias":
-        settings = [(b, "proposed", {"goal_bias": b / 100}) for b in range(5, 51, 5)]
-    else:
-        raise ValueError(f"unknown experiment {name!r}")
-    tasks = []
-    for setting, variant, ov in settings:
-        for rep in range(repeats):
-            tasks.append({"setting": setting, "variant": variant, "overrides": ov, "repeat": rep,
-                          "scenario": scenario, "target": target, "seed": seed, "index": len(tasks),
-                          "trees": trees})
-    return tasks
-
-
-def run_experiment(name: str, *, scenario: str = "paper", target: int = 1, seed: int = 0, repeats: int = 5,
-                   trees: int = 100, workers: int = 1) -> dict[str, Any]:
-    """Run experiment ``name``: per setting, means over ``repeats`` plans of ``trees`` trajectories."""
-    tasks = build_tasks(name, scenario, target, seed, repeats, trees)
-    raw = _run_all(tasks, workers)
-    rows = []
-    for setting in dict.fromkeys(t["setting"] for t in tasks):
-        rs = [r for r in raw if r["setting"] == setting]
-        rows.append({
-            "setting": setting, "variant": rs[0]["variant"],
-            "success_rate": _mean([r["success_rate"] for r in rs]),
-            "nodes": _mean([r["nodes"] for r in rs]), "cost": _mean([r["cost"] for r in rs]),
-            "best_cost": _mean([r["best_cost"] for r in rs]),
-            "iterations": _mean([r["iterations"] for r in rs]),
-            "time_s": _mean([r["time_s"] for r in rs]), "rewires": int(sum(r["rewires"] for r in rs)),
-        })
-    return {"experiment": name, "scenario": scenario, "target": target, "seed": seed, "repeats": repeats,
-            "trajectories_per_repeat": trees, "rows": rows, "raw": raw, "paper": PAPER[name]}
+    df = sweep.run(sw, out_dir=None if out_dir is None else Path(out_dir) / "sweep", workers=workers, dask=dask,
+                   progress=progress)
+    elapsed = time.perf_counter() - t0
+    return {"experiment": name, "scenario": scenario if isinstance(scenario, str) else getattr(scenario, "name", "?"),
+            "target": target, "seed": seed, "repeats": repeats, "trajectories_per_repeat": trees,
+            "workers": workers, "time_s": elapsed, "rows": experiment_rows(df, name),
+            "raw": df.to_dict(orient="records"), "paper": PAPER[name]}
 
 
 def _fmt(x: Any, nd: int = 3) -> str:
@@ -130,23 +88,6 @@ def to_markdown(res: dict[str, Any]) -> str:
     if name != "planners":
         lines += ["", f"Paper: {res['paper']}."]
     return "\n".join(lines) + "\n"
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to ``path`` via a temporary file and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1)
-    os.replace(tmp, path)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def plot(res: dict[str, Any], path: Path) -> str | None:

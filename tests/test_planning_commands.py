@@ -3,6 +3,8 @@
 import argparse
 import json
 
+import pytest
+
 from ccs_mj import plan_command as commands
 from ccs_mj.planner_experiments import run_experiment
 
@@ -41,3 +43,68 @@ def test_experiment_same_numbers_regardless_of_workers(tmp_path):
     add, run = commands.EXPERIMENTS["max-iteration"]
     assert run(_args(add, ["--repeats", "1", "--trees", "3", "--out", str(tmp_path)])) == 0
     assert (tmp_path / "results.json").exists() and (tmp_path / "results.md").exists()
+
+
+def _reference_rows(name: str, values: list, repeats: int, trees: int, seed: int) -> list[dict]:
+    """Fig. 6-7 rows computed directly with plan_static, independently of the sweep machinery:
+    plan i (setting-major, then repeat) uses default_rng([seed, i])."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from ccs_mj.assembly import problem_from_scenario
+    from ccs_mj.planning.rrtstar import plan_static
+    from ccs_mj.scenario import load
+
+    sc = load("paper")
+    prob = problem_from_scenario(sc, 1)
+    key = {"max-iteration": "max_iterations", "goal-bias": "goal_bias"}.get(name)
+    rows, i = [], 0
+    for v in values:
+        variant = v if name == "planners" else "proposed"
+        params = sc.planner if key is None else replace(sc.planner, **{key: v})
+        per = []
+        for _ in range(repeats):
+            r = plan_static(prob, params, np.random.default_rng([seed, i]), variant=variant, trees=trees)
+            i += 1
+            ok = [t for t in r.trajectories if t.valid]
+            per.append((len(ok) / len(r.trajectories), np.mean([t.nodes for t in ok]) if ok else None))
+        nodes = [n for _, n in per if n is not None]
+        rows.append({"success_rate": float(np.mean([s for s, _ in per])),
+                     "nodes": float(np.mean(nodes)) if nodes else None})
+    return rows
+
+
+def test_experiments_equal_direct_plans() -> None:
+    """`experiment planners|goal-bias` (run as sweeps) give the numbers of plain plan_static calls."""
+    for name, values, setting in (("planners", ["proposed", "conventional"], ["proposed", "conventional"]),
+                                  ("goal-bias", [b / 100 for b in range(5, 51, 5)], list(range(5, 51, 5)))):
+        res = run_experiment(name, repeats=2, trees=4, seed=5)
+        assert [r["setting"] for r in res["rows"]] == setting
+        ref = _reference_rows(name, values, 2, 4, 5)
+        for mine, want in zip(res["rows"], ref, strict=True):
+            assert mine["success_rate"] == pytest.approx(want["success_rate"], abs=1e-12)
+            assert (mine["nodes"] is None) == (want["nodes"] is None)
+            if want["nodes"] is not None:
+                assert mine["nodes"] == pytest.approx(want["nodes"], abs=1e-12)
+        assert len(res["raw"]) == 2 * len(values)
+
+
+def test_experiment_resumes_from_its_sweep_folder(tmp_path) -> None:
+    """A rerun into the same --out plans nothing new and gives the same rows."""
+    a = run_experiment("planners", repeats=1, trees=3, out_dir=tmp_path)
+    assert (tmp_path / "sweep" / "results.parquet").exists()
+    b = run_experiment("planners", repeats=1, trees=3, out_dir=tmp_path)
+    strip = [{k: v for k, v in r.items() if k != "time_s"} for r in a["rows"]]
+    assert strip == [{k: v for k, v in r.items() if k != "time_s"} for r in b["rows"]]
+    assert [r["time_s"] for r in a["rows"]] == [r["time_s"] for r in b["rows"]]  # kept rows, not recomputed
+
+
+def test_max_iteration_experiment_is_the_paper_grid() -> None:
+    from ccs_mj.planner_experiments import experiment_sweep
+    from ccs_mj.sweep.jobs import expand
+
+    jobs = expand(experiment_sweep("max-iteration", repeats=3, trees=7, seed=2))
+    assert [dict(j.params)["planner.max_iterations"] for j in jobs] == [m for m in range(10, 101, 10) for _ in range(3)]
+    assert [j.job for j in jobs] == list(range(30))
+    assert {(j.seed, j.trees, j.variant) for j in jobs} == {(2, 7, "proposed")}

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import importlib
 import json
 import os
 from pathlib import Path
@@ -162,30 +161,6 @@ def _toml(raw: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _experiments_module() -> object:
-    for name in ("ccs_mj.planner_experiments", "ccs_mj.planning.experiments"):
-        try:
-            return importlib.import_module(name)
-        except ImportError:
-            continue
-    pytest.skip("the planner experiments module (build_tasks, run_experiment) is not found")
-
-
-@pytest.mark.parametrize("name", ["planners", "max-iteration", "goal-bias"])
-def test_plan_sweeps_are_the_experiments_tasks(name: str) -> None:
-    """Same settings, same order, same rng index as ``ccs-mj experiment NAME``."""
-    ex = _experiments_module()
-    sw = spec.load(name)
-    tasks = ex.build_tasks(name, "paper", 1, 0, sw.plan.repeats, sw.plan.trees)
-    js = expand(sw)
-    assert len(js) == len(tasks)
-    for j, t in zip(js, tasks, strict=True):
-        assert (j.variant, j.repeat, j.job, j.seed, j.target, j.trees) == (
-            t["variant"], t["repeat"], t["index"], t["seed"], t["target"], t["trees"])
-        for key, value in t["overrides"].items():
-            assert dict(j.params)[f"planner.{key}"] == value
-
-
 def test_table2_sweep_is_the_experiments_runs() -> None:
     js = expand(spec.load("table2"))
     assert sorted((j.target, j.seed, j.case) for j in js) == sorted(
@@ -296,22 +271,6 @@ def test_table2_sweep_reproduces_experiment_table2(tmp_path: Path) -> None:
                 for t, r in rows.items()}
 
     assert untimed(aggregate.table2_rows(sweep.run(sw, progress="off"))) == untimed(ref["rows"])
-
-
-@pytest.mark.parametrize("name,overrides", [
-    ("planners", {}),
-    ("max-iteration", {"planner.max_iterations": list(range(10, 101, 10))}),
-    ("goal-bias", {"planner.goal_bias": [b / 100 for b in range(5, 51, 5)]}),
-])
-def test_planner_aggregation_equals_experiment(name: str, overrides: dict) -> None:
-    """The experiment's rows (but wall times) from the sweep's table, on a small configuration."""
-    ex = _experiments_module()
-    ref = ex.run_experiment(name, repeats=2, trees=6)
-    variants = ["proposed", "conventional"] if name == "planners" else ["proposed"]
-    sw = spec.make("paper", kind="plan", targets=[1], plan={"variant": variants, "trees": 6, "repeats": 2},
-                   overrides=overrides)
-    mine = aggregate.experiment_rows(sweep.run(sw, progress="off"), name)
-    assert [{**r, "time_s": None} for r in mine] == [{**r, "time_s": None} for r in ref["rows"]]
 
 
 def test_estimate_is_a_t_interval() -> None:

@@ -16,6 +16,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,6 +32,7 @@ from ccs_mj.cosim import Command, Commander, RunResult, Tick, run_cosim
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.errors import UserError, seed_arg
 from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
+from ccs_mj.provenance import provenance
 from ccs_mj.runlog import atomic_write_json
 from ccs_mj.tracker import trajectories_json
 
@@ -88,8 +90,10 @@ def open_loop_program(sc: S.Scenario, target: int, spec: str | None, length: flo
 
 def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_loop: str | None = None,
         length: float | None = None, static: bool = False, disturbances: bool = True,
-        out_dir: Path | None = None) -> RunResult:
+        out_dir: Path | None = None, options: dict[str, Any] | None = None) -> RunResult:
     """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given).
+
+    ``options`` (e.g. the command line's) are recorded in the summary's ``provenance`` block.
 
     ``sc`` is a :class:`~ccs_mj.scenario.Scenario`, a built-in scenario name or a path to a TOML file.
     An ``out_dir`` from an earlier run loses that run's outputs first (its ``trajectories.json`` and
@@ -105,11 +109,12 @@ def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_
     if case == "open-loop":
         cmd = open_loop_program(sc, target, open_loop, length)
         return run_commander(sc, target, cmd, rng, seed=seed, case=case, static=static, disturbances=disturbances,
-                             out_dir=out_dir)
-    return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances, out_dir=out_dir)
+                             out_dir=out_dir, options=options)
+    return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances, out_dir=out_dir,
+                           options=options)
 
 
-RUN_OUTPUTS = ("log.npz", "summary.json", "trajectories.json", "trajectories.npz")
+RUN_OUTPUTS = ("log.npz", "summary.json", "trajectories.json", "trajectories.npz", "scenario.json")
 
 
 def clear_run_outputs(out_dir: Path) -> None:
@@ -125,21 +130,28 @@ def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.ran
                   seed: int | None = None, case: str = "open-loop", static: bool = False, disturbances: bool = True,
                   out_dir: Path | None = None, setup_time_s: float = 0.0, env: Environment | None = None,
                   dist: Disturbances | None = None, on_tick: Callable[[Tick, Command], None] | None = None,
-                  sensor_rng: np.random.Generator | None = None) -> RunResult:
+                  sensor_rng: np.random.Generator | None = None, options: dict[str, Any] | None = None) -> RunResult:
     """Co-simulate ``sc`` with any commander (open-loop program, tracker, your own).
 
-    The environment and the disturbances are drawn from ``rng`` in that order unless given.
+    The environment and the disturbances are drawn from ``rng`` in that order unless given. The
+    summary's ``provenance`` records the code (version, git revision), the scenario's hash and
+    ``options``; with ``out_dir``, the resolved scenario is written beside it (``scenario.json``).
     """
     sensor_rng = rng.spawn(1)[0] if sensor_rng is None else sensor_rng  # spawning leaves rng's stream as is
     env = environment_from_scenario(sc, target, rng, static=static) if env is None else env
     dist = disturbances_from_scenario(sc, rng, disturbances) if dist is None else dist
-    meta = {"scenario": sc.name, "seed": seed, "case": case, "target_index": target}
+    prov = provenance(sc.name, sc.raw, options)
+    meta = {"scenario": sc.name, "seed": seed, "case": case, "target_index": target, "provenance": prov}
+    if out_dir is not None:
+        atomic_write_json(Path(out_dir) / "scenario.json", {"hash": prov["scenario_hash"], "name": sc.name,
+                                                            "source": sc.source, "raw": sc.raw})
     return run_cosim(cosim_setup(sc), env, dist, commander, meta=meta, setup_time_s=setup_time_s,
                      out_dir=out_dir, on_tick=on_tick, sensor_rng=sensor_rng)
 
 
 def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: str, rng: np.random.Generator, *,
-                    static: bool = False, disturbances: bool = True, out_dir: Path | None = None) -> RunResult:
+                    static: bool = False, disturbances: bool = True, out_dir: Path | None = None,
+                    options: dict[str, Any] | None = None) -> RunResult:
     """Case I (``preop``) or Case II (``intraop``) through the co-simulation; also ``trajectories.json``.
 
     ``rng`` is split in two: the plan and the tracker's replans draw from one, the environment
@@ -151,7 +163,8 @@ def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: s
     t0 = time.perf_counter()
     tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng)
     res = run_commander(sc, target_index, tracker, run_rng, seed=seed, case=case, out_dir=out_dir,
-                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng)
+                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng,
+                        options=options)
     res.extra["tracker"] = tracker
     res.extra["plan"] = tracker.plan
     if out_dir is not None:
@@ -182,7 +195,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError(f"--open-loop contradicts --case {case}")
     out = args.out or default_out(sc.name, case, args.target, args.seed)
     res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
-              static=args.static, disturbances=not args.no_disturbance, out_dir=out)
+              static=args.static, disturbances=not args.no_disturbance, out_dir=out,
+              options={"command": "run", **{k: v if isinstance(v, (bool, int, float, str, type(None))) else str(v)
+                                            for k, v in vars(args).items() if not k.startswith("_")}})
     s = res.summary
     clear = s["min_clearance_mm"]
     line = (f"{case}: {s['stop_reason']} after {s['sim_time_s']:.1f} s simulated "

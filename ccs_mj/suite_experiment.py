@@ -274,7 +274,7 @@ def check_feasible(raw: dict[str, Any], source: str, name: str, seed: int, trees
 
 
 def _feasibility_key(scenario_hash: str, seed: int, trees: int) -> str:
-    from ccs_mj.sweep.jobs import digest
+    from ccs_mj.provenance import digest
     from ccs_mj.sweep.project import code_version
 
     return digest({"scenario": scenario_hash, "seed": seed, "trees": trees, "chunk": FEASIBILITY_CHUNK,

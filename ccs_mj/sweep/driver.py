@@ -26,6 +26,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from ccs_mj.provenance import SCHEMA_VERSION
 from ccs_mj.sweep import spec
 from ccs_mj.sweep.executors import SweepExecutor, make, wrap
 from ccs_mj.sweep.jobs import Job, error_row, execute, expand
@@ -38,7 +39,6 @@ from ccs_mj.sweep.project import (
     package_version,
     scenario_type,
 )
-from ccs_mj.sweep.rows import SCHEMA_VERSION
 from ccs_mj.sweep.table import ResultsStore
 
 MAX_DEATHS = 2  # a job that ran alone when its worker died this many times becomes an error row

@@ -15,8 +15,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import datetime
-import hashlib
-import json
 import os
 import socket
 import time
@@ -26,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ccs_mj.provenance import SCHEMA_VERSION, canonical_json, digest, scenario_digest
 from ccs_mj.sweep import overrides as ov
 from ccs_mj.sweep.project import (
     ScenarioError,
@@ -37,26 +36,16 @@ from ccs_mj.sweep.project import (
     plan_case,
     run_case,
 )
-from ccs_mj.sweep.rows import SCHEMA_VERSION, scalar, summary_columns
+from ccs_mj.sweep.rows import scalar, summary_columns
 from ccs_mj.sweep.spec import BaseScenario, RunOptions, Sweep
 
 WORKER_ENV = "CCS_MJ_SWEEP_WORKER"  # set in every process that runs jobs: a sweep there runs inline
 KEY_VERSION = 1  # bump when the key document changes
 
 
-def canonical_json(obj: Any) -> str:
-    """Sorted keys, no spaces, ASCII, shortest float repr; NaN/inf refused (not JSON)."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
-
-
-def digest(obj: Any, n: int = 16) -> str:
-    """First ``n`` hex digits of the SHA-256 of ``obj``'s canonical JSON."""
-    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:n]
-
-
 def scenario_hash(sc: BaseScenario) -> str:
     """Content hash of a resolved scenario (its document and name; not where the file was)."""
-    return digest({"name": sc.name, "raw": sc.raw})
+    return scenario_digest(sc.name, sc.raw)
 
 
 @dataclass(frozen=True)

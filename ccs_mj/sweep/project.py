@@ -8,18 +8,16 @@ module moved by a refactor is a one-line fix in this file, and so that importing
 
 from __future__ import annotations
 
-import functools
-import os
-import subprocess
 from pathlib import Path
 from typing import Any
 
 from ccs_mj.errors import UserError
+from ccs_mj.provenance import CODE_VERSION_ENV, code_version, git_revision, package_version
 from ccs_mj.scenario import ScenarioError
 
 __all__ = ["UserError", "ScenarioError", "scenario_from_dict", "load_scenario_file", "resolve_scenario",
            "builtin_scenarios", "run_case", "plan_case", "atomic_write_bytes", "atomic_write_json",
-           "package_version", "git_revision", "code_version", "package_data_dir"]
+           "package_version", "git_revision", "code_version", "CODE_VERSION_ENV", "package_data_dir"]
 
 
 # --- scenarios ------------------------------------------------------------------------------------
@@ -125,12 +123,6 @@ def atomic_write_json(path: Path, obj: Any) -> None:
     write(path, obj)
 
 
-def package_version() -> str:
-    from ccs_mj import __version__
-
-    return str(__version__)
-
-
 def package_data_dir(name: str) -> Path:
     """A data folder shipped inside the ``ccs_mj`` package (e.g. ``sweeps``)."""
     import importlib.resources
@@ -138,37 +130,5 @@ def package_data_dir(name: str) -> Path:
     return Path(str(importlib.resources.files("ccs_mj").joinpath(name)))
 
 
-@functools.cache
-def git_revision() -> str | None:
-    """The git commit of the checkout the package runs from, or None (not a checkout, no git)."""
-    root = Path(__file__).resolve().parents[2]
-    if not (root / ".git").exists():
-        return None
-    try:
-        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=10, env={**os.environ, "GIT_OPTIONAL_LOCKS": "0"})
-    except (OSError, subprocess.SubprocessError):
-        return None
-    rev = out.stdout.strip()
-    return rev if out.returncode == 0 and rev else None
-
-
-CODE_VERSION_ENV = "CCS_MJ_CODE_VERSION"  # if set, the code version, verbatim
-
-
-def code_version() -> str:
-    """The version that rows are made by: ``<version>+g<12 hex of the commit>`` (just ``<version>``
-    outside a git checkout), or ``$CCS_MJ_CODE_VERSION`` when set.
-
-    Uncommitted edits are not part of it: a row records the code that was committed. The
-    variable pins the version, e.g. for workers that run the same release from checkouts at
-    different commits.
-    """
-    pinned = os.environ.get(CODE_VERSION_ENV)
-    return pinned if pinned else _code_version()
-
-
-@functools.cache
-def _code_version() -> str:
-    rev = git_revision()
-    return package_version() + (f"+g{rev[:12]}" if rev else "")
+# package_version, git_revision, code_version, CODE_VERSION_ENV live in the base layer
+# (ccs_mj.provenance, shared with every summary.json) and are re-exported here for the sweep's modules

@@ -13,8 +13,6 @@ import json
 import math
 from typing import Any
 
-SCHEMA_VERSION = 1
-
 # Identity columns first (in this order), then parameters, then the summary, then these.
 IDENTITY = ("key", "job", "sweep", "kind", "scenario", "scenario_hash", "case", "target", "seed", "variant",
             "trees", "repeat", "run.static", "run.disturbances", "run.open_loop", "run.length")
@@ -23,7 +21,7 @@ META = ("job_wall_s", "worker", "finished_at", "code_version", "ccs_mj_version",
 # Columns that differ between two runs of the same job (timings, where and when it ran).
 VOLATILE = ("job_wall_s", "worker", "finished_at", "wall_time_s", "realtime_factor", "setup_time_s", "time_s",
             "replan_ms.median", "replan_ms.p95", "replan_ms.max", "preop_plan.time_s")
-_DUPLICATES = ("scenario", "seed", "case", "target_index")
+_DUPLICATES = ("scenario", "seed", "case", "target_index", "provenance")  # provenance: the row has its own META columns
 
 
 def scalar(v: Any) -> Any:

@@ -22,7 +22,7 @@ from ccs_mj.robot.plant import robot_joint_limits
 from ccs_mj.scenario import Scenario, ScenarioError
 from ccs_mj.supervisor import SafetySupervisor
 from ccs_mj.tracker import AbortBeforeInsertion, ChainedTracker
-from ccs_mj.world_model import motion_from_environment
+from ccs_mj.world_model import ObservedWorld, motion_from_environment
 
 
 def problem_from_scenario(scenario: Scenario, target_index: int, obstacles_mm: np.ndarray | None = None,
@@ -84,9 +84,25 @@ def disturbances_from_scenario(sc: Scenario, rng: np.random.Generator, enabled: 
     return Disturbances(sc.disturbance if enabled else Disturbance(), rng)
 
 
+def observed_world(sc: Scenario, env: Environment, rng: np.random.Generator) -> ObservedWorld | None:
+    """With ``[sensing] obstacle_motion = "estimated"``: the imaging world model, warmed up on ``warmup_s``
+    of images before the insertion (noise and the directions before t = 0 drawn from ``rng``); else None."""
+    if sc.sensing.obstacle_motion != "estimated":
+        return None
+    noise_rng, history_rng = rng.spawn(2)
+    world = ObservedWorld(sc.sensing, env.obstacles.period, env.obstacle_radius, float(env.target.period[0]),
+                          noise_rng)
+    world.warm_up(env, history_rng)
+    try:
+        world.require_images(sc.source)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    return world
+
+
 def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator, params: PlannerParams,
                       env: Environment | None = None, motion_aware: bool = True,
-                      safety: str = "tip") -> tuple[Problem, PlanResult]:
+                      safety: str = "tip", world: ObservedWorld | None = None) -> tuple[Problem, PlanResult]:
     """Algorithm 1 from the entry point with the initial environment.
 
     With ``env`` and ``motion_aware``, moving obstacles are checked where they can be (their motion
@@ -97,11 +113,19 @@ def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
     obstacles' initial positions (``plan.info["motion_aware"]`` says which); no plan at all is a
     UserError. ``"whole-needle"``: nothing falls back; the plan may have no trajectory, and the run
     then ends ``aborted_unsafe`` before insertion (:func:`closed_loop_tracker`).
+
+    With an estimated ``world`` (:func:`observed_world`), the plan sees only the estimate at t = 0:
+    obstacle centres, target, radii grown by the uncertainty, and the estimated motion.
     """
     problem = problem_from_scenario(sc, target_index)
-    moving = motion_aware and env is not None and bool(env.obstacles.amplitude.any())
-    if moving:
+    if world is not None:
+        problem = problem.with_environment(world.centres(0.0), world.target(0.0), obstacle_radii=world.radii(0.0))
+        motion = world.motion(0.0, sc.needle.speed) if motion_aware else None
+    elif motion_aware and env is not None and bool(env.obstacles.amplitude.any()):
         motion = motion_from_environment(env, 0.0, sc.needle.speed)
+    else:
+        motion = None
+    if motion is not None:
         plan = plan_static(problem.with_environment(motion=motion, clearance=safety), params, rng)
         plan.info["motion_aware"] = True
         if plan.best_trajectory is not None or safety == "whole-needle":
@@ -118,8 +142,12 @@ def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
 
 
 def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environment,
-                        rng: np.random.Generator) -> ChainedTracker | AbortBeforeInsertion:
-    """Case I (``preop``) or II (``intraop``): the preoperative plan (drawn from ``rng``) and its tracker."""
+                        rng: np.random.Generator, world: ObservedWorld | None = None
+                        ) -> ChainedTracker | AbortBeforeInsertion:
+    """Case I (``preop``) or II (``intraop``): the preoperative plan (drawn from ``rng``) and its tracker.
+
+    ``world``: estimated obstacles (:func:`observed_world`); the plan, the replans and the supervisor
+    then use only the estimate."""
     if case not in ("preop", "intraop"):
         raise ValueError(f"case must be 'preop' or 'intraop', got {case!r}")
     ctrl = sc.controller
@@ -131,7 +159,8 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
     if sc.needle.speed > rate:
         raise UserError(f"{sc.source}: [needle].speed {sc.needle.speed} mm/s is above the cannula's rate limit "
                         f"{rate} mm/s (actuator ctrlrange in models/ccs_robot.xml): lower the speed")
-    problem, plan = preoperative_plan(sc, target_index, rng, sc.planner, env, ctrl.replan.motion_aware, ctrl.safety)
+    problem, plan = preoperative_plan(sc, target_index, rng, sc.planner, env, ctrl.replan.motion_aware, ctrl.safety,
+                                      world)
     if plan.best_trajectory is None:
         trees = len(plan.trajectories)
         reason = (f"no preoperative plan keeps the whole needle clear ({trees} trees of "
@@ -139,8 +168,13 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
         return AbortBeforeInsertion(plan, reason, ctrl.gains)
     supervisor = None
     if ctrl.supervised:
-        ob = env.obstacles
-        supervisor = SafetySupervisor(ctrl.supervisor, env.obstacle_radius, 0.5 * sc.needle.diameter,
-                                      sc.needle.speed, env.obstacle_radius + ob.amplitude, ob.p0)
+        if world is None:
+            radius, amplitude, p0 = env.obstacle_radius, env.obstacles.amplitude, env.obstacles.p0
+        else:  # the estimate at t = 0: its uncertainty only shrinks later (motion_estimation)
+            e = world.estimate(0.0)
+            radius, amplitude, p0 = world.radii(0.0), e.amplitude_bound[:-1], e.p0[:-1]
+        supervisor = SafetySupervisor(ctrl.supervisor, radius, 0.5 * sc.needle.diameter,
+                                      sc.needle.speed, radius + amplitude, p0)
     return ChainedTracker(env, problem, plan, case, ctrl, sc.planner, rng,
-                          k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt, supervisor=supervisor)
+                          k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt, supervisor=supervisor,
+                          world=world)

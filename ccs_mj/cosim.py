@@ -34,6 +34,7 @@ from ccs_mj.robot import plant
 from ccs_mj.runlog import Recorder, atomic_write_json, atomic_write_npz
 from ccs_mj.sensing import SensingParams, TipTracker
 from ccs_mj.tissue import TissueParams
+from ccs_mj.world_model import ObservedWorld
 
 
 @dataclass(frozen=True)
@@ -110,14 +111,16 @@ class _Run:
 
     def __init__(self, setup: CosimSetup, env: Environment, dist: Disturbances, commander: Commander,
                  sim: plant.SimModel, meta: dict[str, Any], setup_s: float,
-                 sensor_rng: np.random.Generator | None = None) -> None:
+                 sensor_rng: np.random.Generator | None = None, world: ObservedWorld | None = None) -> None:
         self.setup, self.env, self.dist, self.commander, self.sim = setup, env, dist, commander, sim
+        self.world = world
         self.meta, self.setup_s = meta, setup_s
         m = len(env.obstacle_radius)
         self.rec = Recorder({"t": (), "tip": (5,), "delta": (2,), "joints": (3,), "joints_ref": (3,),
                              "joint_force": (3,), "disturbance_offset": (3,), "target": (3,),
                              "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": (),
-                             **({} if setup.sensing.perfect else {"tip_measured": (5,), "tip_estimate": (5,)})},
+                             **({} if setup.sensing.perfect else {"tip_measured": (5,), "tip_estimate": (5,)}),
+                             **({} if world is None else {"obstacles_observed": (m, 3), "target_observed": (3,)})},
                             capacity=int(setup.max_time / setup.control_dt) + 2)
         self.q = np.array([*setup.entry, 0.0, 0.0])
         self.joints, _ = plant.read_joints(sim)
@@ -170,6 +173,7 @@ class _Run:
             "sensing": {f.name: getattr(self.setup.sensing, f.name) for f in fields(SensingParams)},
             "k_scale": self.setup.tissue.k_scale,
             "estimation_error_mm": _estimation_error(log),
+            "observation_error_mm": _observation_error(log),
             "mujoco_warnings": plant.warnings(self.sim),
         }
         report = getattr(self.commander, "report", None)
@@ -187,13 +191,28 @@ class _Run:
         return RunResult(s, log, out_dir)
 
 
+def _error_stats(e: np.ndarray) -> dict[str, float]:
+    """mean, RMS, p99 and max of the errors ``e`` [mm] (zeros when there are none)."""
+    if not e.size:
+        return {"mean": 0.0, "rms": 0.0, "p99": 0.0, "max": 0.0}
+    return {"mean": float(e.mean()), "rms": float(np.sqrt((e * e).mean())), "p99": float(np.percentile(e, 99)),
+            "max": float(e.max())}
+
+
 def _estimation_error(log: dict[str, np.ndarray]) -> dict[str, float]:
     """|estimated − true tip position| over the run (0 with a perfect sensor) [mm]."""
     if "tip_estimate" not in log or not len(log["t"]):
-        return {"mean": 0.0, "rms": 0.0, "p99": 0.0, "max": 0.0}
-    e = np.linalg.norm(log["tip_estimate"][:, :3] - log["tip"][:, :3], axis=1)
-    return {"mean": float(e.mean()), "rms": float(np.sqrt((e * e).mean())), "p99": float(np.percentile(e, 99)),
-            "max": float(e.max())}
+        return _error_stats(np.zeros(0))
+    return _error_stats(np.linalg.norm(log["tip_estimate"][:, :3] - log["tip"][:, :3], axis=1))
+
+
+def _observation_error(log: dict[str, np.ndarray]) -> dict[str, dict[str, float]] | None:
+    """|estimated − true| centres of the obstacles (every obstacle, every tick) and of the target [mm];
+    None when the robot was given the truth (``obstacle_motion = "oracle"``)."""
+    if "obstacles_observed" not in log:
+        return None
+    return {"obstacles": _error_stats(np.linalg.norm(log["obstacles_observed"] - log["obstacles"], axis=2).ravel()),
+            "target": _error_stats(np.linalg.norm(log["target_observed"] - log["target"], axis=1))}
 
 
 def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm: float, tolerance_mm: float) -> str:
@@ -233,7 +252,8 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     setup, env, dist, commander, sim, rec = run.setup, run.env, run.dist, run.commander, run.sim, run.rec
     n_sub, dt = setup.steps_per_tick, setup.control_dt
     k = setup.needle_k * setup.tissue.k_scale  # the tissue's true k (the robot's models keep needle_k)
-    sensor, ekf = run.tracker_sensor, run.ekf
+    sensor, ekf, world = run.tracker_sensor, run.ekf, run.world
+    seen: dict[str, np.ndarray] = {}
     nan5 = np.full(5, np.nan)
     radius = env.obstacle_radius
     max_ticks = int(round(setup.max_time / dt))
@@ -283,14 +303,20 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                 ekf.update(sample.t_taken, sample.z)
                 sensed = sample.z
             known = ekf.state()
-        tick = Tick(i, t, known, joints, rates, obs, radius, tgt_now)
+        if world is not None:  # the robot sees obstacles and target only through imaging
+            world.observe(t, np.concatenate([obs, tgt_now[None]]))
+            obs_known, tgt_known = world.centres(t), world.target(t)
+            seen = {"obstacles_observed": obs_known, "target_observed": tgt_known}
+        else:
+            obs_known, tgt_known = obs, tgt_now
+        tick = Tick(i, t, known, joints, rates, obs_known, radius, tgt_known)
         cmd = commander.command(tick)
         sensing = {} if ekf is None else {"tip_measured": nan5 if sensed is None else sensed, "tip_estimate": known[:5]}
         rec.append(t=t, tip=q[:5], delta=q[5:], joints=joints, joints_ref=cmd.q_ref,
                    joint_force=sim.data.actuator_force[sim.act_ids], disturbance_offset=offset_total,
                    target=tgt_now, obstacles=obs, desired=nan3 if cmd.desired is None else cmd.desired,
                    tip_clearance=tip_min, shaft_clearance=shaft_min,
-                   **sensing)
+                   **sensing, **seen)
         if on_tick is not None:
             on_tick(tick, cmd)
         if cmd.stop is not None:
@@ -326,18 +352,22 @@ def run_cosim(
     checkpoint_every_s: float = 30.0,
     on_tick: Callable[[Tick, Command], None] | None = None,
     sensor_rng: np.random.Generator | None = None,
+    world: ObservedWorld | None = None,
 ) -> RunResult:
     """Run one co-simulation and (if ``out_dir``) write ``log.npz`` and ``summary.json``.
 
     ``meta`` (scenario name, seed, case, target index) heads the summary; ``setup_time_s`` is the
     caller's set-up time (e.g. the preoperative plan), to which the model build is added. The log
     and summary are written every ``checkpoint_every_s`` of simulated time and, whatever happens,
-    at the end (an interrupted run's summary says ``"complete": false``).
+    at the end (an interrupted run's summary says ``"complete": false``). ``world``: with estimated
+    obstacles (:class:`~ccs_mj.world_model.ObservedWorld`, warmed up), the loop images the truth every
+    tick and the commander's ticks carry the estimated obstacles and target (logged as
+    ``obstacles_observed``, ``target_observed``); judging (clearances, collisions, target error) stays on the truth.
     """
     wall0 = time.perf_counter()
     sim = build_plant(setup, env)
     run = _Run(setup, env, disturbances, commander, sim, dict(meta or {}),
-               setup_time_s + time.perf_counter() - wall0, sensor_rng)
+               setup_time_s + time.perf_counter() - wall0, sensor_rng, world)
     complete = False
     try:
         _run_ticks(run, out_dir, checkpoint_every_s, on_tick)

@@ -88,6 +88,22 @@ class MovingPoints:
         d = self.directions[np.arange(len(self.p0))[None, :], h]  # (N, M, 3)
         return self.p0[None] + (self.amplitude * np.sin(w * t))[..., None] * d
 
+    def before_start(self, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Positions (N, M, 3) at times ``t`` (N,) < 0 [s], before the run: the same law, with one
+        direction per earlier half period drawn from ``rng`` (the run's own directions, and the
+        generator they came from, are untouched). Continuous at t = 0, where every point is at p0.
+        Imaging warms up on these (:mod:`ccs_mj.world_model`)."""
+        t = np.asarray(t, float).reshape(-1, 1)
+        if np.any(t >= 0.0):
+            raise ValueError("before_start is for negative times")
+        if len(self.p0) == 0:
+            return np.zeros((len(t), 0, 3))
+        back = np.floor(2.0 * t / self.period).astype(int)  # (N, M), ≤ -1
+        n_back = int(-back.min())
+        dirs = np.array([[random_direction(rng) for _ in range(n_back)] for _ in range(len(self.p0))])
+        d = dirs[np.arange(len(self.p0))[None, :], -back - 1]  # half period -1 → index 0
+        return self.p0[None] + (self.amplitude * np.sin(2.0 * math.pi / self.period * t))[..., None] * d
+
     def velocity(self, t: float) -> np.ndarray:
         """Velocities (M, 3) [mm/s] at time ``t`` (within a half period)."""
         if len(self.p0) == 0:

@@ -26,6 +26,7 @@ from ccs_mj.assembly import (
     cosim_setup,
     disturbances_from_scenario,
     environment_from_scenario,
+    observed_world,
     problem_from_scenario,  # noqa: F401  (the assembly API, re-exported)
 )
 from ccs_mj.cosim import Command, Commander, RunResult, Tick, run_cosim
@@ -35,6 +36,7 @@ from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
 from ccs_mj.provenance import provenance
 from ccs_mj.runlog import atomic_write_json
 from ccs_mj.tracker import trajectories_json
+from ccs_mj.world_model import ObservedWorld
 
 CASES = ("intraop", "preop", "open-loop")
 
@@ -130,7 +132,8 @@ def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.ran
                   seed: int | None = None, case: str = "open-loop", static: bool = False, disturbances: bool = True,
                   out_dir: Path | None = None, setup_time_s: float = 0.0, env: Environment | None = None,
                   dist: Disturbances | None = None, on_tick: Callable[[Tick, Command], None] | None = None,
-                  sensor_rng: np.random.Generator | None = None, options: dict[str, Any] | None = None) -> RunResult:
+                  sensor_rng: np.random.Generator | None = None, options: dict[str, Any] | None = None,
+                  world: ObservedWorld | None = None) -> RunResult:
     """Co-simulate ``sc`` with any commander (open-loop program, tracker, your own).
 
     The environment and the disturbances are drawn from ``rng`` in that order unless given. The
@@ -146,7 +149,7 @@ def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.ran
         atomic_write_json(Path(out_dir) / "scenario.json", {"hash": prov["scenario_hash"], "name": sc.name,
                                                             "source": sc.source, "raw": sc.raw})
     return run_cosim(cosim_setup(sc), env, dist, commander, meta=meta, setup_time_s=setup_time_s,
-                     out_dir=out_dir, on_tick=on_tick, sensor_rng=sensor_rng)
+                     out_dir=out_dir, on_tick=on_tick, sensor_rng=sensor_rng, world=world)
 
 
 def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: str, rng: np.random.Generator, *,
@@ -161,10 +164,12 @@ def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: s
     env = environment_from_scenario(sc, target_index, run_rng, static=static)
     dist = disturbances_from_scenario(sc, run_rng, disturbances)
     t0 = time.perf_counter()
-    tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng)
+    # imaging draws from a child of the sensor stream: the tip tracker's samples stay what they were
+    world = observed_world(sc, env, sensor_rng.spawn(1)[0])
+    tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng, world)
     res = run_commander(sc, target_index, tracker, run_rng, seed=seed, case=case, out_dir=out_dir,
                         setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng,
-                        options=options)
+                        options=options, world=world)
     res.extra["tracker"] = tracker
     res.extra["plan"] = tracker.plan
     if out_dir is not None:

@@ -46,7 +46,7 @@ from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.result import PlanResult, Trajectory
 from ccs_mj.robot.plant import JointLimits, robot_joint_limits
 from ccs_mj.supervisor import SafetySupervisor, SupervisorParams, SupervisorStats
-from ccs_mj.world_model import motion_from_environment
+from ccs_mj.world_model import ObservedWorld, OracleWorld
 
 _GAIN_KEYS = {"k1", "k2", "k3", "k4", "k5", "k6", "k7", "normalised"}
 
@@ -171,7 +171,8 @@ class ChainedTracker:
     def __init__(self, env: Environment, problem: Problem | None, plan: PlanResult | None, case: str,
                  ctrl: TrackerParams, params: PlannerParams, rng: np.random.Generator, *,
                  k: float, v_d: float, dt: float, reference: ArcReference | None = None,
-                 limits: JointLimits | None = None, supervisor: SafetySupervisor | None = None) -> None:
+                 limits: JointLimits | None = None, supervisor: SafetySupervisor | None = None,
+                 world: OracleWorld | ObservedWorld | None = None) -> None:
         """Track ``plan``'s best trajectory (or a given ``reference``, for tests: case ``preop``).
 
         ``k`` the needle's steering coefficient [mm⁻²], ``v_d`` the insertion speed [mm/s],
@@ -179,8 +180,11 @@ class ChainedTracker:
         ``limits``: the joints' ranges and rate limits (default: the shipped robot's, from its model);
         the commanded stylet offset moves by at most its rate limit per tick. ``supervisor``: the
         safety supervisor (:mod:`ccs_mj.supervisor`), or None for the paper's unsupervised loop.
+        ``world``: what the robot knows of the obstacles' motion (:mod:`ccs_mj.world_model`; default:
+        the environment's true motion, the paper's setting).
         """
         self.env, self.problem, self.case, self.plan = env, problem, case, plan
+        self.world = world if world is not None else (OracleWorld(env) if env is not None else None)
         self.ctrl, self.params, self.rng = ctrl, params, rng
         self.k, self.v_d, self.dt = k, v_d, dt
         self.limits = robot_joint_limits() if limits is None else limits
@@ -207,8 +211,9 @@ class ChainedTracker:
         if h > 0:
             q = kin.rk4_step(q, np.array(v), self.k, h)
         start = start_state_of(q, self.k)
+        radii = self.world.radii(tick.t) if self.world is not None and self.world.estimated else None
         prob = self.problem.with_environment(tick.obstacles, tick.target, start, motion=self._motion(tick.t + h),
-                                             clearance=self.ctrl.safety)
+                                             clearance=self.ctrl.safety, obstacle_radii=radii)
         t_wall = time.perf_counter()
         res = plan_intraop(prob, self.params, self.rng, self.trajectory)
         self.stats.times_ms.append(1e3 * (time.perf_counter() - t_wall))
@@ -222,8 +227,8 @@ class ChainedTracker:
 
     def _motion(self, t: float) -> ObstacleMotion | None:
         """The obstacle motion model the robot is given at ``t`` (None: treat obstacles as static)."""
-        if self.ctrl.replan.motion_aware and self.env is not None and self.env.obstacles.amplitude.any():
-            return motion_from_environment(self.env, t, self.v_d)
+        if self.ctrl.replan.motion_aware and self.world is not None:
+            return self.world.motion(t, self.v_d)
         return None
 
     # -- the safety supervisor -----------------------------------------------------------------

@@ -246,8 +246,6 @@ def test_validation_errors():
     with pytest.raises(ValueError):
         ObstacleMotion.make(np.zeros((2, 3)), [1.0], [50.0, 50.0], np.ones((2, 3)), 0.0, 1.0)
     with pytest.raises(ValueError):
-        ObstacleMotion.make(np.zeros((1, 3)), [1.0], [50.0], np.zeros((1, 3)), 0.0, 1.0)
-    with pytest.raises(ValueError):
         ObstacleMotion.make(np.zeros((1, 3)), [1.0], [50.0], np.ones((1, 3)), 0.0, 0.0)
     mo = ObstacleMotion.make(np.zeros((2, 3)), [1.0, 1.0], [50.0, 50.0], np.ones((2, 3)), 0.0, 1.0)
     with pytest.raises(ValueError):
@@ -327,3 +325,24 @@ def _feasible_arcs_from_start(prob, rng, count=150):
         s = np.linspace(0.0, L, max(2, int(math.ceil(L / PRM.sample_spacing_mm)) + 1))
         pts = p + (np.sin(rho * s) / rho)[:, None] * t + ((1 - np.cos(rho * s)) / rho)[:, None] * n
         yield (p, t, n, rho, phi, L, td), s, pts
+
+
+def test_an_unknown_direction_is_checked_as_the_envelope_from_now():
+    """A zero direction (not yet estimated from images) has no known part: the gap over any window is
+    the envelope's, |P − p0| − A·max|sin ωτ| − required, and never larger than with a known direction."""
+    rng = np.random.default_rng(3)
+    p0, amp, per, t_now = np.array([[10.0, 2.0, -1.0]]), np.array([6.0]), np.array([40.0]), 7.0
+    unknown = ObstacleMotion.make(p0, amp, per, np.zeros((1, 3)), t_now, 1.0)
+    assert float(unknown.t_cross[0]) <= t_now and np.allclose(unknown.current_centers(), p0)
+    pts = p0 + rng.uniform(-12.0, 12.0, (200, 3))
+    lo = t_now + rng.uniform(0.0, 30.0, 200)
+    hi = lo + rng.uniform(0.0, 15.0, 200)
+    req = np.array([2.5])
+    g = unknown.gaps(pts, lo, hi, req)[:, 0]
+    taus = np.linspace(0.0, 1.0, 2001)
+    w = 2 * np.pi / per[0]
+    smax = np.array([np.abs(np.sin(w * (a + taus * (b - a)))).max() for a, b in zip(lo, hi, strict=True)])
+    assert np.allclose(g, np.linalg.norm(pts - p0, axis=1) - amp[0] * smax - req[0], atol=1e-3)
+    for d in rng.normal(size=(5, 3)):
+        known = ObstacleMotion.make(p0, amp, per, d[None], t_now, 1.0)
+        assert np.all(g <= known.gaps(pts, lo, hi, req)[:, 0] + 1e-9)

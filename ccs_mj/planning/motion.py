@@ -71,7 +71,8 @@ class ObstacleMotion:
     """Motion of K obstacles as known at ``t_now`` [s]; ``speed`` = insertion speed [mm/s].
 
     ``p0`` (K,3) [mm] centres of oscillation, ``amplitude`` (K,) [mm], ``period`` (K,) [s],
-    ``direction`` (K,3) unit directions in force at ``t_now``. Timing window parameters
+    ``direction`` (K,3) unit directions in force at ``t_now`` (a zero row: not known, so the obstacle
+    is checked as its envelope, a sphere of radius r + |A sin ωτ| about p0, from ``t_now`` on). Timing window parameters
     ``stretch`` (≥ 1), ``slack_s`` [s] and ``horizon_s`` [s]; ``clearance`` ("tip" or
     "whole-needle") and ``t_end`` [s] (end of the insertion for "whole-needle", None = derived from
     the goal depth): see the module docstring. Build with :meth:`make` (validates and normalises);
@@ -105,9 +106,7 @@ class ObstacleMotion:
                              f"{p.shape}, {a.shape}, {per.shape}, {d.shape}")
         if np.any(a < 0) or np.any(per <= 0) or not np.all(np.isfinite(a)) or not np.all(np.isfinite(per)):
             raise ValueError("amplitudes must be finite and >= 0, periods finite and > 0")
-        nd = np.linalg.norm(d, axis=1)
-        if np.any((nd < 1e-12) & (a > 0)):
-            raise ValueError("a moving obstacle needs a non-zero direction")
+        nd = np.linalg.norm(d, axis=1)  # a zero direction of a moving obstacle: unknown now (envelope from t_now)
         d = np.where(nd[:, None] > 1e-12, d / np.maximum(nd, 1e-12)[:, None], 0.0)
         if not (math.isfinite(t_now) and t_now >= 0):
             raise ValueError(f"t_now must be finite and >= 0, got {t_now}")
@@ -144,9 +143,13 @@ class ObstacleMotion:
         half = 0.5 * np.asarray(self.period, float)
         h = np.floor(self.t_now / half)
         sign = np.where(h % 2 == 0, 1.0, -1.0)  # sign of sin(ωτ) in the current half period
+        # a moving obstacle without a direction (not known yet, e.g. estimated from images) has no known
+        # part: its "crossing" is the last one, so every window is in the envelope
+        unknown = ~np.any(np.asarray(self.direction, float) != 0.0, axis=1) & (np.asarray(self.amplitude) > 0)
+        hc = np.where(unknown, h, h + 1.0)
         object.__setattr__(self, "_w", w)
-        object.__setattr__(self, "_tc", (h + 1.0) * half)
-        object.__setattr__(self, "_xc", (h + 1.0) * math.pi)  # phase ω t_c
+        object.__setattr__(self, "_tc", hc * half)
+        object.__setattr__(self, "_xc", hc * math.pi)  # phase ω t_c
         object.__setattr__(self, "_dsig", sign[:, None] * np.asarray(self.direction, float))
 
     @property
@@ -156,7 +159,8 @@ class ObstacleMotion:
 
     @property
     def t_cross(self) -> np.ndarray:
-        """Next zero crossing of each obstacle (K,) [s], strictly after ``t_now``."""
+        """Next zero crossing of each obstacle (K,) [s], strictly after ``t_now`` (for an obstacle of
+        unknown direction the last one, at or before ``t_now``: its known part is empty)."""
         return self._tc  # type: ignore[attr-defined]
 
     def at(self, t: float) -> np.ndarray:

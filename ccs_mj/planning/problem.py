@@ -78,8 +78,10 @@ class Problem:
 
     def with_environment(self, obstacles_mm: np.ndarray | None = None, target_mm: np.ndarray | None = None,
                          start: StartState | None = None, motion: ObstacleMotion | None = None,
-                         clearance: str | None = None) -> Problem:
+                         clearance: str | None = None, obstacle_radii: np.ndarray | None = None) -> Problem:
         """A copy with moved obstacles (K,3), target (3,), a new start state and/or a motion model.
+
+        ``obstacle_radii`` (K,) [mm] replace the radii (e.g. grown by the uncertainty of estimated obstacles).
 
         ``motion`` is not inherited (it is tied to the time of the start state): the copy has
         the given model, or none (static obstacles) when omitted. ``clearance`` ("tip" |
@@ -96,7 +98,10 @@ class Problem:
         if obs.shape != self.obstacle_centers.shape:
             raise ValueError(f"obstacles_mm must have shape {self.obstacle_centers.shape}, got {obs.shape}")
         goal = self.goal if target_mm is None else np.asarray(target_mm, float).reshape(3)
-        return Problem(start or self.start, goal, self.goal_tolerance, obs, self.obstacle_radii,
+        radii = self.obstacle_radii if obstacle_radii is None else np.asarray(obstacle_radii, float).reshape(-1)
+        if radii.shape != self.obstacle_radii.shape:
+            raise ValueError(f"obstacle_radii must have shape {self.obstacle_radii.shape}, got {radii.shape}")
+        return Problem(start or self.start, goal, self.goal_tolerance, obs, radii,
                        self.workspace_min, self.workspace_max, self.rho_min, self.rho_max,
                        self.needle_radius, self.k, motion)
 

@@ -154,8 +154,12 @@ def test_auto_tune_lowers_objective_and_respects_constraints():
     ev = evaluate(Rig(res.after, cond), 1, res.after.stylet_translation, plan, obj,
                   jt.eval_before.itae, jt.eval_before.rms)
     assert ev.cost == pytest.approx(jt.eval_after.cost, rel=1e-9)  # deterministic
-    again = auto_tune(PDGains(), cond, plan, obj, joints=(1,), seed=3, max_evals=10)
-    assert again.after == res.after  # seeded
+    calls = []
+    again = auto_tune(PDGains(), cond, plan, obj, joints=(1,), seed=3, max_evals=10,
+                      progress=lambda *a: calls.append(a))
+    assert again.after == res.after  # seeded (and the progress callback changes nothing)
+    assert calls and {c[0] for c in calls} == {"stylet_translation"} and calls[-1][1] == jt.evaluations
+    assert [c[1] for c in calls] == sorted(c[1] for c in calls) and calls[-1][3] == pytest.approx(jt.eval_after.cost)
 
 
 def test_overshoot_constraint_is_penalised():

@@ -32,9 +32,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import sys
 import time
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -207,9 +208,11 @@ class _Stop(Exception):
 
 
 def tune_joint(rig: Rig, joint: int, plan: TestPlan | None = None, objective: Objective | None = None,
-               max_evals: int = 60, max_time_s: float = 120.0, rng: np.random.Generator | None = None
-               ) -> JointTuning:
-    """Tune ``(Kp, Kd)`` of one joint from the rig's current gains (see the module docstring)."""
+               max_evals: int = 60, max_time_s: float = 120.0, rng: np.random.Generator | None = None,
+               progress: Callable[[str, int, int, float], None] | None = None) -> JointTuning:
+    """Tune ``(Kp, Kd)`` of one joint from the rig's current gains (see the module docstring).
+
+    ``progress(joint name, evaluations so far, max_evals, best objective)`` is called after each evaluation."""
     from scipy.optimize import minimize
 
     plan = TestPlan() if plan is None else plan
@@ -246,6 +249,8 @@ def tune_joint(rig: Rig, joint: int, plan: TestPlan | None = None, objective: Ob
         evals[key] = ev.cost
         if ev.feasible and ev.cost < best[0].cost:
             best[0] = ev
+        if progress is not None:
+            progress(JOINT_NAMES[joint], len(evals), max_evals, best[0].cost)
         return ev.cost
 
     ang = rng.uniform(0.0, 2.0 * math.pi)
@@ -268,13 +273,15 @@ def tune_joint(rig: Rig, joint: int, plan: TestPlan | None = None, objective: Ob
 
 def auto_tune(gains: pd.PDGains | None = None, conditions: Conditions | None = None, plan: TestPlan | None = None,
               objective: Objective | None = None, joints: Sequence[int] = (0, 1, 2), seed: int | None = 0,
-              max_evals: int = 60, max_time_s: float = 120.0) -> TuningResult:
-    """Tune the given joints one after the other (each with the already tuned others)."""
+              max_evals: int = 60, max_time_s: float = 120.0,
+              progress: Callable[[str, int, int, float], None] | None = None) -> TuningResult:
+    """Tune the given joints one after the other (each with the already tuned others); ``progress``:
+    see :func:`tune_joint`."""
     gains = pd.PDGains() if gains is None else gains
     objective = Objective() if objective is None else objective
     rng = np.random.default_rng(seed)
     rig = Rig(gains, conditions)
-    recs = tuple(tune_joint(rig, j, plan, objective, max_evals, max_time_s, rng) for j in joints)
+    recs = tuple(tune_joint(rig, j, plan, objective, max_evals, max_time_s, rng, progress) for j in joints)
     return TuningResult(gains, rig.gains, recs, seed, objective)
 
 
@@ -449,6 +456,22 @@ def _starting_point(args: argparse.Namespace) -> tuple[pd.PDGains, TissueParams 
     return gains, (None if args.no_tissue else tissue), dt
 
 
+def _progress_printer(every_s: float = 2.0) -> Callable[[str, int, int, float], None]:
+    """Progress of ``--auto`` on stderr: a line at most every ``every_s`` seconds and at each new joint."""
+    last: dict[str, Any] = {"t": -math.inf, "joint": None}
+    t0 = time.perf_counter()
+
+    def show(joint: str, n: int, max_evals: int, best: float) -> None:
+        now = time.perf_counter()
+        if joint == last["joint"] and now - last["t"] < every_s and n < max_evals - 1:
+            return
+        last.update(t=now, joint=joint)
+        print(f"tune-pd --auto: {joint}: {n}/{max_evals} evaluations, best J {best:.4g} "
+              f"({now - t0:.0f} s elapsed)", file=sys.stderr, flush=True)
+
+    return show
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
     """Run ``ccs-mj tune-pd``: tests (and tuning with --auto), table, tuning.json, joints.toml, PNG."""
     from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
@@ -472,7 +495,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     before = [report_joint(rig, j, plan, gains) for j in joints]
     result, after = None, None
     if args.auto:
-        result = auto_tune(gains, cond, plan, objective, joints, args.seed, args.max_evals, args.max_time)
+        result = auto_tune(gains, cond, plan, objective, joints, args.seed, args.max_evals, args.max_time,
+                           _progress_printer())
         rig = Rig(result.after, cond)
         after = [report_joint(rig, j, plan, result.after) for j in joints]
     print(f"tune-pd at depth {args.depth:g} mm ({'no tissue load' if tissue is None else 'tissue load'})")

@@ -44,7 +44,8 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
 
 def _experiments() -> dict[str, tuple[Callable, Callable]]:
     exps: dict[str, tuple[Callable, Callable]] = {}
-    for mod in ("ccs_mj.plan_command", "ccs_mj.experiments", "ccs_mj.suite_experiment"):
+    for mod in ("ccs_mj.plan_command", "ccs_mj.experiments", "ccs_mj.suite_experiment",
+                "ccs_mj.sensing_experiment"):
         try:
             exps.update(getattr(importlib.import_module(mod), "EXPERIMENTS", {}))
         except ImportError:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Protocol
@@ -108,7 +108,7 @@ def build_plant(setup: CosimSetup, env: Environment) -> plant.SimModel:
 class _Run:
     """The state of one run that its summary and its log are made from."""
 
-    def __init__(self, setup: CosimSetup, env: Environment, dist: Disturbances, commander: Commander,
+    def __init__(self, setup: CosimSetup, env: Environment, dist: Disturbances, commander: Commander | None,
                  sim: plant.SimModel, meta: dict[str, Any], setup_s: float,
                  sensor_rng: np.random.Generator | None = None) -> None:
         self.setup, self.env, self.dist, self.commander, self.sim = setup, env, dist, commander, sim
@@ -128,6 +128,7 @@ class _Run:
         self.collision: dict[str, Any] | None = None  # the first contact not caused by a disturbance
         self.disturbance_contacts = 0
         self.in_disturbance_contact = False
+        self.tip_clearance = self.shaft_clearance = math.inf  # the last tick's minima [mm]
         # what the robot knows of the tip: the truth itself with a perfect sensor, else the EKF's estimate
         self.tracker_sensor: TipTracker | None = None
         self.ekf: TipEKF | None = None
@@ -211,6 +212,7 @@ def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray,
     disturbance at its own tick is counted apart, for as long as that contact lasts.
     Returns the tick's tip and shaft clearances (the minima over the obstacles, inf without any)."""
     tip_min, shaft_min = float(tip_c.min(initial=math.inf)), float(shaft_c.min(initial=math.inf))
+    run.tip_clearance, run.shaft_clearance = tip_min, shaft_min
     tip_in = tip_min <= 0.0
     if tip_in and (disturbed or run.in_disturbance_contact):
         if not run.in_disturbance_contact:
@@ -227,10 +229,11 @@ def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray,
     return tip_min, shaft_min
 
 
-def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
-               on_tick: Callable[[Tick, Command], None] | None) -> None:
-    """The control loop: read, integrate the tip, disturb, log, command, check stops, step."""
-    setup, env, dist, commander, sim, rec = run.setup, run.env, run.dist, run.commander, run.sim, run.rec
+def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
+           on_tick: Callable[[Tick, Command], None] | None) -> Generator[Tick, Command, None]:
+    """The control loop, one tick per ``send``: read, integrate the tip, disturb, yield the
+    :class:`Tick`, receive its :class:`Command`, log, check stops, step. Returns at a stop."""
+    setup, env, dist, sim, rec = run.setup, run.env, run.dist, run.sim, run.rec
     n_sub, dt = setup.steps_per_tick, setup.control_dt
     k = setup.needle_k * setup.tissue.k_scale  # the tissue's true k (the robot's models keep needle_k)
     sensor, ekf = run.tracker_sensor, run.ekf
@@ -284,7 +287,7 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                 sensed = sample.z
             known = ekf.state()
         tick = Tick(i, t, known, joints, rates, obs, radius, tgt_now)
-        cmd = commander.command(tick)
+        cmd = yield tick
         sensing = {} if ekf is None else {"tip_measured": nan5 if sensed is None else sensed, "tip_estimate": known[:5]}
         rec.append(t=t, tip=q[:5], delta=q[5:], joints=joints, joints_ref=cmd.q_ref,
                    joint_force=sim.data.actuator_force[sim.act_ids], disturbance_offset=offset_total,
@@ -314,6 +317,59 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
             next_ckpt += checkpoint_every_s
 
 
+class Cosim:
+    """One co-simulation advanced a control tick at a time: the loop behind :func:`run_cosim`,
+    for callers that produce the commands themselves (e.g. :class:`ccs_mj.gym.NeedleSteeringEnv`)::
+
+        cs = Cosim(setup, env, disturbances)
+        tick = cs.start()
+        while tick is not None:
+            tick = cs.step(my_command(tick))
+        result = cs.result()
+
+    :meth:`step` applies the command of the current tick (log row, stop checks, joint references,
+    tissue load, ``mj_step``) and returns the next :class:`Tick`, or None when the run stopped (a
+    command's ``stop``, a workspace exit, a joint limit, ``max_time``: :attr:`stop_reason`).
+    ``commander`` (optional) only contributes its ``report``/``log_arrays`` to the summary and log.
+    The arguments are those of :func:`run_cosim`.
+    """
+
+    def __init__(self, setup: CosimSetup, env: Environment, disturbances: Disturbances,
+                 commander: Commander | None = None, *, meta: dict[str, Any] | None = None,
+                 setup_time_s: float = 0.0, out_dir: Path | None = None, checkpoint_every_s: float = 30.0,
+                 on_tick: Callable[[Tick, Command], None] | None = None,
+                 sensor_rng: np.random.Generator | None = None) -> None:
+        wall0 = time.perf_counter()
+        self.sim = build_plant(setup, env)
+        self.run = _Run(setup, env, disturbances, commander, self.sim, dict(meta or {}),
+                        setup_time_s + time.perf_counter() - wall0, sensor_rng)
+        self.out_dir = out_dir
+        self._loop = _ticks(self.run, out_dir, checkpoint_every_s, on_tick)
+        self.tick: Tick | None = None
+        self.done = False
+
+    def start(self) -> Tick | None:
+        """The first tick (t = 0); None if the run stopped before it."""
+        return self.step(None)
+
+    def step(self, cmd: Command | None) -> Tick | None:
+        """Apply ``cmd`` to the current tick and advance to the next one (None: the run stopped)."""
+        try:
+            self.tick = self._loop.send(cmd)
+        except StopIteration:
+            self.tick, self.done = None, True
+        return self.tick
+
+    @property
+    def stop_reason(self) -> str:
+        return self.run.stop_reason
+
+    def result(self, complete: bool | None = None) -> RunResult:
+        """The log and summary so far (also written into ``out_dir``, if any); ``complete``
+        defaults to whether the run has stopped."""
+        return self.run.write(self.out_dir, self.done if complete is None else complete)
+
+
 def run_cosim(
     setup: CosimSetup,
     env: Environment,
@@ -334,14 +390,15 @@ def run_cosim(
     and summary are written every ``checkpoint_every_s`` of simulated time and, whatever happens,
     at the end (an interrupted run's summary says ``"complete": false``).
     """
-    wall0 = time.perf_counter()
-    sim = build_plant(setup, env)
-    run = _Run(setup, env, disturbances, commander, sim, dict(meta or {}),
-               setup_time_s + time.perf_counter() - wall0, sensor_rng)
+    cs = Cosim(setup, env, disturbances, commander, meta=meta, setup_time_s=setup_time_s, out_dir=out_dir,
+               checkpoint_every_s=checkpoint_every_s, on_tick=on_tick, sensor_rng=sensor_rng)
     complete = False
     try:
-        _run_ticks(run, out_dir, checkpoint_every_s, on_tick)
+        step, command = cs.step, commander.command
+        tick = cs.start()
+        while tick is not None:
+            tick = step(command(tick))
         complete = True
     finally:
-        result = run.write(out_dir, complete)
+        result = cs.result(complete)
     return result

@@ -57,16 +57,18 @@ def scene_path() -> str:
 
 @dataclass(frozen=True)
 class JointLimits:
-    """Ranges [mm] and rate limits [mm/s] of the two slides, read from the compiled model.
+    """Ranges [mm] and rate limits [mm/s] of the two slides and the rotation's rate limit [rad/s],
+    read from the compiled model.
 
     Ranges from ``jnt_range``; rates from the actuators' ``ctrlrange`` (the servo's ``ctrl`` is its
-    reference velocity), ``inf`` where an actuator has none.
+    reference velocity), ``inf`` where an actuator has none (the shipped stylet rotation has none).
     """
 
     cannula_mm: tuple[float, float]
     stylet_mm: tuple[float, float]
     cannula_rate_mm_s: float = math.inf
     stylet_rate_mm_s: float = math.inf
+    rotation_rate_rad_s: float = math.inf
 
 
 def read_joint_limits(model: mujoco.MjModel) -> JointLimits:
@@ -78,13 +80,14 @@ def read_joint_limits(model: mujoco.MjModel) -> JointLimits:
         lo, hi = model.jnt_range[j]
         return float(units.m_to_mm(float(lo))), float(units.m_to_mm(float(hi)))
 
-    def rate(name: str) -> float:
+    def rate(name: str) -> float:  # in the actuator's own unit (m/s, rad/s)
         a = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
         if a < 0 or not model.actuator_ctrllimited[a]:
             return math.inf
-        return float(units.m_to_mm(float(min(-model.actuator_ctrlrange[a, 0], model.actuator_ctrlrange[a, 1]))))
+        return float(min(-model.actuator_ctrlrange[a, 0], model.actuator_ctrlrange[a, 1]))
 
-    return JointLimits(rng(JOINT_NAMES[0]), rng(JOINT_NAMES[1]), rate(JOINT_NAMES[0]), rate(JOINT_NAMES[1]))
+    return JointLimits(rng(JOINT_NAMES[0]), rng(JOINT_NAMES[1]), float(units.m_to_mm(rate(JOINT_NAMES[0]))),
+                       float(units.m_to_mm(rate(JOINT_NAMES[1]))), rate(JOINT_NAMES[2]))
 
 
 @functools.lru_cache(maxsize=1)

@@ -11,7 +11,9 @@ Sections (``--only`` takes a comma-separated subset; default all):
 * ``render``     — ``benchmarks/bench_render.py`` (render + encode fps of the composed 1280×720 frame, with
   its time per panel, and of one 640×480 camera; the default videos of a 185 s run), if present;
 * ``table2``     — a time estimate of ``ccs-mj experiment table2`` (18 runs, 2 workers),
-  extrapolated from measured single Case I and Case II runs.
+  extrapolated from measured single Case I and Case II runs;
+* ``env``        — Gymnasium environment steps per second without rendering (``ccs_mj.gym``; skipped
+  with a note without the ``gym`` extra).
 
 ``--peer ompl`` adds the OMPL comparison (``benchmarks/bench_ompl.py``), run in a subprocess so
 that OMPL's nanobind shutdown messages and any crash stay out of this process.
@@ -45,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-SECTIONS = ("openloop", "closedloop", "planner", "render", "table2")
+SECTIONS = ("openloop", "closedloop", "planner", "render", "table2", "env")
 OPTIONAL_SECTIONS = ("sweep", "suite")  # long (minutes to tens of minutes): only with --only
 Row = dict[str, Any]
 BENCH_DIR = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -268,6 +270,38 @@ def bench_table2(quick: bool, runs: list[RunTiming], workers: int = 2) -> list[R
                 "< 120 s", est < 120)]
 
 
+def bench_env(quick: bool, notes: list[str], repeats: int | None = None) -> list[Row]:
+    """``NeedleSteeringEnv.step`` calls per second, no rendering: the paper scenario (Case II's moving
+    obstacles and target, disturbances), seeded random stylet rates at 10 % of the action bounds.
+    Only ``step`` is timed (not the policy, not the resets after an episode ends); median of repeats."""
+    try:
+        from ccs_mj.gym import NeedleSteeringEnv
+    except ImportError as exc:  # ccs_mj.gym.GymUnavailable is an ImportError
+        notes.append(f"env: skipped ({exc})")
+        return []
+    env = NeedleSteeringEnv()
+    lo, hi = env.action_space.low, env.action_space.high
+    n, reps = (300, 1) if quick else (5000, repeats or 3)
+    rates = []
+    for rep in range(reps):
+        rng = np.random.default_rng(rep)
+        env.reset(seed=rep)
+        wall, episodes = 0.0, 1
+        for _ in range(n):
+            a = 0.1 * rng.uniform(lo, hi)
+            t0 = time.perf_counter()
+            _, _, term, trunc, _ = env.step(a)
+            wall += time.perf_counter() - t0
+            if term or trunc:
+                env.reset(seed=1000 * rep + episodes)
+                episodes += 1
+        rates.append(n / wall)
+    env.close()
+    med = float(np.median(rates))
+    return [row(f"env steps/s (no render; paper, random stylet rates, median of {reps} x {n} steps)", med,
+                "steps/s", ">= 5000", med >= 5000)]
+
+
 # --- benchmarks/ scripts ------------------------------------------------------------------------
 
 
@@ -381,6 +415,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         "table2": lambda: bench_table2(args.quick, runs),
         "sweep": lambda: bench_script("bench_sweep", args.quick, notes),
         "suite": lambda: bench_script("bench_suite", args.quick, notes),
+        "env": lambda: bench_env(args.quick, notes),
     }
     for name in SECTIONS + OPTIONAL_SECTIONS:
         if name not in only:

@@ -169,6 +169,7 @@ class NeedleSteeringEnv(gymnasium.Env):
             lo = [lim.cannula_mm[0], lim.stylet_mm[0], -math.inf, 0.0, -lim.stylet_rate_mm_s, -th_rate]
             hi = [lim.cannula_mm[1], lim.stylet_mm[1], math.inf, lim.cannula_rate_mm_s, lim.stylet_rate_mm_s, th_rate]
         self.action_space = spaces.Box(np.array(lo), np.array(hi), dtype=np.float64)
+        self._lo, self._hi = [float(v) for v in lo], [float(v) for v in hi]
         n = len(OBS_FIELDS) + len(OBSTACLE_FIELDS) * n_obstacles
         self.observation_space = spaces.Box(-np.inf, np.inf, (n,), dtype=np.float64)
         self._obs = np.zeros(n)
@@ -284,23 +285,22 @@ class NeedleSteeringEnv(gymnasium.Env):
     # -- stepping ----------------------------------------------------------------------------------
 
     def _command(self, action: Any) -> Command:
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != self.action_space.shape:
+        """The action as the tick's joint references (clipped to the action bounds; see docs/gym.md)."""
+        a = (action if isinstance(action, np.ndarray) else np.asarray(action, dtype=float)).reshape(-1).tolist()
+        if len(a) != len(self._lo):
             raise ValueError(f"action must have shape {self.action_space.shape}, got {np.shape(action)}")
-        if not np.all(np.isfinite(a)):
+        if not all(math.isfinite(v) for v in a):
             raise ValueError(f"action must be finite, got {a}")
-        lo, hi = self.action_space.low, self.action_space.high
-        a = np.minimum(np.maximum(a, lo), hi)
+        a = [min(max(v, lo), hi) for v, lo, hi in zip(a, self._lo, self._hi, strict=True)]
         dt, refs = self._dt, self._refs
         cannula, stylet = self.limits.cannula_mm, self.limits.stylet_mm
         if self.action_mode == "joint_refs":
-            q_ref, qd_ref = a[:3].copy(), a[3:].copy()
-            self._refs = [float(v) for v in q_ref]
-            return Command(q_ref, qd_ref)
+            self._refs = a[:3]
+            return Command(np.array(a[:3]), np.array(a[3:]))
         if self.insertion_action:
-            vs, dd, dth = float(a[0]), float(a[1]), float(a[2])
+            vs, dd, dth = a
         else:
-            vs, dd, dth = self._v_d, float(a[0]), float(a[1])
+            vs, (dd, dth) = self._v_d, a
         s0, d0, th0 = refs
         s1 = s0 + vs * dt
         if s1 > cannula[1]:

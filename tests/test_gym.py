@@ -247,3 +247,14 @@ def test_rgb_array_render() -> None:
     assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
     assert frame.std() > 5.0 and len(np.unique(frame.reshape(-1, 3), axis=0)) > 50  # not blank
     assert first.shape == frame.shape and not np.array_equal(first, frame)  # the robot moved
+
+
+def test_bench_env_row(tmp_path) -> None:
+    import json
+
+    from ccs_mj.cli import main
+
+    assert main(["bench", "--quick", "--only", "env", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "bench.json").read_text())["rows"]
+    assert [r["name"].split(" (")[0] for r in rows] == ["env steps/s"]
+    assert rows[0]["unit"] == "steps/s" and rows[0]["value"] > 0 and rows[0]["target"] == ">= 5000"

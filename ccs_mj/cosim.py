@@ -8,7 +8,10 @@ Data flow of one control tick (every ``control_dt``, a whole number of physics s
     ──► joint references (PD inside mj_step) + tissue load + mocap bodies ──► physics
 
 Units: mm, s, rad here; :mod:`ccs_mj.robot.plant` converts to SI. The loop never reads a
-scenario: :class:`CosimSetup` (built by :mod:`ccs_mj.assembly`) carries what it needs. The
+scenario: :class:`CosimSetup` (built by :mod:`ccs_mj.assembly`) carries what it needs. The loop
+is written once, as a generator that yields each :class:`Tick` and receives its :class:`Command`;
+:class:`Cosim` steps it one tick at a time (what :mod:`ccs_mj.gym` drives) and :func:`run_cosim`
+drives it with a commander. The
 commander is any object with ``command(tick) -> Command``; one that also has
 ``report(log) -> dict`` and ``log_arrays() -> dict`` adds its own fields to every summary and
 log written (checkpoints included).

@@ -247,6 +247,12 @@ def test_rgb_array_render() -> None:
     assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
     assert frame.std() > 5.0 and len(np.unique(frame.reshape(-1, 3), axis=0)) > 50  # not blank
     assert first.shape == frame.shape and not np.array_equal(first, frame)  # the robot moved
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*(infinity|normalized space).*")
+        check_env(gymnasium.make(ENV_ID, render_mode="rgb_array", render_width=160, render_height=120,
+                                 max_time=1.0).unwrapped)
 
 
 def test_bench_env_row(tmp_path) -> None:

@@ -8,7 +8,10 @@ Data flow of one control tick (every ``control_dt``, a whole number of physics s
     ──► joint references (PD inside mj_step) + tissue load + mocap bodies ──► physics
 
 Units: mm, s, rad here; :mod:`ccs_mj.robot.plant` converts to SI. The loop never reads a
-scenario: :class:`CosimSetup` (built by :mod:`ccs_mj.assembly`) carries what it needs. The
+scenario: :class:`CosimSetup` (built by :mod:`ccs_mj.assembly`) carries what it needs. The loop
+is written once, as a generator that yields each :class:`Tick` and receives its :class:`Command`;
+:class:`Cosim` steps it one tick at a time (what :mod:`ccs_mj.gym` drives) and :func:`run_cosim`
+drives it with a commander. The
 commander is any object with ``command(tick) -> Command``; one that also has
 ``report(log) -> dict`` and ``log_arrays() -> dict`` adds its own fields to every summary and
 log written (checkpoints included).
@@ -18,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Protocol
@@ -109,7 +112,7 @@ def build_plant(setup: CosimSetup, env: Environment) -> plant.SimModel:
 class _Run:
     """The state of one run that its summary and its log are made from."""
 
-    def __init__(self, setup: CosimSetup, env: Environment, dist: Disturbances, commander: Commander,
+    def __init__(self, setup: CosimSetup, env: Environment, dist: Disturbances, commander: Commander | None,
                  sim: plant.SimModel, meta: dict[str, Any], setup_s: float,
                  sensor_rng: np.random.Generator | None = None, world: ObservedWorld | None = None) -> None:
         self.setup, self.env, self.dist, self.commander, self.sim = setup, env, dist, commander, sim
@@ -131,6 +134,7 @@ class _Run:
         self.collision: dict[str, Any] | None = None  # the first contact not caused by a disturbance
         self.disturbance_contacts = 0
         self.in_disturbance_contact = False
+        self.tip_clearance = self.shaft_clearance = math.inf  # the last tick's minima [mm]
         # what the robot knows of the tip: the truth itself with a perfect sensor, else the EKF's estimate
         self.tracker_sensor: TipTracker | None = None
         self.ekf: TipEKF | None = None
@@ -230,6 +234,7 @@ def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray,
     disturbance at its own tick is counted apart, for as long as that contact lasts.
     Returns the tick's tip and shaft clearances (the minima over the obstacles, inf without any)."""
     tip_min, shaft_min = float(tip_c.min(initial=math.inf)), float(shaft_c.min(initial=math.inf))
+    run.tip_clearance, run.shaft_clearance = tip_min, shaft_min
     tip_in = tip_min <= 0.0
     if tip_in and (disturbed or run.in_disturbance_contact):
         if not run.in_disturbance_contact:
@@ -246,10 +251,11 @@ def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray,
     return tip_min, shaft_min
 
 
-def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
-               on_tick: Callable[[Tick, Command], None] | None) -> None:
-    """The control loop: read, integrate the tip, disturb, log, command, check stops, step."""
-    setup, env, dist, commander, sim, rec = run.setup, run.env, run.dist, run.commander, run.sim, run.rec
+def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
+           on_tick: Callable[[Tick, Command], None] | None) -> Generator[Tick, Command, None]:
+    """The control loop, one tick per ``send``: read, integrate the tip, disturb, yield the
+    :class:`Tick`, receive its :class:`Command`, log, check stops, step. Returns at a stop."""
+    setup, env, dist, sim, rec = run.setup, run.env, run.dist, run.sim, run.rec
     n_sub, dt = setup.steps_per_tick, setup.control_dt
     k = setup.needle_k * setup.tissue.k_scale  # the tissue's true k (the robot's models keep needle_k)
     sensor, ekf, world = run.tracker_sensor, run.ekf, run.world
@@ -310,7 +316,7 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         else:
             obs_known, tgt_known = obs, tgt_now
         tick = Tick(i, t, known, joints, rates, obs_known, radius, tgt_known)
-        cmd = commander.command(tick)
+        cmd = yield tick
         sensing = {} if ekf is None else {"tip_measured": nan5 if sensed is None else sensed, "tip_estimate": known[:5]}
         rec.append(t=t, tip=q[:5], delta=q[5:], joints=joints, joints_ref=cmd.q_ref,
                    joint_force=sim.data.actuator_force[sim.act_ids], disturbance_offset=offset_total,
@@ -340,6 +346,59 @@ def _run_ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
             next_ckpt += checkpoint_every_s
 
 
+class Cosim:
+    """One co-simulation advanced a control tick at a time: the loop behind :func:`run_cosim`,
+    for callers that produce the commands themselves (e.g. :class:`ccs_mj.gym.NeedleSteeringEnv`)::
+
+        cs = Cosim(setup, env, disturbances)
+        tick = cs.start()
+        while tick is not None:
+            tick = cs.step(my_command(tick))
+        result = cs.result()
+
+    :meth:`step` applies the command of the current tick (log row, stop checks, joint references,
+    tissue load, ``mj_step``) and returns the next :class:`Tick`, or None when the run stopped (a
+    command's ``stop``, a workspace exit, a joint limit, ``max_time``: :attr:`stop_reason`).
+    ``commander`` (optional) only contributes its ``report``/``log_arrays`` to the summary and log.
+    The arguments are those of :func:`run_cosim`.
+    """
+
+    def __init__(self, setup: CosimSetup, env: Environment, disturbances: Disturbances,
+                 commander: Commander | None = None, *, meta: dict[str, Any] | None = None,
+                 setup_time_s: float = 0.0, out_dir: Path | None = None, checkpoint_every_s: float = 30.0,
+                 on_tick: Callable[[Tick, Command], None] | None = None,
+                 sensor_rng: np.random.Generator | None = None, world: ObservedWorld | None = None) -> None:
+        wall0 = time.perf_counter()
+        self.sim = build_plant(setup, env)
+        self.run = _Run(setup, env, disturbances, commander, self.sim, dict(meta or {}),
+                        setup_time_s + time.perf_counter() - wall0, sensor_rng, world)
+        self.out_dir = out_dir
+        self._loop = _ticks(self.run, out_dir, checkpoint_every_s, on_tick)
+        self.tick: Tick | None = None
+        self.done = False
+
+    def start(self) -> Tick | None:
+        """The first tick (t = 0); None if the run stopped before it."""
+        return self.step(None)
+
+    def step(self, cmd: Command | None) -> Tick | None:
+        """Apply ``cmd`` to the current tick and advance to the next one (None: the run stopped)."""
+        try:
+            self.tick = self._loop.send(cmd)
+        except StopIteration:
+            self.tick, self.done = None, True
+        return self.tick
+
+    @property
+    def stop_reason(self) -> str:
+        return self.run.stop_reason
+
+    def result(self, complete: bool | None = None) -> RunResult:
+        """The log and summary so far (also written into ``out_dir``, if any); ``complete``
+        defaults to whether the run has stopped."""
+        return self.run.write(self.out_dir, self.done if complete is None else complete)
+
+
 def run_cosim(
     setup: CosimSetup,
     env: Environment,
@@ -364,14 +423,15 @@ def run_cosim(
     tick and the commander's ticks carry the estimated obstacles and target (logged as
     ``obstacles_observed``, ``target_observed``); judging (clearances, collisions, target error) stays on the truth.
     """
-    wall0 = time.perf_counter()
-    sim = build_plant(setup, env)
-    run = _Run(setup, env, disturbances, commander, sim, dict(meta or {}),
-               setup_time_s + time.perf_counter() - wall0, sensor_rng, world)
+    cs = Cosim(setup, env, disturbances, commander, meta=meta, setup_time_s=setup_time_s, out_dir=out_dir,
+               checkpoint_every_s=checkpoint_every_s, on_tick=on_tick, sensor_rng=sensor_rng, world=world)
     complete = False
     try:
-        _run_ticks(run, out_dir, checkpoint_every_s, on_tick)
+        step, command = cs.step, commander.command
+        tick = cs.start()
+        while tick is not None:
+            tick = step(command(tick))
         complete = True
     finally:
-        result = run.write(out_dir, complete)
+        result = cs.result(complete)
     return result

@@ -11,13 +11,14 @@ import numpy as np
 
 from ccs_mj import kinematics as kin
 from ccs_mj.controllers.chained import check_speed
-from ccs_mj.cosim import CosimSetup
+from ccs_mj.cosim import Commander, CommanderContext, CosimSetup
 from ccs_mj.environment import Disturbance, Disturbances, Environment, Motion, MovingPoints
 from ccs_mj.errors import UserError
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
+from ccs_mj.planning.protocol import Planner, RRTStarPlanner
 from ccs_mj.planning.result import PlanResult
-from ccs_mj.planning.rrtstar import plan_static
+from ccs_mj.plugins import controller_from_scenario, planner_from_scenario
 from ccs_mj.robot.plant import robot_joint_limits
 from ccs_mj.scenario import Scenario, ScenarioError
 from ccs_mj.supervisor import SafetySupervisor
@@ -86,7 +87,7 @@ def disturbances_from_scenario(sc: Scenario, rng: np.random.Generator, enabled: 
 
 def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator, params: PlannerParams,
                       env: Environment | None = None, motion_aware: bool = True,
-                      safety: str = "tip") -> tuple[Problem, PlanResult]:
+                      safety: str = "tip", planner: Planner | None = None) -> tuple[Problem, PlanResult]:
     """Algorithm 1 from the entry point with the initial environment.
 
     With ``env`` and ``motion_aware``, moving obstacles are checked where they can be (their motion
@@ -97,18 +98,25 @@ def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
     obstacles' initial positions (``plan.info["motion_aware"]`` says which); no plan at all is a
     UserError. ``"whole-needle"``: nothing falls back; the plan may have no trajectory, and the run
     then ends ``aborted_unsafe`` before insertion (:func:`closed_loop_tracker`).
+
+    ``planner``: any :class:`~ccs_mj.planning.protocol.Planner` (default the paper's, Algorithm 1 with
+    ``params``); its :meth:`~ccs_mj.planning.protocol.Planner.plan` is called as above.
     """
+    planner = RRTStarPlanner(params) if planner is None else planner
     problem = problem_from_scenario(sc, target_index)
     moving = motion_aware and env is not None and bool(env.obstacles.amplitude.any())
     if moving:
         motion = motion_from_environment(env, 0.0, sc.needle.speed)
-        plan = plan_static(problem.with_environment(motion=motion, clearance=safety), params, rng)
+        plan = planner.plan(problem.with_environment(motion=motion, clearance=safety), rng)
         plan.info["motion_aware"] = True
         if plan.best_trajectory is not None or safety == "whole-needle":
             return problem, plan
-    plan = plan_static(problem, params, rng)
+    plan = planner.plan(problem, rng)
     plan.info["motion_aware"] = False
     if plan.best_trajectory is None and safety == "tip":
+        if sc.plugins.planner is not None:
+            raise UserError(f"{sc.source}: [planner] class = \"{sc.plugins.planner.path}\" found no trajectory to "
+                            f"target {target_index} (status {plan.status.value}): change the planner or the scene")
         raise UserError(
             f"no feasible trajectory to target {target_index} of scenario '{sc.name}' "
             f"(planner status {plan.status.value}, {len(plan.trajectories)} trees of {params.max_iterations} "
@@ -118,8 +126,13 @@ def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
 
 
 def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environment,
-                        rng: np.random.Generator) -> ChainedTracker | AbortBeforeInsertion:
-    """Case I (``preop``) or II (``intraop``): the preoperative plan (drawn from ``rng``) and its tracker."""
+                        rng: np.random.Generator) -> ChainedTracker | AbortBeforeInsertion | Commander:
+    """Case I (``preop``) or II (``intraop``): the preoperative plan (drawn from ``rng``) and its tracker.
+
+    The scenario's planner and controller: the paper's (Algorithms 1-2, :class:`ChainedTracker`), or
+    those named by ``[planner] class`` / ``[controller] class`` (:mod:`ccs_mj.plugins`, checked here,
+    before the simulation). A plugin controller is not supervised (the supervisor is part of the
+    chained-form tracker)."""
     if case not in ("preop", "intraop"):
         raise ValueError(f"case must be 'preop' or 'intraop', got {case!r}")
     ctrl = sc.controller
@@ -131,16 +144,23 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
     if sc.needle.speed > rate:
         raise UserError(f"{sc.source}: [needle].speed {sc.needle.speed} mm/s is above the cannula's rate limit "
                         f"{rate} mm/s (actuator ctrlrange in models/ccs_robot.xml): lower the speed")
-    problem, plan = preoperative_plan(sc, target_index, rng, sc.planner, env, ctrl.replan.motion_aware, ctrl.safety)
+    planner = planner_from_scenario(sc)
+    problem, plan = preoperative_plan(sc, target_index, rng, sc.planner, env, ctrl.replan.motion_aware, ctrl.safety,
+                                      planner)
     if plan.best_trajectory is None:
         trees = len(plan.trajectories)
         reason = (f"no preoperative plan keeps the whole needle clear ({trees} trees of "
                   f"{sc.planner.max_iterations} iterations, status {plan.status.value})")
         return AbortBeforeInsertion(plan, reason, ctrl.gains)
+    if sc.plugins.controller is not None:
+        ctx = CommanderContext(case, plan, problem, planner, sc.planner, rng, k=sc.needle.k, v_d=sc.needle.speed,
+                               dt=sc.sim.control_dt, limits=robot_joint_limits())
+        return controller_from_scenario(sc, ctx)
     supervisor = None
     if ctrl.supervised:
         ob = env.obstacles
         supervisor = SafetySupervisor(ctrl.supervisor, env.obstacle_radius, 0.5 * sc.needle.diameter,
                                       sc.needle.speed, env.obstacle_radius + ob.amplitude, ob.p0)
     return ChainedTracker(env, problem, plan, case, ctrl, sc.planner, rng,
-                          k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt, supervisor=supervisor)
+                          k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt, supervisor=supervisor,
+                          planner=None if sc.plugins.planner is None else planner)

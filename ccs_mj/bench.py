@@ -119,8 +119,8 @@ _TIMED: tuple[tuple[str, str, str, str | None], ...] = (
     ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "apply_tissue_load", None),
     ("tip model", "ccs_mj.cosim", "advance_tip", None),
     ("controller (chained tracker)", "ccs_mj.tracker", "command", "ChainedTracker"),
-    ("planner (intraop replans)", "ccs_mj.tracker", "plan_intraop", None),
-    ("planner (preop static plan)", "ccs_mj.assembly", "plan_static", None),
+    ("planner (intraop replans)", "ccs_mj.planning.protocol", "replan", "RRTStarPlanner"),
+    ("planner (preop static plan)", "ccs_mj.planning.protocol", "plan", "RRTStarPlanner"),
     ("logging (recorder, summary)", "ccs_mj.runlog", "append", "Recorder"),
     ("logging (recorder, summary)", "ccs_mj.tracker", "closed_loop_summary", None),
 )

@@ -9,7 +9,8 @@ Data flow of one control tick (every ``control_dt``, a whole number of physics s
 
 Units: mm, s, rad here; :mod:`ccs_mj.robot.plant` converts to SI. The loop never reads a
 scenario: :class:`CosimSetup` (built by :mod:`ccs_mj.assembly`) carries what it needs. The
-commander is any object with ``command(tick) -> Command``; one that also has
+commander is any object with ``command(tick) -> Command`` (the :class:`Commander` protocol; a
+scenario's ``[controller] class`` is built from a :class:`CommanderContext`); one that also has
 ``report(log) -> dict`` and ``log_arrays() -> dict`` adds its own fields to every summary and
 log written (checkpoints included).
 """
@@ -21,7 +22,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -30,6 +31,10 @@ from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.estimation import TipEKF
 from ccs_mj.kinematics import advance_tip
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.problem import Problem
+from ccs_mj.planning.protocol import Planner
+from ccs_mj.planning.result import PlanResult
 from ccs_mj.robot import plant
 from ccs_mj.runlog import Recorder, atomic_write_json, atomic_write_npz
 from ccs_mj.sensing import SensingParams, TipTracker
@@ -60,8 +65,48 @@ class Command:
     stop: str | None = None  # a stop reason, e.g. "target_depth"
 
 
+@runtime_checkable
 class Commander(Protocol):
+    """A commander (a controller): *tick in, joint references out*, once per control tick.
+
+    ``command(tick)`` gets the measured state of this tick (:class:`Tick`: needle units mm, s, rad,
+    world frame W; ``tick.tip`` is the estimated tip state when the sensing is imperfect) and
+    returns the :class:`Command` for the next tick: the joint references ``q_ref`` = [cannula
+    insertion s mm, stylet extension δ mm, stylet angle θ rad] and their rates ``qd_ref`` [mm/s,
+    mm/s, rad/s] (the PD servo inside ``mj_step`` tracks both), the point it is steering to
+    (``desired`` [mm], logged, or None) and ``stop`` (a reason string ends the run after this
+    tick). Joint ranges and rate limits are the robot's (:func:`ccs_mj.robot.plant.robot_joint_limits`).
+    Optional: ``report(log) -> dict`` (fields added to ``summary.json``) and ``log_arrays() -> dict``
+    (arrays added to ``log.npz``). The built-ins are :class:`ccs_mj.open_loop.OpenLoopProgram` and
+    :class:`ccs_mj.tracker.ChainedTracker`.
+    """
+
     def command(self, tick: Tick) -> Command: ...
+
+
+@dataclass(frozen=True, eq=False)
+class CommanderContext:
+    """What a closed-loop commander (``[controller] class``) is built from: ``factory(context, **options)``.
+
+    ``case`` "preop" (Case I: track the preoperative plan) or "intraop" (Case II: replan as you see
+    fit); ``plan`` the preoperative plan (track ``plan.best_trajectory``, never None here) for
+    ``problem`` (the entry state to the target, obstacles at t = 0); ``planner`` the scenario's
+    planner (:class:`ccs_mj.planning.protocol.Planner`) and ``planner_params`` its ``[planner]``
+    parameters (e.g. ``replan_interval_mm``), ``rng`` the generator replans draw from; the needle's
+    steering coefficient ``k`` [mm⁻²], insertion speed ``v_d`` [mm/s], the control period ``dt`` [s]
+    and the joints' ranges and rate limits ``limits`` (mm, mm/s). Frames: world frame W, as in :class:`Tick`.
+    """
+
+    case: str
+    plan: PlanResult
+    problem: Problem
+    planner: Planner
+    planner_params: PlannerParams
+    rng: np.random.Generator
+    k: float
+    v_d: float
+    dt: float
+    limits: plant.JointLimits
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from ccs_mj.cosim import Command, Commander, RunResult, Tick, run_cosim
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.errors import UserError, seed_arg
 from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
+from ccs_mj.plugins import check_plugins, plugin_meta
 from ccs_mj.runlog import atomic_write_json
 from ccs_mj.tracker import trajectories_json
 
@@ -57,6 +58,11 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="output directory (default: renders/<scenario>-<case>-t<target>-s<seed>/)")
     p.add_argument("--no-video", action="store_true", help="do not render video.mp4")
     p.add_argument("--camera", default="iso", help="camera of the video (iso, side, top, follow)")
+    p.add_argument("--planner-class", metavar="MODULE:CLASS", default=None,
+                   help="your planner by import path, 'mypkg.mod:MyPlanner' or 'file.py:MyPlanner' (sets the "
+                        "scenario's [planner] class; docs/plugins.md)")
+    p.add_argument("--controller-class", metavar="MODULE:CLASS", default=None,
+                   help="your controller by import path (sets [controller] class; closed-loop cases only)")
 
 
 def _parse_open_loop(text: str) -> tuple[float, float]:
@@ -99,6 +105,8 @@ def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_
     if case not in CASES:
         raise UserError(f"case {case!r} is unknown: use one of {', '.join(CASES)}")
     sc.target(target)
+    if case != "open-loop":
+        check_plugins(sc)  # a bad [planner]/[controller] class is refused before anything runs
     if out_dir is not None:
         clear_run_outputs(Path(out_dir))  # validates the index with a clear message
     rng = np.random.default_rng(seed)
@@ -125,15 +133,16 @@ def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.ran
                   seed: int | None = None, case: str = "open-loop", static: bool = False, disturbances: bool = True,
                   out_dir: Path | None = None, setup_time_s: float = 0.0, env: Environment | None = None,
                   dist: Disturbances | None = None, on_tick: Callable[[Tick, Command], None] | None = None,
-                  sensor_rng: np.random.Generator | None = None) -> RunResult:
+                  sensor_rng: np.random.Generator | None = None, meta: dict | None = None) -> RunResult:
     """Co-simulate ``sc`` with any commander (open-loop program, tracker, your own).
 
-    The environment and the disturbances are drawn from ``rng`` in that order unless given.
+    The environment and the disturbances are drawn from ``rng`` in that order unless given; ``meta``
+    adds fields to the head of the summary.
     """
     sensor_rng = rng.spawn(1)[0] if sensor_rng is None else sensor_rng  # spawning leaves rng's stream as is
     env = environment_from_scenario(sc, target, rng, static=static) if env is None else env
     dist = disturbances_from_scenario(sc, rng, disturbances) if dist is None else dist
-    meta = {"scenario": sc.name, "seed": seed, "case": case, "target_index": target}
+    meta = {"scenario": sc.name, "seed": seed, "case": case, "target_index": target, **(meta or {})}
     return run_cosim(cosim_setup(sc), env, dist, commander, meta=meta, setup_time_s=setup_time_s,
                      out_dir=out_dir, on_tick=on_tick, sensor_rng=sensor_rng)
 
@@ -151,7 +160,8 @@ def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: s
     t0 = time.perf_counter()
     tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng)
     res = run_commander(sc, target_index, tracker, run_rng, seed=seed, case=case, out_dir=out_dir,
-                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng)
+                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng,
+                        meta=plugin_meta(sc))
     res.extra["tracker"] = tracker
     res.extra["plan"] = tracker.plan
     if out_dir is not None:
@@ -175,11 +185,34 @@ def outcome_line(s: dict) -> str:
     return f"outcome: {s['outcome']}{extra}"
 
 
+def with_plugin_options(sc: S.Scenario, planner_class: str | None, controller_class: str | None) -> S.Scenario:
+    """``sc`` with ``--planner-class`` / ``--controller-class`` set (a relative ``file.py`` path is the
+    working directory's, as on any command line)."""
+    over = {}
+    for key, path in (("planner.class", planner_class), ("controller.class", controller_class)):
+        if path is not None:
+            mod, sep, attr = path.partition(":")
+            if mod.endswith(".py") and not Path(mod).is_absolute():
+                path = f"{Path(mod).resolve()}{sep}{attr}"
+            over[key] = path
+    if not over:
+        return sc
+    try:
+        return sc.with_overrides(over)
+    except S.ScenarioError as exc:
+        opt = "--planner-class" if "planner" in str(exc).split("]")[0] else "--controller-class"
+        raise UserError(f"{opt}: {exc}") from None
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     sc = S.load(args.scenario)
     case = args.case or ("open-loop" if args.open_loop else "intraop")
     if args.open_loop and case != "open-loop":
         raise UserError(f"--open-loop contradicts --case {case}")
+    if case == "open-loop" and (args.planner_class or args.controller_class):
+        raise UserError("--planner-class / --controller-class apply to the closed-loop cases (preop, intraop); "
+                        "an open-loop insertion follows its stylet program: drop them or choose --case")
+    sc = with_plugin_options(sc, args.planner_class, args.controller_class)
     out = args.out or default_out(sc.name, case, args.target, args.seed)
     res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
               static=args.static, disturbances=not args.no_disturbance, out_dir=out)

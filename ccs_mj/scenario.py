@@ -6,7 +6,8 @@ names the file, the key and the fix. Units: mm, s, degrees where the key says ``
 
 Sections (all optional; omitted ones take the defaults of ``paper.toml``'s dataclasses):
 ``[needle] [entry] [workspace] [[targets]] [[obstacles]] [disturbance] [planner]
-[controller] [joints] [tissue] [sim]``.
+[controller] [joints] [tissue] [sim]``. ``[planner] class`` and ``[controller] class`` (with their
+``options``) name a user's planner or controller by import path (``docs/plugins.md``).
 """
 
 from __future__ import annotations
@@ -32,8 +33,9 @@ from ccs_mj.sensing import SensingParams
 from ccs_mj.tissue import TissueParams
 from ccs_mj.tracker import TrackerParams
 
-__all__ = ["Disturbance", "Entry", "Motion", "Needle", "Obstacle", "ProgramStep", "Scenario", "ScenarioError",
-           "Sim", "Target", "Workspace", "builtin_scenarios", "from_dict", "load", "replace", "resolve"]
+__all__ = ["Disturbance", "Entry", "Motion", "Needle", "Obstacle", "PluginSpec", "Plugins", "ProgramStep", "Scenario",
+           "ScenarioError", "Sim", "Target", "Workspace", "builtin_scenarios", "from_dict", "load", "replace",
+           "resolve"]
 
 
 # --- value objects ----------------------------------------------------------------------
@@ -107,6 +109,30 @@ class Sim:
 
 
 @dataclass(frozen=True)
+class PluginSpec:
+    """A user's planner or controller named by import path: ``[planner] class = "mypkg.mod:MyPlanner"``.
+
+    ``path`` is ``"module.path:Attr"`` (importable on ``sys.path``) or ``"file.py:Attr"`` (a file,
+    relative to ``base_dir``, the scenario file's folder, then to the working directory); ``key`` is
+    the scenario key that named it (``planner.class``); ``options`` are keyword arguments of the
+    constructor (``[planner.options]``). Resolved and checked by :mod:`ccs_mj.plugins`.
+    """
+
+    key: str
+    path: str
+    options: dict = field(default_factory=dict)
+    base_dir: str | None = None
+
+
+@dataclass(frozen=True)
+class Plugins:
+    """The scenario's ``[planner] class`` and ``[controller] class`` (None: the built-ins)."""
+
+    planner: PluginSpec | None = None
+    controller: PluginSpec | None = None
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     source: str  # file the scenario came from
@@ -122,6 +148,7 @@ class Scenario:
     joints: PDGains = field(default_factory=PDGains)
     tissue: TissueParams = field(default_factory=TissueParams)
     sensing: SensingParams = field(default_factory=SensingParams)
+    plugins: Plugins = Plugins()
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
     def target(self, index: int) -> Target:
@@ -156,7 +183,9 @@ class Scenario:
                 if not isinstance(node, dict):
                     raise ScenarioError(f"{self.source}: override '{dotted}': '{part}' is not a table")
             node[last] = value
-        return from_dict(raw, source=f"{self.source} (edited in code)", name=self.name)
+        base = self.plugins.planner or self.plugins.controller
+        return from_dict(raw, source=f"{self.source} (edited in code)", name=self.name,
+                         base_dir=_base_dir(self.source) if base is None else base.base_dir)
 
 
 def replace(sc: Scenario, **overrides: Any) -> Scenario:
@@ -298,9 +327,39 @@ def load(name_or_path: str | Path) -> Scenario:
     return from_dict(raw, source=str(path), name=path.stem)
 
 
-def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scenario:
-    """Validate a parsed TOML document into a :class:`Scenario`."""
+def _base_dir(source: str) -> str | None:
+    p = Path(source)
+    return str(p.resolve().parent) if p.is_file() else None
+
+
+PLUGIN_KEYS = {"class", "options"}
+
+
+def _plugin(ctx: _Ctx, section: str, d: dict, base_dir: str | None) -> PluginSpec | None:
+    """``[section] class`` / ``options`` (syntax only: :mod:`ccs_mj.plugins` imports and checks it)."""
+    if "class" not in d:
+        if "options" in d:
+            raise ctx.fail(f"{section}.options", f"is given without {section}.class: name the class they are for "
+                           f"(class = \"mypkg.mod:MyClass\") or remove them")
+        return None
+    path = d["class"]
+    if not isinstance(path, str) or path.count(":") != 1 or not all(path.split(":")):
+        raise ctx.fail(f"{section}.class", f"must be \"module.path:Attribute\" or \"file.py:Attribute\" "
+                       f"(e.g. \"mypkg.planners:MyPlanner\"), got {path!r}")
+    opts = d.get("options", {})
+    if not isinstance(opts, dict):
+        raise ctx.fail(f"{section}.options", f"must be a table of keyword arguments for {path}, got {opts!r}")
+    return PluginSpec(f"{section}.class", path, copy.deepcopy(opts), base_dir)
+
+
+def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
+              base_dir: str | Path | None = None) -> Scenario:
+    """Validate a parsed TOML document into a :class:`Scenario`.
+
+    ``base_dir``: where a plugin's ``"file.py:Attr"`` path is looked up first (default: the folder of
+    ``source`` when it is a file)."""
     ctx = _Ctx(source)
+    base = _base_dir(source) if base_dir is None else str(base_dir)
     _table(ctx, "top level", raw, _SECTIONS)
     name = raw.get("name", name)
     if not isinstance(name, str) or not name:
@@ -316,9 +375,13 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     obstacles = _parse_obstacles(ctx, raw, needle, entry, targets)
     dist = _parse_disturbance(ctx, raw)
     sim = _parse_sim(ctx, raw)
-    planner = _delegated(ctx, "planner", raw.get("planner", {}), PlannerParams.from_dict,
-                         {f.name for f in fields(PlannerParams)})
-    controller = _delegated(ctx, "controller", raw.get("controller", {}), TrackerParams.from_dict)
+    pl = _table(ctx, "planner", raw.get("planner", {}), {f.name for f in fields(PlannerParams)} | PLUGIN_KEYS)
+    ct = _table(ctx, "controller", raw.get("controller", {}), TrackerParams.keys() | PLUGIN_KEYS)
+    plugins = Plugins(_plugin(ctx, "planner", pl, base), _plugin(ctx, "controller", ct, base))
+    planner = _delegated(ctx, "planner", {k: v for k, v in pl.items() if k not in PLUGIN_KEYS},
+                         PlannerParams.from_dict)
+    controller = _delegated(ctx, "controller", {k: v for k, v in ct.items() if k not in PLUGIN_KEYS},
+                            TrackerParams.from_dict)
     jt = raw.get("joints", {})
     if isinstance(jt, dict):
         _table(ctx, "joints", jt, set(JOINT_NAMES))
@@ -333,7 +396,7 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario") -> Scen
     return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
                     targets=targets, obstacles=obstacles, disturbance=dist, sim=sim,
                     planner=planner, controller=controller, joints=joints, tissue=tissue, sensing=sensing,
-                    raw=raw)
+                    plugins=plugins, raw=raw)
 
 
 def _parse_needle(ctx: _Ctx, raw: dict) -> Needle:

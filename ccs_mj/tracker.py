@@ -39,10 +39,10 @@ from ccs_mj.controllers.pd import JOINT_NAMES
 from ccs_mj.controllers.reference import ArcReference, ArcSampler
 from ccs_mj.cosim import Command, Tick
 from ccs_mj.environment import Environment
-from ccs_mj.planning.intraop import plan_intraop
 from ccs_mj.planning.motion import ObstacleMotion
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
+from ccs_mj.planning.protocol import Planner, RRTStarPlanner
 from ccs_mj.planning.result import PlanResult, Trajectory
 from ccs_mj.robot.plant import JointLimits, robot_joint_limits
 from ccs_mj.supervisor import SafetySupervisor, SupervisorParams, SupervisorStats
@@ -89,16 +89,22 @@ class TrackerParams:
         return self.safety == "whole-needle" and self.supervisor.enabled
 
     @classmethod
+    def keys(cls) -> set[str]:
+        """The keys :meth:`from_dict` accepts."""
+        own = {f.name for f in fields(cls)} - {"gains", "replan", "safety", "supervisor"}
+        sup_keys = {f"supervisor_{k}" for k in _SUPERVISOR_KEYS} | {"supervisor", "pause_limit_s"}
+        return own | {f.name for f in fields(ReplanPolicy)} | _GAIN_KEYS | sup_keys | {"safety"}
+
+    @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TrackerParams:
         """Parse the flat ``[controller]`` table (gains k1..k7, normalised, options, replan and supervisor keys)."""
         own = {f.name for f in fields(cls)} - {"gains", "replan", "safety", "supervisor"}
         policy = {f.name for f in fields(ReplanPolicy)}
-        sup_keys = {f"supervisor_{k}" for k in _SUPERVISOR_KEYS} | {"supervisor", "pause_limit_s"}
-        unknown = set(d) - own - policy - _GAIN_KEYS - sup_keys - {"safety"}
+        unknown = set(d) - cls.keys()
         if unknown:
             import difflib
 
-            names = sorted(own | policy | _GAIN_KEYS | sup_keys | {"safety"})
+            names = sorted(cls.keys())
             bad = sorted(unknown)[0]
             hint = difflib.get_close_matches(bad, names, n=1, cutoff=0.6)
             raise ValueError(f"unknown key '{bad}'" + (f"; did you mean '{hint[0]}'?" if hint else "")
@@ -171,7 +177,8 @@ class ChainedTracker:
     def __init__(self, env: Environment, problem: Problem | None, plan: PlanResult | None, case: str,
                  ctrl: TrackerParams, params: PlannerParams, rng: np.random.Generator, *,
                  k: float, v_d: float, dt: float, reference: ArcReference | None = None,
-                 limits: JointLimits | None = None, supervisor: SafetySupervisor | None = None) -> None:
+                 limits: JointLimits | None = None, supervisor: SafetySupervisor | None = None,
+                 planner: Planner | None = None) -> None:
         """Track ``plan``'s best trajectory (or a given ``reference``, for tests: case ``preop``).
 
         ``k`` the needle's steering coefficient [mm⁻²], ``v_d`` the insertion speed [mm/s],
@@ -179,12 +186,15 @@ class ChainedTracker:
         ``limits``: the joints' ranges and rate limits (default: the shipped robot's, from its model);
         the commanded stylet offset moves by at most its rate limit per tick. ``supervisor``: the
         safety supervisor (:mod:`ccs_mj.supervisor`), or None for the paper's unsupervised loop.
+        ``planner``: what Case II replans with (:meth:`~ccs_mj.planning.protocol.Planner.replan`;
+        default the paper's Algorithm 2 with ``params``).
         """
         self.env, self.problem, self.case, self.plan = env, problem, case, plan
         self.ctrl, self.params, self.rng = ctrl, params, rng
         self.k, self.v_d, self.dt = k, v_d, dt
         self.limits = robot_joint_limits() if limits is None else limits
         self.supervisor = supervisor
+        self.planner: Planner = RRTStarPlanner(params) if planner is None else planner
         self.sigma_paused = 0.0
         self.trajectory: Trajectory | None = plan.best_trajectory if plan is not None else None
         self.reference = reference if reference is not None else reference_from_trajectory(self.trajectory)
@@ -210,7 +220,7 @@ class ChainedTracker:
         prob = self.problem.with_environment(tick.obstacles, tick.target, start, motion=self._motion(tick.t + h),
                                              clearance=self.ctrl.safety)
         t_wall = time.perf_counter()
-        res = plan_intraop(prob, self.params, self.rng, self.trajectory)
+        res = self.planner.replan(prob, self.rng, self.trajectory)
         self.stats.times_ms.append(1e3 * (time.perf_counter() - t_wall))
         traj = res.best_trajectory
         if traj is None:
@@ -386,8 +396,10 @@ def _stats(x: np.ndarray) -> dict[str, float]:
             "median": float(np.median(x)), "p99": float(np.percentile(x, 99))}
 
 
-def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats, gains: ChainedGains) -> dict[str, Any]:
-    """The closed-loop fields of ``summary.json`` (names documented in README)."""
+def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats,
+                        gains: ChainedGains | None) -> dict[str, Any]:
+    """The closed-loop fields of ``summary.json`` (names documented in README); ``gains`` None (another
+    controller than the chained-form law) leaves out ``controller_gains``."""
     err = np.linalg.norm(log["tip"][:, :3] - log["desired"], axis=1)
     joints, ref = log["joints"], log["joints_ref"]
     rms = np.sqrt(np.nanmean((ref - joints) ** 2, axis=0)) if len(joints) else np.full(3, np.nan)
@@ -403,7 +415,7 @@ def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats, gains: C
         "joint_tracking_rms": {name: float(v) for name, v in zip(JOINT_NAMES, rms, strict=True)},
         "joint_tracking_rms_units": {"cannula_translation": "mm", "stylet_translation": "mm",
                                      "stylet_rotation": "rad"},
-        "controller_gains": gains.to_dict(),
+        **({} if gains is None else {"controller_gains": gains.to_dict()}),
     }
 
 

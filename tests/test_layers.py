@@ -44,12 +44,23 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj.scenario", 5), ("ccs_mj.scenarios", 5),
     ("ccs_mj.assembly", 6), ("ccs_mj.runner", 6), ("ccs_mj.experiments", 6), ("ccs_mj.plan_command", 6),
     ("ccs_mj.planner_experiments", 6), ("ccs_mj.tuning", 6), ("ccs_mj.bench", 6), ("ccs_mj.render", 6),
-    ("ccs_mj.sweep", 6), ("ccs_mj.suite", 6), ("ccs_mj.suite_experiment", 6),
+    ("ccs_mj.sweep", 6), ("ccs_mj.suite", 6), ("ccs_mj.suite_experiment", 6), ("ccs_mj.plugins", 6),
     ("ccs_mj.cli", 7), ("ccs_mj.__main__", 7),
 )
 FACADE, FACADE_LAYER = "ccs_mj", 7  # the package __init__'s lazy exports import from the top (see docstring)
 PURE = "ccs_mj.controllers"  # may import nothing from ccs_mj outside itself
 STRING_IMPORTS_ALLOWED = {"ccs_mj.cli"}
+# Imports of a module whose name is computed (not a literal): each is a way round the import graph above,
+# so each needs a reason.
+DYNAMIC_IMPORTS_ALLOWED = {
+    "ccs_mj.cli": "imports each subcommand's module lazily, so a missing extra only disables its command",
+    # the one resolver of user code: [planner] class / [controller] class name the user's modules by
+    # import path or file (docs/plugins.md); nothing else in the package imports by a name given as data
+    "ccs_mj.plugins": "resolves the scenario's [planner] class / [controller] class",
+    "ccs_mj.bench": "patches its table of timed functions, and loads the benchmarks/ scripts by file",
+    "ccs_mj.render.gl": "imports the OpenGL backend MUJOCO_GL names (mujoco.egl, mujoco.osmesa, mujoco.glfw)",
+}
+_DYNAMIC_CALLS = {"import_module", "spec_from_file_location", "__import__"}
 
 
 def layer_of(module: str) -> int:
@@ -78,6 +89,19 @@ def _resolve(name: str, known: set[str]) -> str | None:
             return name
         name = name.rpartition(".")[0]
     return None
+
+
+def dynamic_imports(path: Path) -> list[int]:
+    """Lines of ``importlib.import_module`` / ``spec_from_file_location`` / ``__import__`` calls whose
+    module name is not a literal."""
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Call) and node.args and not isinstance(node.args[0], ast.Constant):
+            f = node.func
+            name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else None
+            if name in _DYNAMIC_CALLS:
+                lines.append(node.lineno)
+    return lines
 
 
 def imports_of(module: str, path: Path, known: set[str]) -> tuple[set[str], list[str]]:
@@ -195,6 +219,12 @@ def test_no_import_cycle_in_the_tree(tree):
 def test_no_string_imports_outside_the_cli(tree):
     _, strings = tree
     assert {m: s for m, s in strings.items() if s and m not in STRING_IMPORTS_ALLOWED} == {}
+
+
+def test_imports_by_computed_name_only_where_allowed():
+    found = {m: lines for m, p in source_modules().items() if (lines := dynamic_imports(p))}
+    assert {m: v for m, v in found.items() if m not in DYNAMIC_IMPORTS_ALLOWED} == {}
+    assert "ccs_mj.plugins" in found  # the resolver is seen (the check is not vacuous)
 
 
 def test_the_checks_catch_a_deliberate_upward_import_and_a_cycle():

@@ -1,0 +1,295 @@
+"""Bring your own planner or controller: ``[planner] class`` / ``[controller] class`` resolved and checked.
+
+A scenario names a class (or any callable) by import path, ``"mypkg.mod:MyPlanner"`` (a module on
+``sys.path``) or ``"my_planner.py:MyPlanner"`` (a file: absolute, or relative to the scenario file's
+folder, then to the working directory), with keyword arguments in ``options``::
+
+    [planner]
+    class = "straight_then_arc.py:StraightThenArc"
+    options = { plane_count = 24 }
+
+    [controller]
+    class = "pid_lateral.py:PIDLateral"
+    options = { kp = 0.6 }
+
+* a planner is built as ``factory(params, **options)`` (``params`` the scenario's
+  :class:`~ccs_mj.planning.params.PlannerParams`) and must satisfy
+  :class:`ccs_mj.planning.protocol.Planner` (``plan``, ``replan``);
+* a controller is built as ``factory(context, **options)`` from a
+  :class:`ccs_mj.cosim.CommanderContext` once the preoperative plan exists, and must satisfy
+  :class:`ccs_mj.cosim.Commander` (``command(tick) -> Command``).
+
+Everything that can be checked before the simulation is (:func:`check_plugins`): the module and
+the attribute exist, the factory accepts ``(first argument, **options)``, the methods exist with
+the right arity; then the preoperative plan is checked (:func:`ccs_mj.planning.protocol.plan_problems`)
+and the controller built. Whatever is wrong is a :class:`~ccs_mj.errors.ScenarioError` naming the
+scenario file, the key and the fix. During the run every replan and every command of a plugin is
+checked too (a bad one stops the run with the same kind of message).
+
+This is the one module besides the CLI that imports modules by a name given as data
+(``tests/test_layers.py``): the import path is the user's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import sys
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccs_mj.cosim import Command, Commander, CommanderContext, Tick
+from ccs_mj.errors import ScenarioError
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.problem import Problem
+from ccs_mj.planning.protocol import Planner, RRTStarPlanner, plan_problems
+from ccs_mj.planning.result import PlanResult, Trajectory
+from ccs_mj.scenario import PluginSpec, Scenario
+from ccs_mj.tracker import ReplanStats, closed_loop_summary, preop_plan_summary
+
+_FILE_MODULES: dict[str, Any] = {}  # absolute file path → its module (a file is executed once per process)
+
+
+def _where(sc_source: str, spec: PluginSpec) -> str:
+    return f"{sc_source}: [{spec.key.split('.')[0]}] class = \"{spec.path}\""
+
+
+def _error_text(exc: BaseException) -> str:
+    tb = traceback.extract_tb(exc.__traceback__)
+    at = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
+    return " ".join(f"{type(exc).__name__}: {exc}".split()) + at
+
+
+def _file_candidates(file: str, base_dir: str | None) -> list[Path]:
+    p = Path(file).expanduser()
+    if p.is_absolute():
+        return [p]
+    return [*([Path(base_dir) / p] if base_dir else []), Path.cwd() / p]
+
+
+def _import_file(path: Path, where: str) -> Any:
+    key = str(path.resolve())
+    if key in _FILE_MODULES:
+        return _FILE_MODULES[key]
+    name = f"ccs_mj_plugin_{path.stem}_{hashlib.sha256(key.encode()).hexdigest()[:8]}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise ScenarioError(f"{where}: {path} cannot be imported as a Python module: give a .py file")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses and pickling look their module up here
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:
+        del sys.modules[name]
+        raise ScenarioError(f"{where}: importing {path} failed: {_error_text(exc)}. Fix the module.") from None
+    _FILE_MODULES[key] = module
+    return module
+
+
+def _import_module(name: str, where: str) -> Any:
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and (name == exc.name or name.startswith(exc.name + ".")):
+            raise ScenarioError(f"{where}: no module named '{exc.name}': install it, put its folder on PYTHONPATH, "
+                                f"or give a file path relative to the scenario (class = \"my_module.py:MyClass\")"
+                                ) from None
+        raise ScenarioError(f"{where}: importing '{name}' failed: {_error_text(exc)}. Fix the module.") from None
+    except Exception as exc:
+        raise ScenarioError(f"{where}: importing '{name}' failed: {_error_text(exc)}. Fix the module.") from None
+
+
+def load_object(spec: PluginSpec, source: str) -> Any:
+    """The object ``spec.path`` names (``"module:Attr"`` or ``"file.py:Attr"``, ``Attr`` may be dotted)."""
+    where = _where(source, spec)
+    mod_name, _, attr = spec.path.partition(":")
+    if mod_name.endswith(".py") or "/" in mod_name or "\\" in mod_name:
+        cands = _file_candidates(mod_name, spec.base_dir)
+        found = next((c for c in cands if c.is_file()), None)
+        if found is None:
+            raise ScenarioError(f"{where}: no file {mod_name} (looked in {', '.join(str(c.parent) for c in cands)}): "
+                                "give a path relative to the scenario file or an absolute one")
+        module = _import_file(found, where)
+    else:
+        module = _import_module(mod_name, where)
+    obj: Any = module
+    for i, part in enumerate(attr.split(".")):
+        if not hasattr(obj, part):
+            names = sorted(n for n in dir(obj) if not n.startswith("_"))
+            import difflib
+
+            close = difflib.get_close_matches(part, names, n=1, cutoff=0.6)
+            hint = f"did you mean '{close[0]}'? " if close else ""
+            owner = mod_name if i == 0 else f"{mod_name}:{'.'.join(attr.split('.')[:i])}"
+            raise ScenarioError(f"{where}: '{owner}' has no attribute '{part}': {hint}"
+                                f"name a class it defines (it has: {', '.join(names[:12]) or 'nothing public'})")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _check_factory(obj: Any, spec: PluginSpec, source: str, first: str) -> None:
+    where = _where(source, spec)
+    if not callable(obj):
+        raise ScenarioError(f"{where}: names a {type(obj).__name__}, not a class or function: name the class")
+    try:
+        sig = inspect.signature(obj)
+    except (TypeError, ValueError):
+        return  # a builtin without a signature: try it when it is built
+    try:
+        sig.bind(object(), **spec.options)
+    except TypeError as exc:
+        opts = ", ".join(spec.options) or "none"
+        raise ScenarioError(f"{where}: it is called as {spec.path.split(':')[1]}({first}, **options) with options "
+                            f"[{opts}] from [{spec.key.split('.')[0]}.options], but {exc}: change the options or the "
+                            "signature") from None
+
+
+def _check_methods(inst: Any, methods: dict[str, int], spec: PluginSpec, source: str, protocol: str) -> None:
+    """Every method exists, is callable and takes ``n`` positional arguments."""
+    where = _where(source, spec)
+    for name, n in methods.items():
+        m = getattr(inst, name, None)
+        if m is None or not callable(m):
+            raise ScenarioError(f"{where}: {type(inst).__name__} does not satisfy the {protocol} protocol: it has no "
+                                f"method {name}() (docs/plugins.md lists what a {protocol.split('.')[-1]} needs)")
+        try:
+            inspect.signature(m).bind(*([None] * n))
+        except TypeError as exc:
+            raise ScenarioError(f"{where}: {type(inst).__name__}.{name} must take {n} argument(s) "
+                                f"({protocol}): {exc}") from None
+        except ValueError:
+            pass
+
+
+PLANNER_METHODS = {"plan": 2, "replan": 3}  # (problem, rng), (problem, rng, previous)
+COMMANDER_METHODS = {"command": 1}  # (tick)
+
+
+def _build(factory: Any, first: Any, spec: PluginSpec, source: str) -> Any:
+    try:
+        return factory(first, **spec.options)
+    except ScenarioError:
+        raise
+    except Exception as exc:
+        raise ScenarioError(f"{_where(source, spec)}: building it failed: {_error_text(exc)}. "
+                            f"Fix the class or [{spec.key.split('.')[0]}.options].") from None
+
+
+def check_plugins(sc: Scenario) -> None:
+    """Import and check the scenario's plugins before anything runs (ScenarioError naming file and key)."""
+    planner_from_scenario(sc)
+    spec = sc.plugins.controller
+    if spec is not None:
+        _check_factory(load_object(spec, sc.source), spec, sc.source, "context")
+
+
+class CheckedPlanner:
+    """A plugin planner whose every result is checked (:func:`~ccs_mj.planning.protocol.plan_problems`)."""
+
+    def __init__(self, inner: Planner, where: str) -> None:
+        self.inner, self.where = inner, where
+
+    def _checked(self, res: Any, problem: Problem, method: str) -> PlanResult:
+        bad = plan_problems(res, problem)
+        if bad:
+            raise ScenarioError(f"{self.where}: {method}() returned an unusable result: {'; '.join(bad[:3])}"
+                                + (f" (and {len(bad) - 3} more)" if len(bad) > 3 else "")
+                                + ". Return a PlanResult as docs/plugins.md describes.")
+        return res
+
+    def plan(self, problem: Problem, rng: np.random.Generator) -> PlanResult:
+        return self._checked(self.inner.plan(problem, rng), problem, "plan")
+
+    def replan(self, problem: Problem, rng: np.random.Generator, previous: Trajectory | None) -> PlanResult:
+        return self._checked(self.inner.replan(problem, rng, previous), problem, "replan")
+
+
+def planner_from_scenario(sc: Scenario, params: PlannerParams | None = None) -> Planner:
+    """The scenario's planner: :class:`~ccs_mj.planning.protocol.RRTStarPlanner` without ``[planner] class``,
+    else the plugin, built with ``params`` (default ``sc.planner``) and checked."""
+    params = sc.planner if params is None else params
+    spec = sc.plugins.planner
+    if spec is None:
+        return RRTStarPlanner(params)
+    factory = load_object(spec, sc.source)
+    _check_factory(factory, spec, sc.source, "params")
+    inst = _build(factory, params, spec, sc.source)
+    _check_methods(inst, PLANNER_METHODS, spec, sc.source, "ccs_mj.planning.protocol.Planner")
+    return CheckedPlanner(inst, _where(sc.source, spec))
+
+
+def _finite3(x: Any) -> bool:
+    try:
+        a = np.asarray(x, float)
+    except (TypeError, ValueError):
+        return False
+    return a.shape == (3,) and bool(np.all(np.isfinite(a)))
+
+
+class CheckedCommander:
+    """A plugin controller: every :class:`~ccs_mj.cosim.Command` checked; the closed-loop summary fields
+    (tracking error, joint tracking, stylet motion, the preoperative plan) added to its own report."""
+
+    def __init__(self, inner: Commander, plan: PlanResult, where: str, path: str) -> None:
+        self.inner, self.plan, self.where, self.path = inner, plan, where, path
+        best = plan.best_trajectory
+        self.trajectories: list[tuple[float, Trajectory]] = [(0.0, best)] if best is not None else []
+
+    def command(self, tick: Tick) -> Command:
+        cmd = self.inner.command(tick)
+        if not isinstance(cmd, Command):
+            raise ScenarioError(f"{self.where}: command() returned a {type(cmd).__name__} at tick {tick.index} "
+                                f"(t = {tick.t:.2f} s), not a ccs_mj.cosim.Command")
+        bad = [n for n in ("q_ref", "qd_ref") if not _finite3(getattr(cmd, n))]
+        if cmd.desired is not None and not _finite3(cmd.desired):
+            bad.append("desired")
+        if bad or not (cmd.stop is None or isinstance(cmd.stop, str)):
+            what = ", ".join(bad) + (" must be finite arrays of shape (3,)" if bad else "")
+            raise ScenarioError(f"{self.where}: command() at tick {tick.index} (t = {tick.t:.2f} s): "
+                                f"{what or 'stop must be None or a string'}. Fix the controller.")
+        tracked = getattr(self.inner, "trajectories", None)
+        if isinstance(tracked, list):
+            self.trajectories = tracked
+        return Command(np.asarray(cmd.q_ref, float), np.asarray(cmd.qd_ref, float),
+                       None if cmd.desired is None else np.asarray(cmd.desired, float), cmd.stop)
+
+    def report(self, log: dict[str, np.ndarray]) -> dict[str, Any]:
+        own = getattr(self.inner, "report", None)
+        stats = getattr(self.inner, "stats", None)
+        out = closed_loop_summary(log, stats if isinstance(stats, ReplanStats) else ReplanStats(), None)
+        out["preop_plan"] = preop_plan_summary(self.plan)
+        if own is not None:
+            out.update(own(log))
+        return out
+
+    def log_arrays(self) -> dict[str, np.ndarray]:
+        own = getattr(self.inner, "log_arrays", None)
+        return dict(own()) if own is not None else {}
+
+
+def controller_from_scenario(sc: Scenario, context: CommanderContext) -> CheckedCommander | None:
+    """The scenario's ``[controller] class`` built from ``context`` and checked, or None (the built-in tracker)."""
+    spec = sc.plugins.controller
+    if spec is None:
+        return None
+    factory = load_object(spec, sc.source)
+    _check_factory(factory, spec, sc.source, "context")
+    inst = _build(factory, context, spec, sc.source)
+    _check_methods(inst, COMMANDER_METHODS, spec, sc.source, "ccs_mj.cosim.Commander")
+    return CheckedCommander(inst, context.plan, _where(sc.source, spec), spec.path)
+
+
+def plugin_meta(sc: Scenario) -> dict[str, Any]:
+    """``summary.json``'s ``plugins`` field: the import paths in use (empty without plugins)."""
+    out = {name: spec.path for name, spec in (("planner", sc.plugins.planner), ("controller", sc.plugins.controller))
+           if spec is not None}
+    return {"plugins": out} if out else {}
+
+
+__all__ = ["CheckedCommander", "CheckedPlanner", "check_plugins", "controller_from_scenario", "load_object",
+           "planner_from_scenario", "plugin_meta"]

@@ -367,10 +367,7 @@ class ChainedTracker:
         return {"replan_t": np.array(self.stats.replan_t)}
 
     def _theta_of(self, d: tuple[float, float], theta_prev: float) -> float:
-        if math.hypot(d[0], d[1]) < self.ctrl.theta_hold_mm:
-            return theta_prev
-        th = math.atan2(d[1], d[0])
-        return th + 2.0 * math.pi * round((theta_prev - th) / (2.0 * math.pi))  # continuous
+        return continuous_theta(d, theta_prev, self.ctrl.theta_hold_mm)
 
     def _joint_reference(self, s0: float, d0: tuple[float, float], s1: float, d1: tuple[float, float]) -> tuple:
         th0 = self.theta_ref
@@ -417,6 +414,15 @@ def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats,
                                      "stylet_rotation": "rad"},
         **({} if gains is None else {"controller_gains": gains.to_dict()}),
     }
+
+
+def continuous_theta(d: tuple[float, float], theta_prev: float, hold_mm: float) -> float:
+    """Stylet angle θ = atan2(δ_off, δ_in) [rad] of the offsets ``d`` [mm], unwrapped to be continuous with
+    ``theta_prev``; held at ``theta_prev`` while |d| < ``hold_mm`` (θ is undefined at δ = 0)."""
+    if math.hypot(d[0], d[1]) < hold_mm:
+        return theta_prev
+    th = math.atan2(d[1], d[0])
+    return th + 2.0 * math.pi * round((theta_prev - th) / (2.0 * math.pi))
 
 
 def slew_offsets(d0: tuple[float, float], d1: tuple[float, float], max_step: float) -> tuple[float, float]:

@@ -200,7 +200,7 @@ def with_plugin_options(sc: S.Scenario, planner_class: str | None, controller_cl
     try:
         return sc.with_overrides(over)
     except S.ScenarioError as exc:
-        opt = "--planner-class" if "planner" in str(exc).split("]")[0] else "--controller-class"
+        opt = "--planner-class" if "[planner." in str(exc) else "--controller-class"
         raise UserError(f"{opt}: {exc}") from None
 
 

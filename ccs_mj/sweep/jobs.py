@@ -31,6 +31,7 @@ from ccs_mj.sweep.project import (
     ScenarioError,
     UserError,
     atomic_write_json,
+    check_plugins,
     code_version,
     git_revision,
     package_version,
@@ -102,12 +103,17 @@ def _resolve(sweep: Sweep, base: BaseScenario, params: dict[str, Any]) -> tuple[
     raw = copy.deepcopy(base.raw)
     for name, value in (*sweep.fixed, *params.items()):
         ov.set_in_place(raw, name, value)
+    what = ", ".join(f"{k} = {v!r}" for k, v in params.items()) or "the [set] values"
     try:
         sc = ov.check_scenario(copy.deepcopy(raw), base.source, base.name)
     except ScenarioError as exc:
-        what = ", ".join(f"{k} = {v!r}" for k, v in params.items()) or "the [set] values"
         raise UserError(f"{sweep.source}: [overrides] the combination {what} is not a valid scenario "
                         f"'{base.name}': {exc}. Change the values (or use mode = \"zip\").") from None
+    try:
+        check_plugins(sc)  # a [planner] / [controller] class that cannot be used: before any job runs
+    except ScenarioError as exc:
+        raise UserError(f"{sweep.source}: with {what}, scenario '{base.name}' names a planner or controller that "
+                        f"cannot be used: {exc}") from None
     try:
         canonical_json(raw)
     except (TypeError, ValueError) as exc:

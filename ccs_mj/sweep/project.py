@@ -18,7 +18,7 @@ from ccs_mj.errors import UserError
 from ccs_mj.scenario import ScenarioError
 
 __all__ = ["UserError", "ScenarioError", "scenario_from_dict", "load_scenario_file", "resolve_scenario",
-           "builtin_scenarios", "run_case", "plan_case", "atomic_write_bytes", "atomic_write_json",
+           "builtin_scenarios", "run_case", "plan_case", "check_plugins", "atomic_write_bytes", "atomic_write_json",
            "package_version", "git_revision", "code_version", "package_data_dir"]
 
 
@@ -71,6 +71,13 @@ def run_case(sc: Any, target: int, seed: int, case: str, *, open_loop: str | Non
     return dict(res.summary)
 
 
+def check_plugins(sc: Any) -> None:
+    """Import and check the scenario's ``[planner] class`` / ``[controller] class`` (ScenarioError if wrong)."""
+    from ccs_mj.plugins import check_plugins as check
+
+    check(sc)
+
+
 def _problem_from_scenario() -> Any:
     try:
         from ccs_mj.runner import problem_from_scenario
@@ -95,8 +102,16 @@ def plan_case(sc: Any, target: int, rng: Any, *, variant: str, trees: int) -> tu
 
     params = sc.planner if isinstance(sc.planner, PlannerParams) else PlannerParams()
     prob = _problem_from_scenario()(sc, target)
+    plugin = getattr(getattr(sc, "plugins", None), "planner", None)
     t0 = time.perf_counter()
-    res = plan_static(prob, params, rng, variant=variant, trees=trees)
+    if plugin is not None:  # [planner] class: its plan() (variant and trees are the built-in's)
+        from ccs_mj.plugins import planner_from_scenario
+
+        planner = planner_from_scenario(sc)
+        t0 = time.perf_counter()
+        res = planner.plan(prob, rng)
+    else:
+        res = plan_static(prob, params, rng, variant=variant, trees=trees)
     return res, time.perf_counter() - t0
 
 

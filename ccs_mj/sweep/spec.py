@@ -186,8 +186,11 @@ def from_dict(raw: dict, source: str = "<memory>", base_dir: Path | None = None,
                     "path or a folder of scenarios")
     scenarios = _scenarios(source, raw["scenario"], base_dir or Path.cwd())
     cases = _cases(source, kind, raw.get("cases"))
-    overrides = _overrides(source, raw.get("overrides", {}), mode)
-    fixed = tuple(_flatten(source, "set", _table(source, "set", raw.get("set", {}))).items())
+    sweep_dir = base_dir or Path.cwd()
+    overrides = tuple(Override(o.name, tuple(_plugin_path(o.name, v, sweep_dir) for v in o.values))
+                      for o in _overrides(source, raw.get("overrides", {}), mode))
+    fixed = tuple((k, _plugin_path(k, v, sweep_dir))
+                  for k, v in _flatten(source, "set", _table(source, "set", raw.get("set", {}))).items())
     for name in ("run", "plan"):
         if name in raw and name != kind:
             raise _fail(source, name, f"only applies to kind = \"{name}\" sweeps (this one is kind = \"{kind}\")")
@@ -358,6 +361,18 @@ def _overrides(source: str, d: Any, mode: str) -> tuple[Override, ...]:
         raise _fail(source, "overrides", f"mode = \"zip\" needs lists of the same length ({lens}); use "
                     "mode = \"grid\" for every combination")
     return tuple(out)
+
+
+def _plugin_path(name: str, value: Any, sweep_dir: Path) -> Any:
+    """A ``planner.class`` / ``controller.class`` value ``"file.py:Class"`` relative to the sweep file's folder
+    becomes that file's absolute path (else the scenario's folder and the working directory are searched)."""
+    if not name.endswith(".class") or not isinstance(value, str) or value.count(":") != 1:
+        return value
+    file, attr = value.split(":")
+    cand = sweep_dir / file
+    if file.endswith(".py") and not Path(file).is_absolute() and cand.is_file():
+        return f"{cand.resolve()}:{attr}"
+    return value
 
 
 def _check_finite(source: str, name: str, values: Any) -> None:

@@ -109,7 +109,7 @@ def test_unstable_speed_is_refused_with_the_bound():
 
 
 def test_controller_section_is_validated():
-    with pytest.raises(S.ScenarioError, match=r"\[controller\].*k9"):
+    with pytest.raises(S.ScenarioError, match=r"\[controller\.k9\] unknown key"):  # the style of every section
         S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "controller": {"k9": 1.0}}, source="x.toml")
     with pytest.raises(S.ScenarioError, match=r"motion_aware"):
         S.from_dict({"targets": [{"position": [150.0, 0, 0]}], "controller": {"motion_aware": 1}})
@@ -142,16 +142,17 @@ def test_preoperative_plan_falls_back_to_initial_positions(monkeypatch):
     """If no motion-aware trajectory exists, plan against the initial positions and say so."""
     from ccs_mj import assembly as closed_loop
     from ccs_mj.assembly import environment_from_scenario
+    from ccs_mj.planning import protocol  # the built-in planner calls its plan_static at call time
     from ccs_mj.planning.result import PlanResult, Status
 
-    real = closed_loop.plan_static
+    real = protocol.plan_static
 
     def fake(problem, params, rng, **kw):
         if problem.motion is not None:
             return PlanResult(Status.NO_SOLUTION, 0.0, None, ())
         return real(problem, params, rng, **kw)
 
-    monkeypatch.setattr(closed_loop, "plan_static", fake)
+    monkeypatch.setattr(protocol, "plan_static", fake)
     sc = S.load("paper")
     env = environment_from_scenario(sc, 1, np.random.default_rng(0))
     _, plan = closed_loop.preoperative_plan(sc, 1, np.random.default_rng(0), sc.planner, env)
@@ -203,7 +204,9 @@ def test_whole_needle_preoperative_plan_does_not_fall_back(monkeypatch):
         calls.append(problem.motion)
         return PlanResult(Status.NO_SOLUTION, 0.0, None, ())
 
-    monkeypatch.setattr(assembly, "plan_static", fake)
+    from ccs_mj.planning import protocol
+
+    monkeypatch.setattr(protocol, "plan_static", fake)
     sc = S.load("paper")
     env = assembly.environment_from_scenario(sc, 1, np.random.default_rng(0))
     _, plan = assembly.preoperative_plan(sc, 1, np.random.default_rng(0), sc.planner, env, safety="whole-needle")

@@ -20,7 +20,10 @@ its module ``__getattr__`` on first access) sit at the top, so its own outgoing 
 ``_edges_without_package_inits``), so they do not create cycles either.
 
 The graph is read from the source with an AST walk, so function-local and ``TYPE_CHECKING`` imports
-count; a ``importlib.import_module("ccs_mj...")`` string import is allowed only in the CLI.
+count; a ``importlib.import_module("ccs_mj...")`` string import is allowed only in the CLI, and an
+import of a computed module name (``import_module(name)``, ``spec_from_file_location``) only in the
+modules of ``DYNAMIC_IMPORTS_ALLOWED``, each with its reason: among them ``ccs_mj.plugins``, the one
+resolver of the user's ``[planner] class`` / ``[controller] class``.
 """
 
 from __future__ import annotations

@@ -277,3 +277,23 @@ def test_a_sweep_with_a_bad_class_is_refused_before_any_job(scene, capsys):
     assert "sw.toml" in err and "bad.py:NoReplan" in err and "has no method replan()" in err
     assert "Traceback" not in err
     assert not (out / "results.parquet").exists()
+
+
+def test_the_minimal_planner_of_the_docs_works():
+    """The ``OneArc`` example of docs/plugins.md, executed as written: a usable plan that passes the checker."""
+    from ccs_mj.planning.params import PlannerParams
+    from ccs_mj.planning.problem import StartState, make_problem
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "plugins.md").read_text()
+    code = doc.split("## A minimal planner")[1].split("```python")[1].split("```")[0]
+    ns: dict = {}
+    exec(compile(code, "docs/plugins.md", "exec"), ns)  # noqa: S102 (our own documentation)
+    params = PlannerParams()
+    planner = ns["OneArc"](params)
+    assert isinstance(planner, Planner)
+    problem = make_problem(StartState.make(np.zeros(3), np.array([1.0, 0.0, 0.0])), np.array([120.0, 15.0, -10.0]))
+    res = planner.plan(problem, np.random.default_rng(0))
+    assert plan_problems(res, problem) == []
+    assert check_trajectory(res.best_trajectory, problem, params).ok
+    blocked = make_problem(problem.start, problem.goal, obstacles=np.array([[60.0, 3.75, -2.5]]), radii=np.array([5.0]))
+    assert planner.plan(blocked, np.random.default_rng(0)).best is None

@@ -14,6 +14,7 @@ from ccs_mj.controllers.chained import check_speed
 from ccs_mj.cosim import Commander, CommanderContext, CosimSetup
 from ccs_mj.environment import Disturbance, Disturbances, Environment, Motion, MovingPoints
 from ccs_mj.errors import UserError
+from ccs_mj.planning.motion import ObstacleMotion
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.protocol import Planner, RRTStarPlanner
@@ -153,8 +154,13 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
                   f"{sc.planner.max_iterations} iterations, status {plan.status.value})")
         return AbortBeforeInsertion(plan, reason, ctrl.gains)
     if sc.plugins.controller is not None:
+        moving = ctrl.replan.motion_aware and bool(env.obstacles.amplitude.any())
+
+        def motion(t: float) -> ObstacleMotion | None:
+            return motion_from_environment(env, t, sc.needle.speed) if moving else None
+
         ctx = CommanderContext(case, plan, problem, planner, sc.planner, rng, k=sc.needle.k, v_d=sc.needle.speed,
-                               dt=sc.sim.control_dt, limits=robot_joint_limits())
+                               dt=sc.sim.control_dt, limits=robot_joint_limits(), motion=motion, safety=ctrl.safety)
         return controller_from_scenario(sc, ctx)
     supervisor = None
     if ctrl.supervised:

@@ -31,6 +31,7 @@ from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.estimation import TipEKF
 from ccs_mj.kinematics import advance_tip
+from ccs_mj.planning.motion import ObstacleMotion
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 from ccs_mj.planning.protocol import Planner
@@ -94,7 +95,12 @@ class CommanderContext:
     planner (:class:`ccs_mj.planning.protocol.Planner`) and ``planner_params`` its ``[planner]``
     parameters (e.g. ``replan_interval_mm``), ``rng`` the generator replans draw from; the needle's
     steering coefficient ``k`` [mm⁻²], insertion speed ``v_d`` [mm/s], the control period ``dt`` [s]
-    and the joints' ranges and rate limits ``limits`` (mm, mm/s). Frames: world frame W, as in :class:`Tick`.
+    and the joints' ranges and rate limits ``limits`` (mm, mm/s). ``motion(t)``: the obstacle motion
+    model the robot is given at time t [s] (:class:`~ccs_mj.planning.motion.ObstacleMotion`, None when
+    the obstacles are treated as static), and ``safety`` ("tip" | "whole-needle") the clearance mode:
+    a replan's problem is ``problem.with_environment(tick.obstacles, tick.target, start,
+    motion=motion(t), clearance=safety)``, as the built-in tracker's. Frames: world frame W, as in
+    :class:`Tick`.
     """
 
     case: str
@@ -107,6 +113,8 @@ class CommanderContext:
     v_d: float
     dt: float
     limits: plant.JointLimits
+    motion: Callable[[float], ObstacleMotion | None] = lambda t: None
+    safety: str = "whole-needle"
 
 
 @dataclass(frozen=True)

@@ -150,6 +150,7 @@ class Scenario:
     sensing: SensingParams = field(default_factory=SensingParams)
     plugins: Plugins = Plugins()
     raw: dict = field(default_factory=dict, compare=False, repr=False)
+    base_dir: str | None = field(default=None, compare=False, repr=False)  # where plugin files are looked up
 
     def target(self, index: int) -> Target:
         """Target by 1-based index (the CLI's ``--target I``)."""
@@ -183,9 +184,7 @@ class Scenario:
                 if not isinstance(node, dict):
                     raise ScenarioError(f"{self.source}: override '{dotted}': '{part}' is not a table")
             node[last] = value
-        base = self.plugins.planner or self.plugins.controller
-        return from_dict(raw, source=f"{self.source} (edited in code)", name=self.name,
-                         base_dir=_base_dir(self.source) if base is None else base.base_dir)
+        return from_dict(raw, source=f"{self.source} (edited in code)", name=self.name, base_dir=self.base_dir)
 
 
 def replace(sc: Scenario, **overrides: Any) -> Scenario:
@@ -396,7 +395,7 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
     return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
                     targets=targets, obstacles=obstacles, disturbance=dist, sim=sim,
                     planner=planner, controller=controller, joints=joints, tissue=tissue, sensing=sensing,
-                    plugins=plugins, raw=raw)
+                    plugins=plugins, raw=raw, base_dir=base)
 
 
 def _parse_needle(ctx: _Ctx, raw: dict) -> Needle:

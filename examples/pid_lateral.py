@@ -20,7 +20,8 @@ insertion length (ω = √kp per mm, damping kd / (2√kp)); the defaults settle
 
 Case I (``preop``) tracks the preoperative plan to its end. Case II (``intraop``) also replans with the
 scenario's planner every ``replan_interval_mm`` of insertion, from the tip's state, with the
-obstacles and the target where they are now, and follows the new path.
+obstacles and the target where they are now (and the motion model the robot is given), and
+follows the new path.
 """
 
 from __future__ import annotations
@@ -61,7 +62,8 @@ class PIDLateral:
 
     def _replan(self, tick: Tick) -> None:
         ctx = self.ctx
-        problem = ctx.problem.with_environment(tick.obstacles, tick.target, start_state_of(tick.tip, ctx.k))
+        problem = ctx.problem.with_environment(tick.obstacles, tick.target, start_state_of(tick.tip, ctx.k),
+                                               motion=ctx.motion(tick.t), clearance=ctx.safety)
         t0 = time.perf_counter()
         res = ctx.planner.replan(problem, ctx.rng, self.trajectories[-1][1])
         self.stats.times_ms.append(1e3 * (time.perf_counter() - t0))

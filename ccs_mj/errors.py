@@ -11,6 +11,17 @@ class ScenarioError(ValueError):
     """A scenario file is malformed; the message names the file, key and problem."""
 
 
+def exception_line(exc: BaseException) -> str:
+    """``"Type: message (at file.py:line)"`` on one line: an exception as a message, its innermost frame
+    as the place to look (a failed sweep job's row, a plugin that raised)."""
+    import traceback
+    from pathlib import Path
+
+    tb = traceback.extract_tb(exc.__traceback__)
+    where = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
+    return " ".join(f"{type(exc).__name__}: {exc}".split()) + where
+
+
 def seed_arg(text: str) -> int:
     """argparse type for ``--seed``: a non-negative integer (numpy's generators refuse negatives)."""
     import argparse

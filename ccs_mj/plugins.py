@@ -37,14 +37,13 @@ import importlib
 import importlib.util
 import inspect
 import sys
-import traceback
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ccs_mj.cosim import Command, Commander, CommanderContext, Tick
-from ccs_mj.errors import ScenarioError
+from ccs_mj.errors import ScenarioError, exception_line
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 from ccs_mj.planning.protocol import Planner, RRTStarPlanner, plan_problems
@@ -57,12 +56,6 @@ _FILE_MODULES: dict[str, Any] = {}  # absolute file path → its module (a file 
 
 def _where(sc_source: str, spec: PluginSpec) -> str:
     return f"{sc_source}: [{spec.key.split('.')[0]}] class = \"{spec.path}\""
-
-
-def _error_text(exc: BaseException) -> str:
-    tb = traceback.extract_tb(exc.__traceback__)
-    at = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
-    return " ".join(f"{type(exc).__name__}: {exc}".split()) + at
 
 
 def _file_candidates(file: str, base_dir: str | None) -> list[Path]:
@@ -86,7 +79,7 @@ def _import_file(path: Path, where: str) -> Any:
         spec.loader.exec_module(module)
     except Exception as exc:
         del sys.modules[name]
-        raise ScenarioError(f"{where}: importing {path} failed: {_error_text(exc)}. Fix the module.") from None
+        raise ScenarioError(f"{where}: importing {path} failed: {exception_line(exc)}. Fix the module.") from None
     _FILE_MODULES[key] = module
     return module
 
@@ -99,9 +92,9 @@ def _import_module(name: str, where: str) -> Any:
             raise ScenarioError(f"{where}: no module named '{exc.name}': install it, put its folder on PYTHONPATH, "
                                 f"or give a file path relative to the scenario (class = \"my_module.py:MyClass\")"
                                 ) from None
-        raise ScenarioError(f"{where}: importing '{name}' failed: {_error_text(exc)}. Fix the module.") from None
+        raise ScenarioError(f"{where}: importing '{name}' failed: {exception_line(exc)}. Fix the module.") from None
     except Exception as exc:
-        raise ScenarioError(f"{where}: importing '{name}' failed: {_error_text(exc)}. Fix the module.") from None
+        raise ScenarioError(f"{where}: importing '{name}' failed: {exception_line(exc)}. Fix the module.") from None
 
 
 def load_object(spec: PluginSpec, source: str) -> Any:
@@ -176,7 +169,7 @@ def _build(factory: Any, first: Any, spec: PluginSpec, source: str) -> Any:
     except ScenarioError:
         raise
     except Exception as exc:
-        raise ScenarioError(f"{_where(source, spec)}: building it failed: {_error_text(exc)}. "
+        raise ScenarioError(f"{_where(source, spec)}: building it failed: {exception_line(exc)}. "
                             f"Fix the class or [{spec.key.split('.')[0]}.options].") from None
 
 
@@ -186,6 +179,17 @@ def check_plugins(sc: Scenario) -> None:
     spec = sc.plugins.controller
     if spec is not None:
         _check_factory(load_object(spec, sc.source), spec, sc.source, "context")
+
+
+def _call(where: str, name: str, method: Any, *args: Any) -> Any:
+    """A plugin's method; an exception it raises becomes a ScenarioError naming the plugin, the method and
+    the line (one paragraph, no traceback)."""
+    try:
+        return method(*args)
+    except ScenarioError:
+        raise
+    except Exception as exc:
+        raise ScenarioError(f"{where}: {name}() raised {exception_line(exc)}. Fix the plugin.") from None
 
 
 class CheckedPlanner:
@@ -203,10 +207,10 @@ class CheckedPlanner:
         return res
 
     def plan(self, problem: Problem, rng: np.random.Generator) -> PlanResult:
-        return self._checked(self.inner.plan(problem, rng), problem, "plan")
+        return self._checked(_call(self.where, "plan", self.inner.plan, problem, rng), problem, "plan")
 
     def replan(self, problem: Problem, rng: np.random.Generator, previous: Trajectory | None) -> PlanResult:
-        return self._checked(self.inner.replan(problem, rng, previous), problem, "replan")
+        return self._checked(_call(self.where, "replan", self.inner.replan, problem, rng, previous), problem, "replan")
 
 
 def planner_from_scenario(sc: Scenario, params: PlannerParams | None = None) -> Planner:
@@ -241,7 +245,7 @@ class CheckedCommander:
         self.trajectories: list[tuple[float, Trajectory]] = [(0.0, best)] if best is not None else []
 
     def command(self, tick: Tick) -> Command:
-        cmd = self.inner.command(tick)
+        cmd = _call(self.where, "command", self.inner.command, tick)
         if not isinstance(cmd, Command):
             raise ScenarioError(f"{self.where}: command() returned a {type(cmd).__name__} at tick {tick.index} "
                                 f"(t = {tick.t:.2f} s), not a ccs_mj.cosim.Command")
@@ -264,12 +268,12 @@ class CheckedCommander:
         out = closed_loop_summary(log, stats if isinstance(stats, ReplanStats) else ReplanStats(), None)
         out["preop_plan"] = preop_plan_summary(self.plan)
         if own is not None:
-            out.update(own(log))
+            out.update(_call(self.where, "report", own, log))
         return out
 
     def log_arrays(self) -> dict[str, np.ndarray]:
         own = getattr(self.inner, "log_arrays", None)
-        return dict(own()) if own is not None else {}
+        return dict(_call(self.where, "log_arrays", own)) if own is not None else {}
 
 
 def controller_from_scenario(sc: Scenario, context: CommanderContext) -> CheckedCommander | None:

@@ -170,6 +170,14 @@ class NaNCurvature:
     def replan(self, problem, rng, previous):
         return self.plan(problem, rng)
 
+class PlanRaises:
+    def __init__(self, params):
+        pass
+    def plan(self, problem, rng):
+        return 1 / 0
+    def replan(self, problem, rng, previous):
+        return 1 / 0
+
 class Boom:
     def __init__(self, params):
         raise RuntimeError("boom")
@@ -222,6 +230,7 @@ BAD = [
     ("planner", "straight_then_arc.py:StraightThenArc", "options = { plane = 3 }", "unexpected keyword argument"),
     ("planner", "bad.py:ReturnsNone", "", "plan() returned an unusable result: returned a NoneType"),
     ("planner", "bad.py:NaNCurvature", "", "curvature must be a finite number > 0"),
+    ("planner", "bad.py:PlanRaises", "", "plan() raised ZeroDivisionError: division by zero (at bad.py:"),
     ("planner", "no-colon", "", "must be \"module.path:Attribute\""),
     ("controller", "bad.py:NoCommand", "", "has no method command()"),
     ("controller", "pid_lateral.py:PIDLateral", "options = { kp = -1.0 }", "gains must be >= 0"),

@@ -20,7 +20,6 @@ import json
 import os
 import socket
 import time
-import traceback
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +32,7 @@ from ccs_mj.sweep.project import (
     atomic_write_json,
     check_plugins,
     code_version,
+    exception_line,
     git_revision,
     package_version,
     plan_case,
@@ -226,12 +226,6 @@ def _run_summary(job: Job, sc: Any) -> dict[str, Any]:
                     static=job.run.static, disturbances=job.run.disturbances, out_dir=out)
 
 
-def _error_text(exc: BaseException) -> str:
-    tb = traceback.extract_tb(exc.__traceback__)
-    where = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
-    return " ".join(f"{type(exc).__name__}: {exc}".split()) + where
-
-
 def meta(status: str, error: str | None, wall: float) -> dict[str, Any]:
     """Status, timing and provenance columns of a row produced in this process."""
     return {"status": status, "error": error, "job_wall_s": wall, "worker": f"{socket.gethostname()}:{os.getpid()}",
@@ -265,7 +259,7 @@ def execute(job: Job) -> dict[str, Any]:
         row.update(summary_columns(summary))
         status, error = "ok", None
     except Exception as exc:  # a failed run is a row, not a crashed sweep
-        status, error = "error", _error_text(exc)
+        status, error = "error", exception_line(exc)
     row.update(meta(status, error, time.perf_counter() - t0))
     return row
 

@@ -14,12 +14,12 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-from ccs_mj.errors import UserError
+from ccs_mj.errors import UserError, exception_line
 from ccs_mj.scenario import ScenarioError
 
-__all__ = ["UserError", "ScenarioError", "scenario_from_dict", "load_scenario_file", "resolve_scenario",
-           "builtin_scenarios", "run_case", "plan_case", "check_plugins", "atomic_write_bytes", "atomic_write_json",
-           "package_version", "git_revision", "code_version", "package_data_dir"]
+__all__ = ["UserError", "ScenarioError", "exception_line", "scenario_from_dict", "load_scenario_file",
+           "resolve_scenario", "builtin_scenarios", "run_case", "plan_case", "check_plugins", "atomic_write_bytes",
+           "atomic_write_json", "package_version", "git_revision", "code_version", "package_data_dir"]
 
 
 # --- scenarios ------------------------------------------------------------------------------------

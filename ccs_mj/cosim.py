@@ -11,8 +11,9 @@ Units: mm, s, rad here; :mod:`ccs_mj.robot.plant` converts to SI. The loop never
 scenario: :class:`CosimSetup` (built by :mod:`ccs_mj.assembly`) carries what it needs. The loop
 is written once, as a generator that yields each :class:`Tick` and receives its :class:`Command`;
 :class:`Cosim` steps it one tick at a time (what :mod:`ccs_mj.gym` drives) and :func:`run_cosim`
-drives it with a commander. The
-commander is any object with ``command(tick) -> Command``; one that also has
+drives it with a commander. The commander is any object with ``command(tick) -> Command`` (the
+:class:`Commander` protocol; a scenario's ``[controller] class`` is built from a
+:class:`CommanderContext`); one that also has
 ``report(log) -> dict`` and ``log_arrays() -> dict`` adds its own fields to every summary and
 log written (checkpoints included).
 """
@@ -24,7 +25,7 @@ import time
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -33,6 +34,11 @@ from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.estimation import TipEKF
 from ccs_mj.kinematics import advance_tip
+from ccs_mj.planning.motion import ObstacleMotion
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.problem import Problem
+from ccs_mj.planning.protocol import Planner
+from ccs_mj.planning.result import PlanResult
 from ccs_mj.robot import plant
 from ccs_mj.runlog import Recorder, atomic_write_json, atomic_write_npz
 from ccs_mj.sensing import SensingParams, TipTracker
@@ -64,8 +70,55 @@ class Command:
     stop: str | None = None  # a stop reason, e.g. "target_depth"
 
 
+@runtime_checkable
 class Commander(Protocol):
+    """A commander (a controller): *tick in, joint references out*, once per control tick.
+
+    ``command(tick)`` gets the measured state of this tick (:class:`Tick`: needle units mm, s, rad,
+    world frame W; ``tick.tip`` is the estimated tip state when the sensing is imperfect) and
+    returns the :class:`Command` for the next tick: the joint references ``q_ref`` = [cannula
+    insertion s mm, stylet extension δ mm, stylet angle θ rad] and their rates ``qd_ref`` [mm/s,
+    mm/s, rad/s] (the PD servo inside ``mj_step`` tracks both), the point it is steering to
+    (``desired`` [mm], logged, or None) and ``stop`` (a reason string ends the run after this
+    tick). Joint ranges and rate limits are the robot's (:func:`ccs_mj.robot.plant.robot_joint_limits`).
+    Optional: ``report(log) -> dict`` (fields added to ``summary.json``) and ``log_arrays() -> dict``
+    (arrays added to ``log.npz``). The built-ins are :class:`ccs_mj.open_loop.OpenLoopProgram` and
+    :class:`ccs_mj.tracker.ChainedTracker`.
+    """
+
     def command(self, tick: Tick) -> Command: ...
+
+
+@dataclass(frozen=True, eq=False)
+class CommanderContext:
+    """What a closed-loop commander (``[controller] class``) is built from: ``factory(context, **options)``.
+
+    ``case`` "preop" (Case I: track the preoperative plan) or "intraop" (Case II: replan as you see
+    fit); ``plan`` the preoperative plan (track ``plan.best_trajectory``, never None here) for
+    ``problem`` (the entry state to the target, obstacles at t = 0); ``planner`` the scenario's
+    planner (:class:`ccs_mj.planning.protocol.Planner`) and ``planner_params`` its ``[planner]``
+    parameters (e.g. ``replan_interval_mm``), ``rng`` the generator replans draw from; the needle's
+    steering coefficient ``k`` [mm⁻²], insertion speed ``v_d`` [mm/s], the control period ``dt`` [s]
+    and the joints' ranges and rate limits ``limits`` (mm, mm/s). ``motion(t)``: the obstacle motion
+    model the robot is given at time t [s] (:class:`~ccs_mj.planning.motion.ObstacleMotion`, None when
+    the obstacles are treated as static), and ``safety`` ("tip" | "whole-needle") the clearance mode:
+    a replan's problem is ``problem.with_environment(tick.obstacles, tick.target, start,
+    motion=motion(t), clearance=safety)``, as the built-in tracker's. Frames: world frame W, as in
+    :class:`Tick`.
+    """
+
+    case: str
+    plan: PlanResult
+    problem: Problem
+    planner: Planner
+    planner_params: PlannerParams
+    rng: np.random.Generator
+    k: float
+    v_d: float
+    dt: float
+    limits: plant.JointLimits
+    motion: Callable[[float], ObstacleMotion | None] = lambda t: None
+    safety: str = "whole-needle"
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,6 @@ import datetime
 import os
 import socket
 import time
-import traceback
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +29,9 @@ from ccs_mj.sweep.project import (
     ScenarioError,
     UserError,
     atomic_write_json,
+    check_plugins,
     code_version,
+    exception_line,
     git_revision,
     package_version,
     plan_case,
@@ -91,12 +92,17 @@ def _resolve(sweep: Sweep, base: BaseScenario, params: dict[str, Any]) -> tuple[
     raw = copy.deepcopy(base.raw)
     for name, value in (*sweep.fixed, *params.items()):
         ov.set_in_place(raw, name, value)
+    what = ", ".join(f"{k} = {v!r}" for k, v in params.items()) or "the [set] values"
     try:
         sc = ov.check_scenario(copy.deepcopy(raw), base.source, base.name)
     except ScenarioError as exc:
-        what = ", ".join(f"{k} = {v!r}" for k, v in params.items()) or "the [set] values"
         raise UserError(f"{sweep.source}: [overrides] the combination {what} is not a valid scenario "
                         f"'{base.name}': {exc}. Change the values (or use mode = \"zip\").") from None
+    try:
+        check_plugins(sc)  # a [planner] / [controller] class that cannot be used: before any job runs
+    except ScenarioError as exc:
+        raise UserError(f"{sweep.source}: with {what}, scenario '{base.name}' names a planner or controller that "
+                        f"cannot be used: {exc}") from None
     try:
         canonical_json(raw)
     except (TypeError, ValueError) as exc:
@@ -209,12 +215,6 @@ def _run_summary(job: Job, sc: Any) -> dict[str, Any]:
                     static=job.run.static, disturbances=job.run.disturbances, out_dir=out)
 
 
-def _error_text(exc: BaseException) -> str:
-    tb = traceback.extract_tb(exc.__traceback__)
-    where = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
-    return " ".join(f"{type(exc).__name__}: {exc}".split()) + where
-
-
 def meta(status: str, error: str | None, wall: float) -> dict[str, Any]:
     """Status, timing and provenance columns of a row produced in this process."""
     return {"status": status, "error": error, "job_wall_s": wall, "worker": f"{socket.gethostname()}:{os.getpid()}",
@@ -248,7 +248,7 @@ def execute(job: Job) -> dict[str, Any]:
         row.update(summary_columns(summary))
         status, error = "ok", None
     except Exception as exc:  # a failed run is a row, not a crashed sweep
-        status, error = "error", _error_text(exc)
+        status, error = "error", exception_line(exc)
     row.update(meta(status, error, time.perf_counter() - t0))
     return row
 

@@ -58,6 +58,7 @@ class Tick:
     obstacles: np.ndarray  # (M, 3) obstacle centres now [mm]
     obstacle_radius: np.ndarray  # (M,)
     target: np.ndarray  # (3,) target now [mm]
+    k: float | None = None  # the estimated steering coefficient [mm⁻²] ([sensing] estimate_k), else None
 
 
 @dataclass(frozen=True)
@@ -175,7 +176,8 @@ class _Run:
         self.rec = Recorder({"t": (), "tip": (5,), "delta": (2,), "joints": (3,), "joints_ref": (3,),
                              "joint_force": (3,), "disturbance_offset": (3,), "target": (3,),
                              "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": (),
-                             **({} if setup.sensing.perfect else {"tip_measured": (5,), "tip_estimate": (5,)}),
+                             **({"tip_measured": (5,), "tip_estimate": (5,)} if setup.sensing.filtered else {}),
+                             **({"k_estimate": ()} if setup.sensing.estimate_k else {}),
                              **({} if world is None else {"obstacles_observed": (m, 3), "target_observed": (3,)})},
                             capacity=int(setup.max_time / setup.control_dt) + 2)
         self.q = np.array([*setup.entry, 0.0, 0.0])
@@ -191,10 +193,11 @@ class _Run:
         # what the robot knows of the tip: the truth itself with a perfect sensor, else the EKF's estimate
         self.tracker_sensor: TipTracker | None = None
         self.ekf: TipEKF | None = None
-        if not setup.sensing.perfect:
+        if setup.sensing.filtered:
             rng = sensor_rng if sensor_rng is not None else np.random.default_rng()
             self.tracker_sensor = TipTracker(setup.sensing, setup.control_dt, rng)
-            self.ekf = TipEKF(self.q, setup.needle_k, setup.sensing.measurement_sigma)
+            self.ekf = TipEKF(self.q, setup.needle_k, setup.sensing.measurement_sigma,
+                              estimate_k=setup.sensing.estimate_k)
         self.t = 0.0
         self.wall0 = time.perf_counter()
 
@@ -231,6 +234,7 @@ class _Run:
             "k_scale": self.setup.tissue.k_scale,
             "estimation_error_mm": _estimation_error(log),
             "observation_error_mm": _observation_error(log),
+            "k_estimate": _k_estimate(log, self.setup.needle_k * self.setup.tissue.k_scale),
             "mujoco_warnings": plant.warnings(self.sim),
         }
         report = getattr(self.commander, "report", None)
@@ -261,6 +265,18 @@ def _estimation_error(log: dict[str, np.ndarray]) -> dict[str, float]:
     if "tip_estimate" not in log or not len(log["t"]):
         return _error_stats(np.zeros(0))
     return _error_stats(np.linalg.norm(log["tip_estimate"][:, :3] - log["tip"][:, :3], axis=1))
+
+
+def _k_estimate(log: dict[str, np.ndarray], k_true: float) -> dict[str, float | None] | None:
+    """With ``estimate_k``: the tissue's true k, the final estimate and the estimate after 50 mm of
+    insertion [mm⁻²], and their relative errors; None when k is not estimated."""
+    if "k_estimate" not in log or not len(log["t"]):
+        return None
+    k = log["k_estimate"]
+    at50 = np.flatnonzero(log["joints"][:, 0] >= 50.0)
+    k50 = float(k[at50[0]]) if len(at50) else None
+    return {"true": k_true, "final": float(k[-1]), "final_rel_error": float(k[-1] / k_true - 1.0),
+            "at_50mm": k50, "at_50mm_rel_error": None if k50 is None else k50 / k_true - 1.0}
 
 
 def _observation_error(log: dict[str, np.ndarray]) -> dict[str, dict[str, float]] | None:
@@ -368,7 +384,10 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
             seen = {"obstacles_observed": obs_known, "target_observed": tgt_known}
         else:
             obs_known, tgt_known = obs, tgt_now
-        tick = Tick(i, t, known, joints, rates, obs_known, radius, tgt_known)
+        k_est = None if ekf is None else ekf.k_estimate
+        if k_est is not None:
+            seen["k_estimate"] = k_est
+        tick = Tick(i, t, known, joints, rates, obs_known, radius, tgt_known, k_est)
         cmd = yield tick
         sensing = {} if ekf is None else {"tip_measured": nan5 if sensed is None else sensed, "tip_estimate": known[:5]}
         rec.append(t=t, tip=q[:5], delta=q[5:], joints=joints, joints_ref=cmd.q_ref,

@@ -8,6 +8,11 @@ joints j0 → j1 (inserted length Δs); Jacobian to first order in Δs (position
 ``q_ang_rad2_per_mm``·|Δs| on the angles (tissue inhomogeneity, an unknown k). Measurement: the
 5 states with covariance diag(σ²) of :class:`~ccs_mj.sensing.SensingParams`.
 
+With ``estimate_k`` the state is augmented with the steering coefficient k [mm⁻²] (the tissue's,
+which the robot does not know): x = (x, y, z, β, γ, k), prior N(k_model, (``p0_k_rel``·k_model)²),
+a slow random walk (``q_k_rel2_per_mm``), the k column of the Jacobian by a forward difference of
+the same tip step; the planner and the controller are then given the estimate.
+
 A sample taken at t_s arrives later: the filter returns to its stored state at t_s, applies the
 update, and replays the stored joint increments to now, so a late sample gives exactly the estimate
 the same sample would have given on time. An innovation far outside the filter's covariance (a
@@ -34,6 +39,9 @@ class FilterParams:
     p0_ang_rad2: float = 1e-6
     history_s: float = 2.0  # how far back a late sample may reach [s]
     reacquire_nis: float = 50.0  # an innovation this unlikely (χ²₅ ≫ 99.9 %: 20.5) inflates the covariance
+    p0_k_rel: float = 0.3  # with estimate_k: 1σ of the prior on k, relative to the model's k
+    q_k_rel2_per_mm: float = 1e-8  # with estimate_k: k's random walk per mm of insertion, relative²
+    sigma_floor: float = 1e-6  # a perfect sensor's σ [mm, rad] when k is estimated (keeps S invertible)
 
 
 def _jacobian(x: np.ndarray, ds: float) -> np.ndarray:
@@ -49,23 +57,37 @@ def _jacobian(x: np.ndarray, ds: float) -> np.ndarray:
 class TipEKF:
     """The estimator; ``predict`` every tick with the measured joints, ``update`` with (late) samples."""
 
-    def __init__(self, x0: np.ndarray, k: float, sigma: np.ndarray, params: FilterParams = FilterParams()) -> None:
-        self.k, self.p = k, params
-        self.R = np.diag(np.maximum(np.asarray(sigma, float), 1e-12) ** 2)
+    def __init__(self, x0: np.ndarray, k: float, sigma: np.ndarray, params: FilterParams = FilterParams(),
+                 estimate_k: bool = False) -> None:
+        self.k, self.p, self.estimate_k = k, params, estimate_k
+        floor = params.sigma_floor if estimate_k else 1e-12
+        self.R = np.diag(np.maximum(np.asarray(sigma, float), floor) ** 2)
         self.x = np.asarray(x0, float)[:5].copy()
         self.P = np.diag([params.p0_pos_mm2] * 3 + [params.p0_ang_rad2] * 2)
+        if estimate_k:
+            self.x = np.append(self.x, k)
+            self.P = np.diag([*np.diag(self.P), (params.p0_k_rel * k) ** 2])
+        self.n = len(self.x)
         self.offsets = np.zeros(2)
         # (t, x, P, offsets, j0, j1) after each tick's prediction, for replaying late samples
         self._hist: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = deque()
         self.nis: list[float] = []  # normalised innovation squared of each update
 
     def _advance(self, x: np.ndarray, P: np.ndarray, j0: np.ndarray, j1: np.ndarray) -> tuple:
-        q = np.concatenate([x, [0.0, 0.0]])
-        q1 = advance_tip(q, j0, j1, self.k)
+        q = np.concatenate([x[:5], [0.0, 0.0]])
+        k = float(x[5]) if self.estimate_k else self.k
+        q1 = advance_tip(q, j0, j1, k)
         ds = abs(float(j1[0] - j0[0]))
-        F = _jacobian(x, float(j1[0] - j0[0]))
-        Q = np.diag([self.p.q_pos_mm2_per_mm * ds] * 3 + [self.p.q_ang_rad2_per_mm * ds] * 2)
-        return q1[:5], F @ P @ F.T + Q, q1[5:]
+        F5 = _jacobian(x[:5], float(j1[0] - j0[0]))
+        q_diag = [self.p.q_pos_mm2_per_mm * ds] * 3 + [self.p.q_ang_rad2_per_mm * ds] * 2
+        if not self.estimate_k:
+            return q1[:5], F5 @ P @ F5.T + np.diag(q_diag), q1[5:]
+        h = 1e-6 * k
+        F = np.eye(6)
+        F[:5, :5] = F5
+        F[:5, 5] = (advance_tip(q, j0, j1, k + h)[:5] - q1[:5]) / h
+        Q = np.diag([*q_diag, self.p.q_k_rel2_per_mm * ds * self.k * self.k])
+        return np.append(q1[:5], k), F @ P @ F.T + Q, q1[5:]
 
     def predict(self, t: float, j0: np.ndarray, j1: np.ndarray) -> None:
         """The tip moved with the joints from ``j0`` to ``j1`` during the tick ending at ``t``."""
@@ -75,15 +97,20 @@ class TipEKF:
             self._hist.popleft()
 
     def _correct(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        y = z - x
-        S = P + self.R
+        y = z - x[:5]  # H = [I₅ 0]: the tracker measures the first five states
+        S = P[:5, :5] + self.R
         nis = float(y @ np.linalg.solve(S, y))
         if nis > self.p.reacquire_nis:  # far outside what the filter expects (e.g. a disturbance): re-acquire
-            P = P + np.diag(y * y)
-            S = P + self.R
-        K = np.linalg.solve(S, P).T  # P S⁻¹ (S, P symmetric)
-        I_KH = np.eye(5) - K
-        return x + K @ y, I_KH @ P @ I_KH.T + K @ self.R @ K.T, nis
+            P = P.copy()
+            P[:5, :5] += np.diag(y * y)
+            S = P[:5, :5] + self.R
+        K = np.linalg.solve(S, P[:5, :]).T  # P Hᵀ S⁻¹ (S symmetric)
+        I_KH = np.eye(self.n)
+        I_KH[:, :5] -= K
+        x = x + K @ y
+        if self.estimate_k:  # k stays physical whatever one sample says
+            x[5] = min(max(x[5], 0.2 * self.k), 5.0 * self.k)
+        return x, I_KH @ P @ I_KH.T + K @ self.R @ K.T, nis
 
     def update(self, t_taken: float, z: np.ndarray) -> None:
         """Apply a sample taken at ``t_taken`` (≤ now): correct there, replay the joint increments since."""
@@ -108,4 +135,9 @@ class TipEKF:
 
     def state(self) -> np.ndarray:
         """The estimated tip state q = (x, y, z, β, γ, δ_in, δ_off)."""
-        return np.concatenate([self.x, self.offsets])
+        return np.concatenate([self.x[:5], self.offsets])
+
+    @property
+    def k_estimate(self) -> float | None:
+        """The estimated steering coefficient [mm⁻²] (None unless ``estimate_k``)."""
+        return float(self.x[5]) if self.estimate_k else None

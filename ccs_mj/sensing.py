@@ -37,12 +37,18 @@ class SensingParams:
     obstacle_rate_hz: float = 10.0  # imaging frame rate
     obstacle_latency_ms: float = 0.0  # imaging delay of a frame
     warmup_s: float | None = None  # imaging before the insertion (None: the longest motion period)
+    estimate_k: bool = False  # estimate the tissue's steering coefficient online (the tip filter's 6th state)
 
     @property
     def perfect(self) -> bool:
         """No noise, no delay, no loss and a sample every tick: the estimate is the truth."""
         return (self.tip_position_noise_mm == 0.0 and self.tip_angle_noise_deg == 0.0
                 and math.isinf(self.tip_rate_hz) and self.tip_latency_ms == 0.0 and self.tip_dropout == 0.0)
+
+    @property
+    def filtered(self) -> bool:
+        """Whether the robot's tip comes from the Kalman filter (an imperfect sensor, or k estimated)."""
+        return self.estimate_k or not self.perfect
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SensingParams:
@@ -56,6 +62,11 @@ class SensingParams:
                 if v not in OBSTACLE_MOTIONS:
                     raise ValueError(f"'obstacle_motion' = {v!r}: use \"oracle\" (the true motion) or \"estimated\" "
                                      "(from the imaging samples)")
+                kw[key] = v
+                continue
+            if key == "estimate_k":
+                if not isinstance(v, bool):
+                    raise ValueError(f"'estimate_k' must be true or false, got {v!r}")
                 kw[key] = v
                 continue
             if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or v < 0:

@@ -307,6 +307,10 @@ class ChainedTracker:
 
     def command(self, tick: Tick) -> Command:
         q = tick.tip
+        if tick.k is not None and tick.k != self.k:  # [sensing] estimate_k: the law and replans use the estimate
+            self.k = tick.k
+            if self.problem is not None:
+                self.problem = self.problem.with_k(tick.k)
         if self.pending is not None and tick.index >= self.pending[0]:
             _, self.trajectory, self.reference = self.pending
             self.sampler = ArcSampler(self.reference)

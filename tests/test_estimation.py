@@ -142,3 +142,39 @@ def test_tissue_k_mismatch_is_absorbed():
     raw.setdefault("tissue", {})["k_scale"] = 0.8
     s = run(S.from_dict(raw, source="k", name="k"), 2, 0, "intraop").summary
     assert s["k_scale"] == 0.8 and s["outcome"] == "reached" and s["target_error_mm"] < 0.5
+
+
+def test_k_is_estimated_online_from_the_tracker():
+    """A tissue with 0.8× the model's k, seen through the noisy tracker: the augmented filter's k
+    converges within 5 % by 50 mm of insertion, and its covariance covers the error (3σ)."""
+    rng = np.random.default_rng(4)
+    k_true = 0.8 * K
+    q = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0])
+    ekf = TipEKF(q, K, SIGMA, estimate_k=True)
+    tracker = TipTracker(SensingParams(tip_position_noise_mm=0.2, tip_angle_noise_deg=1.0, tip_rate_hz=40.0,
+                                       tip_latency_ms=10.0), 0.01, rng)
+    assert ekf.k_estimate == K and ekf.P.shape == (6, 6)
+    j_prev = _joints(0)
+    for i in range(1, 5001):  # 50 mm
+        j = _joints(i)
+        q = advance_tip(q, j_prev, j, k_true)
+        ekf.predict(i * 0.01, j_prev, j)
+        for s in tracker.observe(i * 0.01, q):
+            ekf.update(s.t_taken, s.z)
+        j_prev = j
+    err = ekf.k_estimate - k_true
+    assert abs(err) < 0.05 * k_true
+    assert abs(err) < 3.0 * math.sqrt(ekf.P[5, 5])
+    assert np.linalg.norm(ekf.state()[:3] - q[:3]) < 0.3
+
+
+def test_estimated_k_closes_a_tissue_mismatch():
+    """k_scale 0.8 without noise: with estimate_k the loop knows k to 5 % after 50 mm and reaches the target."""
+    raw = copy.deepcopy(S.load("paper").raw)
+    raw.setdefault("tissue", {})["k_scale"] = 0.8
+    raw.setdefault("sensing", {})["estimate_k"] = True
+    res = run(S.from_dict(raw, source="k", name="k"), 2, 0, "intraop")
+    s = res.summary
+    assert abs(s["k_estimate"]["at_50mm_rel_error"]) < 0.05 and s["k_estimate"]["true"] == pytest.approx(0.8 * K)
+    assert s["outcome"] == "reached" and s["target_error_mm"] < 0.1
+    assert "k_estimate" in res.log and len(res.log["k_estimate"]) == len(res.log["t"])

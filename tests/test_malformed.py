@@ -108,6 +108,7 @@ SCENARIOS = [
     ("obstacle_rate-0", _set("sensing.obstacle_rate_hz", 0.0), "obstacle_rate_hz"),
     ("obstacle_noise-string", _set("sensing.obstacle_noise_mm", "0.3"), "obstacle_noise_mm"),
     ("warmup-1e9", _set("sensing.warmup_s", 1e9), "warmup_s"),
+    ("estimate_k-number", _set("sensing.estimate_k", 1), "estimate_k"),
     ("estimated-without-warmup", _many(_set("sensing.obstacle_motion", "estimated"), _set("sensing.warmup_s", 0.0)),
      "warmup_s"),
     ("gain-string", _set("joints.cannula_translation", {"kp": "100", "kd": 10.0}), "kp"),

@@ -8,6 +8,8 @@ checks time-aware: an arc must clear every obstacle where it can be when the tip
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +77,14 @@ class Problem:
         if self.motion is not None and self.motion.p0.shape != np.shape(self.obstacle_centers):
             raise ValueError(f"motion model has {self.motion.p0.shape[0]} obstacles, "
                              f"the problem {np.shape(self.obstacle_centers)[0]}")
+
+    def with_k(self, k: float) -> Problem:
+        """A copy for steering coefficient ``k`` [mm⁻²] (e.g. estimated online): the curvature range
+        scales with it (ρ = k·δ for the same stylet offsets)."""
+        if not (math.isfinite(k) and k > 0):
+            raise ValueError(f"k must be finite and > 0, got {k}")
+        f = k / self.k
+        return dataclasses.replace(self, k=float(k), rho_min=self.rho_min * f, rho_max=self.rho_max * f)
 
     def with_environment(self, obstacles_mm: np.ndarray | None = None, target_mm: np.ndarray | None = None,
                          start: StartState | None = None, motion: ObstacleMotion | None = None,

@@ -161,7 +161,7 @@ class ReplanStats:
     times_ms: list[float] = field(default_factory=list)
     replan_t: list[float] = field(default_factory=list)  # times of successful replans (switch time) [s]
     failures: int = 0
-    failure_t: list[float] = field(default_factory=list)
+    failure_t: list[float] = field(default_factory=list)  # times of failed replans (the tick that asked) [s]
     failure_status: list[str] = field(default_factory=list)
 
 
@@ -354,7 +354,10 @@ class ChainedTracker:
         return out
 
     def log_arrays(self) -> dict[str, np.ndarray]:
-        return {"replan_t": np.array(self.stats.replan_t)}
+        """``replan_t``: switch times of successful replans [s]; ``replan_failed_t``: times of the ticks
+        whose replan found no trajectory (the last valid one was kept) [s]."""
+        return {"replan_t": np.array(self.stats.replan_t, dtype=float),
+                "replan_failed_t": np.array(self.stats.failure_t, dtype=float)}
 
     def _theta_of(self, d: tuple[float, float], theta_prev: float) -> float:
         if math.hypot(d[0], d[1]) < self.ctrl.theta_hold_mm:

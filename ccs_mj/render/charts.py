@@ -175,7 +175,8 @@ class StripCharts:
                 y = float(self._y(k, np.array([0.0]))[0])
                 dr.line([(x0, y), (x1, y)], fill=(60, 64, 75))
             many = sum(e.kind == "replan" for e in self.events) > 20
-            for e in self.events:
+            # replans first: a failed replan, a disturbance or a pause at the same pixel stays visible
+            for e in sorted(self.events, key=lambda e: e.kind != "replan"):
                 x = float(self._x(np.array([e.depth_mm]))[0])
                 y1 = top + 6 if (many and e.kind == "replan") else bot - 1  # many replans: ticks at the top
                 dr.line([(x, top + 1), (x, y1)], fill=EVENT_COLORS[e.kind], width=2 if e.kind in

@@ -11,7 +11,7 @@ from ccs_mj.render.decorations import Style
 from ccs_mj.render.layout import LAYOUTS
 from ccs_mj.render.video import FORMATS
 
-FIGURES = ("fig8", "fig9", "errors")
+FIGURES = ("fig8", "fig9", "errors", "fig8-mpl", "fig9-mpl")
 
 
 def add_render_arguments(p: argparse.ArgumentParser) -> None:
@@ -68,19 +68,24 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def add_figure_arguments(p: argparse.ArgumentParser) -> None:
-    """Arguments of ``ccs-mj figure fig8|fig9|errors``."""
+    """Arguments of ``ccs-mj figure fig8|fig9|errors|fig8-mpl|fig9-mpl``."""
     p.add_argument("which", choices=FIGURES,
                    help="fig8: planned trajectories (needs --plan); fig9: Case I vs II (needs --runs A B); "
-                        "errors: tracking error vs depth (needs --runs A B, matplotlib)")
+                        "errors: tracking error vs depth (needs --runs A B, matplotlib); fig8-mpl, fig9-mpl: "
+                        "the same as matplotlib 3-D plots with axes in mm, equal aspect and a legend, written as "
+                        "PNG and PDF (matplotlib)")
     p.add_argument("--plan", type=Path, default=None, help="plan.json written by 'ccs-mj plan' (fig8)")
     p.add_argument("--runs", type=Path, nargs=2, metavar=("CASE_I", "CASE_II"), default=None,
                    help="two run directories: Case I then Case II (fig9, errors)")
     p.add_argument("--scenario", default=None, help="scenario of the plan (fig8; default: the plan's, else paper)")
     p.add_argument("--target", type=int, default=None, help="1-based target index of the plan (fig8)")
-    p.add_argument("--out", type=Path, default=None, help="output file (default renders/figures/<which>.png)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output file (default renders/figures/<which>.png; the -mpl figures also write a .pdf "
+                        "beside it)")
     p.add_argument("--camera", choices=CAMERAS, default="workspace", help="camera of fig8/fig9 (default workspace)")
     p.add_argument("--width", type=int, default=None, help="image width [px] (fig8 1280, fig9 960 per panel)")
     p.add_argument("--height", type=int, default=None, help="image height [px] (fig8 960, fig9 720)")
+    p.add_argument("--dpi", type=int, default=110, help="resolution of the -mpl figures' PNG [dots per inch]")
 
 
 def cmd_figure(args: argparse.Namespace) -> int:
@@ -88,6 +93,24 @@ def cmd_figure(args: argparse.Namespace) -> int:
     from ccs_mj.render import figures
 
     size = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
+    if args.which.endswith("-mpl"):
+        from ccs_mj.render import plots
+
+        if size:
+            raise UserError(f"{args.which} has no --width/--height (its size is in inches): use --dpi for the PNG")
+        if not 20 <= args.dpi <= 1200:
+            raise UserError(f"--dpi must be in [20, 1200], got {args.dpi}")
+        if args.which == "fig8-mpl":
+            if args.plan is None:
+                raise UserError("fig8-mpl needs --plan PLAN.json (write one with 'ccs-mj plan')")
+            paths = plots.figure_fig8_mpl(args.plan, args.out, scenario=args.scenario, target_index=args.target,
+                                          dpi=args.dpi)
+        else:
+            if not args.runs:
+                raise UserError("fig9-mpl needs --runs CASE_I_DIR CASE_II_DIR (two 'ccs-mj run' outputs)")
+            paths = plots.figure_fig9_mpl(args.runs[0], args.runs[1], args.out, dpi=args.dpi)
+        print("\n".join(str(p) for p in paths))
+        return 0
     if args.which == "fig8":
         if args.plan is None:
             raise UserError("fig8 needs --plan PLAN.json (write one with 'ccs-mj plan')")

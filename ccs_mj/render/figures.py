@@ -14,9 +14,7 @@ Every output is written atomically; PNG unless the ``out`` suffix says otherwise
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from PIL import Image, ImageDraw
@@ -25,9 +23,10 @@ from ccs_mj.errors import UserError
 from ccs_mj.render.cameras import check_camera
 from ccs_mj.render.decorations import Style
 from ccs_mj.render.hud import _font, case_label
-from ccs_mj.render.paths import arc_points, padded, trajectory_points  # noqa: F401  (re-exported)
+from ccs_mj.render.paths import arc_points, load_plan, padded, trajectory_points  # noqa: F401  (re-exported)
+from ccs_mj.render.plots import pyplot
 from ccs_mj.render.replay import HIDDEN_GROUP, RunReplay
-from ccs_mj.render.rundata import RunData, load_run
+from ccs_mj.render.rundata import RunData, load_run, scene_run
 from ccs_mj.runlog import atomic_write_bytes
 
 DEFAULT_DIR = Path("renders/figures")
@@ -37,36 +36,6 @@ INITIAL_TARGET_RGBA = (0.1, 0.85, 0.2, 1.0)
 FINAL_TARGET_RGBA = (0.15, 0.3, 1.0, 1.0)
 BEST_RGBA = (1.0, 0.55, 0.05, 1.0)
 FEASIBLE_RGBA = (0.2, 0.45, 0.95, 0.55)
-
-
-# --- plan.json --------------------------------------------------------------------------------
-
-
-def load_plan(path: Path | str) -> dict[str, Any]:
-    """Read and check a ``plan.json`` (``{"status", "best", "trajectories": [...]}``)."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path} not found: write one with 'ccs-mj plan' or pass --plan FILE")
-    try:
-        plan = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{path} is not valid JSON: {exc}") from exc
-    if not isinstance(plan, dict) or not isinstance(plan.get("trajectories"), list):
-        raise UserError(f"{path}: expected an object with a 'trajectories' list (plan.json written by 'ccs-mj plan')")
-    return plan
-
-
-def _scene_run(scenario: str, target_index: int) -> RunData:
-    """A one-sample RunData of a scenario's initial scene (robot home, tip at the entry)."""
-    from ccs_mj import scenario as sc
-
-    s = sc.load(scenario)
-    tgt = s.target(target_index)
-    obstacles = np.array([[o.center for o in s.obstacles]], float).reshape(1, -1, 3)
-    return RunData(t=np.zeros(1), tip=np.array([s.entry.position], float), joints=np.zeros((1, 3)),
-                   target=np.array([tgt.position], float), obstacles=obstacles,
-                   obstacle_radius=np.array([o.radius for o in s.obstacles], float),
-                   summary={"needle_diameter_mm": s.needle.diameter, "target_radius_mm": tgt.tolerance})
 
 
 def _save_image(img: np.ndarray | Image.Image, out: Path) -> Path:
@@ -97,7 +66,7 @@ def figure_fig8(plan_path: Path | str, out: Path | str | None = None, scenario: 
     best_i = plan.get("best")
     best = trajectory_points(trajs[int(best_i)]) if isinstance(best_i, int) and 0 <= best_i < len(trajs) else None
     tgt = int(target_index or plan.get("target_index") or plan.get("target") or 1)
-    run = _scene_run(scenario or plan.get("scenario") or "paper", tgt)
+    run = scene_run(scenario or plan.get("scenario") or "paper", tgt)
     style = Style(candidate_rgba=FEASIBLE_RGBA, candidate_px=1.0, max_candidates=max(1, len(valid)))
     with RunReplay(run, (width, height), camera, candidates=padded(valid), style=style) as rp:
         rp.pose(0)
@@ -161,13 +130,7 @@ def figure_fig9(run_a: Path | str, run_b: Path | str, out: Path | str | None = N
 
 def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None = None) -> Path:
     """Tracking error |tip − desired| [mm] against insertion depth s [mm] for two runs (matplotlib)."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as exc:
-        raise UserError("the 'errors' figure needs matplotlib: pip install 'ccs-mj[plots]'") from exc
+    plt = pyplot("the 'errors' figure")
     out = Path(out) if out else DEFAULT_DIR / "errors.png"
     fig, ax = plt.subplots(figsize=(7.0, 3.8), dpi=120)
     disturb_depths: set[float] = set()

@@ -101,3 +101,17 @@ def load_trajectories(run_dir: os.PathLike | str) -> tuple[Tracked | None, np.nd
             cand = np.asarray(z["candidates"], float) if "candidates" in z.files else None
         return ([(-math.inf, traj.reshape(-1, 3))] if traj is not None else None), cand
     return None, None
+
+
+def load_plan(path: Path | str) -> dict[str, Any]:
+    """Read and check a ``plan.json`` (``{"status", "best", "trajectories": [...]}``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path} not found: write one with 'ccs-mj plan' or pass --plan FILE")
+    try:
+        plan = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path} is not valid JSON: {exc}") from exc
+    if not isinstance(plan, dict) or not isinstance(plan.get("trajectories"), list):
+        raise UserError(f"{path}: expected an object with a 'trajectories' list (plan.json written by 'ccs-mj plan')")
+    return plan

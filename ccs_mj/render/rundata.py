@@ -124,3 +124,18 @@ def load_run(run_dir: os.PathLike | str) -> RunData:
         return RunData.from_log(log, summary)
     except UserError as exc:  # name the file: the array check alone does not know it
         raise UserError(f"{Path(run_dir) / 'log.npz'}: {exc}") from None
+
+
+def scene_run(scenario: str | os.PathLike | Any, target_index: int) -> RunData:
+    """A one-sample :class:`RunData` of a scenario's initial scene (robot home, tip at the entry, obstacles
+    and target where the scenario puts them at t = 0); ``scenario`` is a name, a path or a ``Scenario``."""
+    from ccs_mj import scenario as sc
+
+    s = scenario if isinstance(scenario, sc.Scenario) else sc.load(scenario)
+    tgt = s.target(target_index)
+    obstacles = np.array([[o.center for o in s.obstacles]], float).reshape(1, -1, 3)
+    return RunData(t=np.zeros(1), tip=np.array([s.entry.position], float), joints=np.zeros((1, 3)),
+                   target=np.array([tgt.position], float), obstacles=obstacles,
+                   obstacle_radius=np.array([o.radius for o in s.obstacles], float),
+                   summary={"scenario": s.name, "target_index": int(target_index),
+                            "needle_diameter_mm": s.needle.diameter, "target_radius_mm": tgt.tolerance})

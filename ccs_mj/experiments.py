@@ -3,8 +3,9 @@
 Case I (preoperative path tracking) and Case II (with intraoperative replanning) are run
 for each target of the scenario and each repeat; repeat r uses seed ``seed + r`` for both
 cases, so both see the same obstacle/target motion and disturbances. Writes
-``results.json`` (every run's summary) and ``results.md`` (a table laid out like Table 2,
-with the paper's numbers beside ours and the extra columns of our summaries).
+``results.json`` (every run's summary), ``results.md`` (a table laid out like Table 2,
+with the paper's numbers beside ours and the extra columns of our summaries) and, with
+matplotlib, ``table2.png`` (:func:`plot_table2`: the means with ± std error bars over repeats).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 
 from ccs_mj.clearance import shaft_text
 from ccs_mj.errors import seed_arg
+from ccs_mj.plotting import pyplot, save_figure
 from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
 
 # Table 2 of the paper: (mean, std, max, target) for Case I and Case II, per target and overall.
@@ -144,6 +146,60 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(out) + "\n"
 
 
+def table2_spread(result: dict[str, Any]) -> dict[str, dict[str, dict[str, float]]]:
+    """Per target (and ``overall``) and case, over the repeats: ``n`` runs and the sample standard deviations
+    (ddof = 1; NaN below two runs) of the run's mean tracking error (``mean``) and of its target error
+    (``target``) [mm], the spread of the means that ``result["rows"]`` holds."""
+    runs = [r for r in result["runs"] if r.get("status", "ok") == "ok" and r.get("case") in CASES]
+
+    def sd(vals: list[Any]) -> float:
+        v = [float(x) for x in vals if x is not None and math.isfinite(float(x))]
+        return float(np.std(v, ddof=1)) if len(v) >= 2 else math.nan
+
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for name in result["rows"]:
+        sel = runs if name == "overall" else [r for r in runs if str(int(r["target"])) == name]
+        out[name] = {}
+        for case in CASES:
+            rs = [r for r in sel if r["case"] == case]
+            if rs:
+                out[name][case] = {"n": float(len(rs)), "mean": sd([r.get("tracking_error_mm.mean") for r in rs]),
+                                   "target": sd([r.get("target_error_mm") for r in rs])}
+    return out
+
+
+def plot_table2(result: dict[str, Any]) -> Any:
+    """Table 2 as a chart (matplotlib ``Figure``): per case (columns) the mean tracking error and the target
+    error [mm] (rows) per target and overall, mean over repeats ± one sample standard deviation; the
+    paper's values as black crosses."""
+    plt = pyplot("the Table 2 chart")
+    rows, spread = result["rows"], table2_spread(result)
+    names = list(rows)
+    fig, axes = plt.subplots(2, len(CASES), figsize=(4.2 * len(CASES), 5.6), squeeze=False)
+    for j, case in enumerate(CASES):
+        for i, (key, label, col) in enumerate((("mean", "mean tracking error [mm]", 0),
+                                               ("target", "target error [mm]", 3))):
+            ax = axes[i][j]
+            ys = [rows[n].get(case, {}).get(key, math.nan) for n in names]
+            err = [spread[n].get(case, {}).get(key, math.nan) for n in names]
+            ax.bar(names, ys, yerr=np.nan_to_num(err), capsize=4, color=("tab:orange", "tab:blue")[j],
+                   label="ours: mean ± std over repeats")
+            paper = [PAPER_TABLE2[n][j][col] if n in PAPER_TABLE2 else math.nan for n in names]
+            ax.plot(names, paper, "kx", ms=8, mew=2, label="paper (Table 2)")
+            ax.set_ylabel(label)
+            ax.set_ylim(bottom=0.0)
+            if i == 0:
+                ax.set_title("Case I (preoperative plan)" if case == "preop" else "Case II (intraoperative)")
+            if i == 1:
+                ax.set_xlabel("target")
+    axes[0][0].legend(fontsize=8)
+    n = sorted({int(c["n"]) for r in spread.values() for c in r.values()})
+    fig.suptitle(f"Table 2, scenario {result['scenario']}: {result['repeats']} repeat(s) per target "
+                 f"(n = {'/'.join(map(str, n))} runs per bar)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def add_table2_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper")
     p.add_argument("--repeats", type=int, default=3)
@@ -168,6 +224,15 @@ def cmd_table2(args: argparse.Namespace) -> int:
     atomic_write_bytes(args.out / "results.md", md.encode())
     print(md)
     print(f"wrote {args.out / 'results.json'} and {args.out / 'results.md'}")
+    try:
+        fig = plot_table2(res)
+    except UserError as exc:
+        print(f"skipped the chart: {exc}")
+    else:
+        try:
+            print(f"wrote {save_figure(fig, args.out / 'table2.png')} (mean ± std over repeats)")
+        finally:
+            pyplot("the Table 2 chart").close(fig)
     return 0
 
 

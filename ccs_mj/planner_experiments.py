@@ -19,7 +19,9 @@ from typing import Any
 import numpy as np
 
 from ccs_mj.assembly import problem_from_scenario
+from ccs_mj.errors import UserError
 from ccs_mj.planning.rrtstar import plan_static
+from ccs_mj.plotting import pyplot, save_figure
 from ccs_mj.scenario import load
 
 # What the paper reports (§5.2, Fig. 6-7); None where it gives only a chart.
@@ -64,6 +66,25 @@ def _mean(xs: list[Any]) -> float | None:
     return float(np.mean(xs)) if xs else None
 
 
+def _std(xs: list[Any]) -> float | None:
+    """Sample standard deviation (ddof = 1) over the repeats that have a value; None below two."""
+    xs = [x for x in xs if x is not None]
+    return float(np.std(xs, ddof=1)) if len(xs) >= 2 else None
+
+
+SPREAD_METRICS = ("success_rate", "nodes", "cost", "best_cost", "iterations", "time_s")
+
+
+def spread(res: dict[str, Any]) -> list[dict[str, Any]]:
+    """Per row of ``res["rows"]``: ``repeats`` (plans of that setting) and the sample standard deviation
+    over them of every metric of :data:`SPREAD_METRICS` (None where fewer than two plans have a value)."""
+    out = []
+    for row in res["rows"]:
+        rs = [r for r in res["raw"] if r["setting"] == row["setting"]]
+        out.append({"repeats": len(rs), **{k: _std([r[k] for r in rs]) for k in SPREAD_METRICS}})
+    return out
+
+
 def build_tasks(name: str, scenario: str, target: int, seed: int, repeats: int, trees: int) -> list[dict]:
     """The task list of experiment ``name`` (``planners``, ``max-iteration``, ``goal-bias``)."""
     if name == "planners":
@@ -85,7 +106,8 @@ def build_tasks(name: str, scenario: str, target: int, seed: int, repeats: int, 
 
 def run_experiment(name: str, *, scenario: str = "paper", target: int = 1, seed: int = 0, repeats: int = 5,
                    trees: int = 100, workers: int = 1) -> dict[str, Any]:
-    """Run experiment ``name``: per setting, means over ``repeats`` plans of ``trees`` trajectories."""
+    """Run experiment ``name``: per setting, means over ``repeats`` plans of ``trees`` trajectories
+    (``rows``; every plan's own metrics in ``raw``, from which :func:`spread` gives the standard deviations)."""
     tasks = build_tasks(name, scenario, target, seed, repeats, trees)
     raw = _run_all(tasks, workers)
     rows = []
@@ -149,35 +171,45 @@ def write_text_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def plot(res: dict[str, Any], path: Path) -> str | None:
-    """PNG bar/line chart; returns None on success or a message when matplotlib is missing."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return "matplotlib is not installed: skipped the PNG chart (pip install 'ccs-mj[plots]')"
+def plot_figure(res: dict[str, Any]) -> Any:
+    """The experiment's chart (matplotlib ``Figure``): per metric the mean over repeats per setting,
+    with error bars of ± one sample standard deviation over the repeats (none with a single repeat)."""
+    plt = pyplot(f"the {res['experiment']} chart")
     rows = res["rows"]
     metrics = [("success_rate", "success rate"), ("nodes", "mean nodes"), ("cost", "mean cost"),
                ("time_s", "time [s]")]
     if res["experiment"] != "planners":
         metrics = [("success_rate", "success rate"), ("time_s", "time [s]"), ("iterations", "mean iterations")]
-    fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3.2))
     xs = [str(r["setting"]) for r in rows]
+    sd = spread(res)
     for ax, (k, label) in zip(axes, metrics, strict=True):
-        ys = [r[k] if r[k] is not None else 0.0 for r in rows]
+        ys = np.array([r[k] if r[k] is not None else np.nan for r in rows], float)
+        err = np.array([d[k] if d[k] is not None else 0.0 for d in sd], float)
         if res["experiment"] == "planners":
-            ax.bar(xs, ys, color=["gold", "seagreen"])
+            ax.bar(xs, np.nan_to_num(ys), yerr=err, capsize=4, color=["gold", "seagreen"][:len(xs)])
         else:
-            ax.plot(xs, ys, "o-")
+            ax.errorbar(xs, ys, yerr=err, fmt="o-", capsize=3, ms=4)
             ax.tick_params(axis="x", labelrotation=45)
         ax.set_title(label)
-    fig.suptitle(f"{res['experiment']} ({res['scenario']}, target {res['target']})")
+        ax.set_xlabel({"planners": "planner", "max-iteration": "maxIteration",
+                       "goal-bias": "P_threshold [%]"}.get(res["experiment"], "setting"))
+    n = sorted({d["repeats"] for d in sd})
+    fig.suptitle(f"{res['experiment']} ({res['scenario']}, target {res['target']}): mean ± std over "
+                 f"{'/'.join(map(str, n))} repeats of {res['trajectories_per_repeat']} trajectories", fontsize=10)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    return fig
+
+
+def plot(res: dict[str, Any], path: Path) -> str | None:
+    """Write the PNG chart (:func:`plot_figure`) atomically; None on success, or a message when matplotlib
+    is missing."""
+    try:
+        fig = plot_figure(res)
+    except UserError as exc:
+        return f"skipped the PNG chart: {exc}"
+    try:
+        save_figure(fig, path)
+    finally:
+        pyplot("the chart").close(fig)
     return None

@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # (module-name prefix, layer); the longest matching prefix wins.
 LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj", 1),
-    ("ccs_mj.errors", 1), ("ccs_mj.units", 1), ("ccs_mj.runlog", 1), ("ccs_mj.models", 1),
+    ("ccs_mj.errors", 1), ("ccs_mj.units", 1), ("ccs_mj.runlog", 1), ("ccs_mj.models", 1), ("ccs_mj.plotting", 1),
     ("ccs_mj.controllers", 2), ("ccs_mj.kinematics", 2), ("ccs_mj.tissue", 2), ("ccs_mj.environment", 2),
     ("ccs_mj.kinematic_loop", 2), ("ccs_mj.clearance", 2), ("ccs_mj.sensing", 2), ("ccs_mj.estimation", 2),
     ("ccs_mj.planning", 3), ("ccs_mj.ompl_peer", 3),

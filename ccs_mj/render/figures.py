@@ -20,11 +20,11 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from ccs_mj.errors import UserError
+from ccs_mj.plotting import pyplot
 from ccs_mj.render.cameras import check_camera
 from ccs_mj.render.decorations import Style
 from ccs_mj.render.hud import _font, case_label
 from ccs_mj.render.paths import arc_points, load_plan, padded, trajectory_points  # noqa: F401  (re-exported)
-from ccs_mj.render.plots import pyplot
 from ccs_mj.render.replay import HIDDEN_GROUP, RunReplay
 from ccs_mj.render.rundata import RunData, load_run, scene_run
 from ccs_mj.runlog import atomic_write_bytes

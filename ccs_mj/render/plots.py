@@ -1,5 +1,7 @@
 """Matplotlib versions of the paper's figures, for papers: 3-D axes in mm with equal scaling and a legend.
 
+``pyplot`` (:mod:`ccs_mj.plotting`) is re-exported here.
+
 * :func:`figure_fig8_mpl` — Fig. 8: the preoperative planner's feasible trajectories (thin) and
   the chosen one (thick), the obstacles as spheres of their radius, the insertion point and the
   target, from a ``plan.json`` (``ccs-mj plan``) and its scenario.
@@ -16,18 +18,16 @@ matplotlib is the optional ``plots`` extra, imported on first use with the ``Agg
 
 from __future__ import annotations
 
-import io
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ccs_mj.errors import UserError
+from ccs_mj.plotting import pyplot, save_figure
 from ccs_mj.render.hud import case_label
 from ccs_mj.render.paths import load_plan, load_trajectories, trajectory_points
 from ccs_mj.render.rundata import RunData, load_run, scene_run
-from ccs_mj.runlog import atomic_write_bytes
 
 DEFAULT_DIR = Path("renders/figures")
 # Colours as in the MuJoCo renders (ccs_mj.render.figures): insertion red, initial target green,
@@ -41,18 +41,6 @@ OBSTACLE = (0.8, 0.25, 0.25)
 NEEDLE = (0.1, 0.1, 0.1)
 TRACKED = (0.15, 0.45, 0.95)
 PAD_MM = 5.0
-
-
-def pyplot(what: str) -> Any:
-    """``matplotlib.pyplot`` on the Agg backend, or a UserError saying how to install the extra."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as exc:
-        raise UserError(f"{what} needs matplotlib: pip install 'ccs-mj[plots]'") from exc
-    return plt
 
 
 def data_bounds(points: Iterable[np.ndarray], spheres: Sequence[tuple[np.ndarray, float]] = (),
@@ -117,12 +105,7 @@ def _obstacle_handle(plt: Any, label: str) -> Any:
 
 def _save(fig: Any, out: Path, dpi: int) -> tuple[Path, Path]:
     """PNG and PDF of ``fig`` beside each other (``out`` with suffix .png and .pdf), atomically."""
-    paths = (out.with_suffix(".png"), out.with_suffix(".pdf"))
-    for path in paths:
-        buf = io.BytesIO()
-        fig.savefig(buf, format=path.suffix[1:], dpi=dpi)
-        atomic_write_bytes(path, buf.getvalue())
-    return paths
+    return save_figure(fig, out.with_suffix(".png"), dpi), save_figure(fig, out.with_suffix(".pdf"), dpi)
 
 
 # --- Fig. 8 ----------------------------------------------------------------------------------------

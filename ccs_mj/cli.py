@@ -141,6 +141,10 @@ def _check_run(args: argparse.Namespace) -> None:
         if not (math.isfinite(delta) and math.isfinite(theta)) or not (0 <= delta <= 100 and abs(theta) <= 1e5):
             raise UserError(f"--open-loop {args.open_loop}: DELTA_MM must be in [0, 100] and |THETA_DEG| <= 1e5 "
                             "(e.g. 3.0,90)")
+    if getattr(args, "viewer", False):
+        from ccs_mj.render.viewer import check_display
+
+        check_display()  # at once, before the simulation: the message of 'ccs-mj view'
     if not getattr(args, "no_video", True) and args.camera not in CAMERAS:
         raise UserError(f"--camera {args.camera!r} is unknown: use one of {', '.join(CAMERAS)}")
     if args.out is not None:

@@ -57,6 +57,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="output directory (default: renders/<scenario>-<case>-t<target>-s<seed>/)")
     p.add_argument("--no-video", action="store_true", help="do not render video.mp4")
     p.add_argument("--camera", default="iso", help="camera of the video (iso, side, top, follow)")
+    p.add_argument("--viewer", action="store_true",
+                   help="show the run live in MuJoCo's viewer (needs a display; space pauses; the window stays "
+                        "open at the end until closed)")
 
 
 def _parse_open_loop(text: str) -> tuple[float, float]:
@@ -88,8 +91,10 @@ def open_loop_program(sc: S.Scenario, target: int, spec: str | None, length: flo
 
 def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_loop: str | None = None,
         length: float | None = None, static: bool = False, disturbances: bool = True,
-        out_dir: Path | None = None) -> RunResult:
+        out_dir: Path | None = None, on_tick: Callable[[Tick, Command], None] | None = None) -> RunResult:
     """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given).
+
+    ``on_tick(tick, command)`` is called every control tick (e.g. ``LiveViewer.on_tick``).
 
     ``sc`` is a :class:`~ccs_mj.scenario.Scenario`, a built-in scenario name or a path to a TOML file.
     An ``out_dir`` from an earlier run loses that run's outputs first (its ``trajectories.json`` and
@@ -105,8 +110,9 @@ def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_
     if case == "open-loop":
         cmd = open_loop_program(sc, target, open_loop, length)
         return run_commander(sc, target, cmd, rng, seed=seed, case=case, static=static, disturbances=disturbances,
-                             out_dir=out_dir)
-    return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances, out_dir=out_dir)
+                             out_dir=out_dir, on_tick=on_tick)
+    return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances, out_dir=out_dir,
+                           on_tick=on_tick)
 
 
 RUN_OUTPUTS = ("log.npz", "summary.json", "trajectories.json", "trajectories.npz")
@@ -139,7 +145,8 @@ def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.ran
 
 
 def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: str, rng: np.random.Generator, *,
-                    static: bool = False, disturbances: bool = True, out_dir: Path | None = None) -> RunResult:
+                    static: bool = False, disturbances: bool = True, out_dir: Path | None = None,
+                    on_tick: Callable[[Tick, Command], None] | None = None) -> RunResult:
     """Case I (``preop``) or Case II (``intraop``) through the co-simulation; also ``trajectories.json``.
 
     ``rng`` is split in two: the plan and the tracker's replans draw from one, the environment
@@ -151,7 +158,8 @@ def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: s
     t0 = time.perf_counter()
     tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng)
     res = run_commander(sc, target_index, tracker, run_rng, seed=seed, case=case, out_dir=out_dir,
-                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng)
+                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng,
+                        on_tick=on_tick)
     res.extra["tracker"] = tracker
     res.extra["plan"] = tracker.plan
     if out_dir is not None:
@@ -181,8 +189,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.open_loop and case != "open-loop":
         raise UserError(f"--open-loop contradicts --case {case}")
     out = args.out or default_out(sc.name, case, args.target, args.seed)
-    res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
-              static=args.static, disturbances=not args.no_disturbance, out_dir=out)
+    viewer = None
+    if getattr(args, "viewer", False):  # opened (or refused) before the simulation starts
+        from ccs_mj.render.rundata import scene_run
+        from ccs_mj.render.viewer import LiveViewer
+
+        viewer = LiveViewer(scene_run(sc, args.target), title=f"{sc.name}  {case}  target {args.target}  (live)")
+    try:
+        res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
+                  static=args.static, disturbances=not args.no_disturbance, out_dir=out,
+                  on_tick=None if viewer is None else viewer.on_tick)
+        if viewer is not None:
+            if viewer.running:
+                print("viewer: the run is over; close the window to go on", flush=True)
+            viewer.finish(f"finished: {outcome_line(res.summary)}")
+    finally:
+        if viewer is not None:
+            viewer.close()
     s = res.summary
     clear = s["min_clearance_mm"]
     line = (f"{case}: {s['stop_reason']} after {s['sim_time_s']:.1f} s simulated "

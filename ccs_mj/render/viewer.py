@@ -18,9 +18,12 @@ Home / End     jump to the start / end
 
 :func:`view_live` follows a run directory that is still being written (the co-simulation's
 ``log.npz`` checkpoints) and shows the newest sample (``ccs-mj view --live RUN_DIR``).
+:class:`LiveViewer` shows a co-simulation live from inside it, as its per-tick callback
+(``ccs-mj run --viewer``).
 
-Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) :func:`view_run` fails at once with a
-:class:`~ccs_mj.errors.UserError` saying how to get one (``xvfb-run``) or to use ``ccs-mj render``.
+Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) :func:`view_run` and :class:`LiveViewer` fail
+at once with a :class:`~ccs_mj.errors.UserError` saying how to get one (``xvfb-run``) or to use
+``ccs-mj render`` (``ccs-mj run --viewer`` checks before the simulation starts).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -138,13 +142,9 @@ def view_run(run_dir: Path | str, *, speed: float | None = None, max_wall_s: flo
     ``on_frame(handle, i)`` is called after each synced frame (tests).  ``live``: the run is
     still being written (see :func:`view_live`).  Returns the number of frames shown.
     """
-    check_display()
-    try:
-        import mujoco
-        import mujoco.viewer
-    except (ImportError, RuntimeError) as exc:
-        raise UserError(f"MuJoCo's viewer is unavailable ({exc}); it needs glfw (pip install glfw) and a display. "
-                        "Use ccs-mj render RUN_DIR for a video instead") from exc
+    viewer = _import_viewer()
+    import mujoco
+
     from ccs_mj.render.replay import RunReplay
 
     log_path = Path(run_dir) / "log.npz"
@@ -168,7 +168,7 @@ def view_run(run_dir: Path | str, *, speed: float | None = None, max_wall_s: flo
     frames = 0
     before = set(threading.enumerate())
     try:
-        handle = mujoco.viewer.launch_passive(m, d, key_callback=on_key, show_left_ui=False, show_right_ui=False)
+        handle = viewer.launch_passive(m, d, key_callback=on_key, show_left_ui=False, show_right_ui=False)
     except Exception as exc:  # glfw could not open a window
         raise UserError(f"could not open MuJoCo's viewer window ({exc}). " + NO_DISPLAY) from exc
     with handle as v:
@@ -256,6 +256,157 @@ def view_live(run_dir: Path | str, *, max_wall_s: float | None = None,
     after ``max_wall_s``) with the number of frames shown.
     """
     return view_run(run_dir, max_wall_s=max_wall_s, on_frame=on_frame, live=True, poll_s=poll_s)
+
+
+def _import_viewer() -> object:
+    """``mujoco.viewer`` (after :func:`check_display`), or a UserError saying what is missing."""
+    check_display()
+    try:
+        import mujoco.viewer
+    except (ImportError, RuntimeError) as exc:
+        raise UserError(f"MuJoCo's viewer is unavailable ({exc}); it needs glfw (pip install glfw) and a display. "
+                        "Use ccs-mj render RUN_DIR for a video instead") from exc
+    return mujoco.viewer
+
+
+class LiveViewer:
+    """A co-simulation shown live in MuJoCo's passive viewer (``ccs-mj run --viewer``).
+
+    Pass :meth:`on_tick` as ``run_cosim``'s ``on_tick`` (``ccs_mj.runner.run(..., on_tick=)``): every
+    tick's joints, tip, obstacles, target and desired point are appended to a growing log, and at
+    most ``sync_hz`` times per wall second (and at most a third of the time: a sync waits for the
+    viewer's own frame) the viewer shows the newest sample through
+    :class:`~ccs_mj.render.replay.RunReplay` (the decorations of the videos: shaft, tip, desired
+    point and its history) with the HUD text.  The tip shown is the one the commander is given
+    (``Tick.tip``): the truth with the default perfect sensor, the estimate otherwise.  Space
+    pauses and resumes the simulation.  Closing the window lets the run go on without it.
+
+    ``scene`` is a one-sample :class:`RunData` of the scene (obstacle count and radii, the
+    target's size: :func:`ccs_mj.render.rundata.scene_run`).  The constructor fails at once without
+    a display (the message of ``ccs-mj view``) and opens the window; :meth:`finish` shows the
+    last sample with a final line and waits until the window is closed (or ``hold_s`` [s]).
+    ``on_frame(handle, i)`` is called after each synced frame (tests).
+    """
+
+    def __init__(self, scene: RunData, *, title: str = "", sync_hz: float = 30.0,
+                 on_frame: Callable[[object, int], None] | None = None) -> None:
+        viewer = _import_viewer()
+        import mujoco
+
+        from ccs_mj.render.replay import RunReplay
+
+        self._mujoco = mujoco
+        self.scene, self.title, self.on_frame = scene, title, on_frame
+        self.min_dt = 1.0 / sync_hz if sync_hz > 0 else 0.0
+        m = scene.obstacles.shape[1]
+        cap = 1024
+        self._buf = {"t": np.zeros(cap), "tip": np.zeros((cap, 3)), "joints": np.zeros((cap, 3)),
+                     "target": np.zeros((cap, 3)), "obstacles": np.zeros((cap, m, 3)), "desired": np.zeros((cap, 3))}
+        self.n = 0
+        self.frames = 0
+        self.paused = False
+        self._next_sync = -math.inf
+        self.replay = RunReplay(scene, (1280, 720), "workspace", offscreen=False)
+        self.replay.pose(0)
+        self._threads = set(threading.enumerate())
+        try:
+            self.handle = viewer.launch_passive(self.replay.sim.model, self.replay.sim.data, key_callback=self._key,
+                                                show_left_ui=False, show_right_ui=False)
+        except Exception as exc:  # glfw could not open a window
+            raise UserError(f"could not open MuJoCo's viewer window ({exc}). " + NO_DISPLAY) from exc
+        cam = WORKSPACE_VIEW.camera(WORKSPACE_LOOKAT_M)
+        with self.handle.lock():
+            v = self.handle
+            v.cam.type, v.cam.distance = cam.type, cam.distance
+            v.cam.azimuth, v.cam.elevation = cam.azimuth, cam.elevation
+            v.cam.lookat[:] = cam.lookat
+
+    def _key(self, keycode: int) -> None:
+        if int(keycode) == KEY_SPACE:
+            self.paused = not self.paused
+
+    @property
+    def running(self) -> bool:
+        """True while the window is open."""
+        return self.handle is not None and self.handle.is_running()
+
+    def _append(self, tick: Any, cmd: Any) -> None:
+        b, n = self._buf, self.n
+        if n == len(b["t"]):
+            for k, a in b.items():
+                b[k] = np.concatenate([a, np.zeros_like(a)])
+        b["t"][n] = tick.t
+        b["tip"][n] = tick.tip[:3]
+        b["joints"][n] = tick.joints
+        b["target"][n] = tick.target
+        b["obstacles"][n] = tick.obstacles
+        b["desired"][n] = np.nan if cmd.desired is None else cmd.desired
+        self.n = n + 1
+
+    def run_data(self) -> RunData:
+        """The log so far as a :class:`RunData` (views of the buffers; mm, s, rad)."""
+        b, n = self._buf, self.n
+        return RunData(t=b["t"][:n], tip=b["tip"][:n], joints=b["joints"][:n], target=b["target"][:n],
+                       obstacles=b["obstacles"][:n], obstacle_radius=self.scene.obstacle_radius,
+                       desired=b["desired"][:n], summary=self.scene.summary)
+
+    def on_tick(self, tick: Any, cmd: Any) -> None:
+        """``run_cosim``'s per-tick callback: record the tick; sync the window when it is due."""
+        self._append(tick, cmd)
+        if time.perf_counter() >= self._next_sync:
+            self._show()
+        while self.paused and self.running:
+            time.sleep(1.0 / 60.0)
+            self._show("paused (space resumes)")
+
+    def _show(self, extra: str | None = None) -> None:
+        if not self.running or self.n == 0:
+            return
+        t0 = time.perf_counter()
+        run = self.run_data()
+        i = run.n - 1
+        v = self.handle
+        with v.lock():
+            self.replay.set_run(run)
+            self.replay.pose(i)
+            self.replay._grow_target()
+            v.user_scn.ngeom = 0
+            self.replay.decorate(i, sink=SceneSink(v.user_scn))
+        lines = hud_lines(run, i, self.title or None)
+        lines.append(extra or "live   space pause")
+        v.set_texts((None, self._mujoco.mjtGridPos.mjGRID_TOPLEFT, "\n".join(lines), None))
+        v.sync()
+        self.frames += 1
+        if self.on_frame is not None:
+            self.on_frame(v, i)
+        # A sync waits for the viewer's own frame (software GL: tens of ms): keep the simulation
+        # running at least two thirds of the time, and sync at most sync_hz times a second.
+        end = time.perf_counter()
+        self._next_sync = end + max(self.min_dt, 2.0 * (end - t0))
+
+    def finish(self, line: str = "", hold_s: float | None = None) -> int:
+        """Show the last sample with ``line``; wait until the window is closed (or ``hold_s`` [s] pass),
+        then close it.  Returns the number of frames shown."""
+        self.paused = False
+        start = time.perf_counter()
+        try:
+            while self.running and (hold_s is None or time.perf_counter() - start < hold_s):
+                self._show(line + ("   close the window to finish" if hold_s is None else ""))
+                time.sleep(1.0 / 30.0)
+        except KeyboardInterrupt:  # Ctrl-C while the finished run is shown: as closing the window
+            pass
+        finally:
+            self.close()
+        return self.frames
+
+    def close(self) -> None:
+        """Close the window and let the viewer's threads end (idempotent)."""
+        if self.handle is None:
+            return
+        self.handle.close()
+        self.handle = None
+        for th in set(threading.enumerate()) - self._threads:
+            th.join(timeout=5.0)
 
 
 def add_view_arguments(p: argparse.ArgumentParser) -> None:

@@ -29,7 +29,7 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "render": ("ccs_mj.render.commands", "add_render_arguments", "cmd_render",
                "render a video of an existing run directory"),
     "figure": ("ccs_mj.render.commands", "add_figure_arguments", "cmd_figure",
-               "make the paper's figures (fig8, fig9, errors)"),
+               "make the paper's figures (fig8, fig9, errors; fig8-mpl, fig9-mpl: matplotlib 3-D, PNG + PDF)"),
     "view": ("ccs_mj.render.viewer", "add_view_arguments", "cmd_view",
              "replay a run directory in MuJoCo's interactive viewer (needs a display)"),
     "tune-pd": ("ccs_mj.tuning.command", "add_tune_arguments", "cmd_tune",

@@ -11,11 +11,14 @@ import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ccs_mj.errors import UserError
+
+if TYPE_CHECKING:
+    from ccs_mj.scenario import Scenario
 
 
 def _arr(log: dict[str, np.ndarray], key: str, shape_tail: tuple[int, ...], n: int | None,
@@ -126,7 +129,7 @@ def load_run(run_dir: os.PathLike | str) -> RunData:
         raise UserError(f"{Path(run_dir) / 'log.npz'}: {exc}") from None
 
 
-def scene_run(scenario: str | os.PathLike | Any, target_index: int) -> RunData:
+def scene_run(scenario: str | os.PathLike | Scenario, target_index: int) -> RunData:
     """A one-sample :class:`RunData` of a scenario's initial scene (robot home, tip at the entry, obstacles
     and target where the scenario puts them at t = 0); ``scenario`` is a name, a path or a ``Scenario``."""
     from ccs_mj import scenario as sc

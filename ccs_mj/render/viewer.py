@@ -372,7 +372,8 @@ class LiveViewer:
             self.replay._grow_target()
             v.user_scn.ngeom = 0
             self.replay.decorate(i, sink=SceneSink(v.user_scn))
-        lines = hud_lines(run, i, self.title or None)
+        # the replans are the commander's, not known here: no "replans 0" line
+        lines = [ln for ln in hud_lines(run, i, self.title or None) if not ln.startswith("replans ")]
         lines.append(extra or "live   space pause")
         v.set_texts((None, self._mujoco.mjtGridPos.mjGRID_TOPLEFT, "\n".join(lines), None))
         v.sync()

@@ -29,7 +29,7 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "render": ("ccs_mj.render.commands", "add_render_arguments", "cmd_render",
                "render a video of an existing run directory"),
     "figure": ("ccs_mj.render.commands", "add_figure_arguments", "cmd_figure",
-               "make the paper's figures (fig8, fig9, errors)"),
+               "make the paper's figures (fig8, fig9, errors; fig8-mpl, fig9-mpl: matplotlib 3-D, PNG + PDF)"),
     "view": ("ccs_mj.render.viewer", "add_view_arguments", "cmd_view",
              "replay a run directory in MuJoCo's interactive viewer (needs a display)"),
     "tune-pd": ("ccs_mj.tuning.command", "add_tune_arguments", "cmd_tune",
@@ -142,6 +142,10 @@ def _check_run(args: argparse.Namespace) -> None:
         if not (math.isfinite(delta) and math.isfinite(theta)) or not (0 <= delta <= 100 and abs(theta) <= 1e5):
             raise UserError(f"--open-loop {args.open_loop}: DELTA_MM must be in [0, 100] and |THETA_DEG| <= 1e5 "
                             "(e.g. 3.0,90)")
+    if getattr(args, "viewer", False):
+        from ccs_mj.render.viewer import check_display
+
+        check_display()  # at once, before the simulation: the message of 'ccs-mj view'
     if not getattr(args, "no_video", True) and args.camera not in CAMERAS:
         raise UserError(f"--camera {args.camera!r} is unknown: use one of {', '.join(CAMERAS)}")
     if args.out is not None:

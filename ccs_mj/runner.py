@@ -67,6 +67,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                         "scenario's [planner] class; docs/plugins.md)")
     p.add_argument("--controller-class", metavar="MODULE:CLASS", default=None,
                    help="your controller by import path (sets [controller] class; closed-loop cases only)")
+    p.add_argument("--viewer", action="store_true",
+                   help="show the run live in MuJoCo's viewer (needs a display; space pauses; the window stays "
+                        "open at the end until closed)")
 
 
 def _parse_open_loop(text: str) -> tuple[float, float]:
@@ -98,10 +101,12 @@ def open_loop_program(sc: S.Scenario, target: int, spec: str | None, length: flo
 
 def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_loop: str | None = None,
         length: float | None = None, static: bool = False, disturbances: bool = True,
-        out_dir: Path | None = None, options: dict[str, Any] | None = None) -> RunResult:
+        out_dir: Path | None = None, options: dict[str, Any] | None = None,
+        on_tick: Callable[[Tick, Command], None] | None = None) -> RunResult:
     """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given).
 
-    ``options`` (e.g. the command line's) are recorded in the summary's ``provenance`` block.
+    ``options`` (e.g. the command line's) are recorded in the summary's ``provenance`` block;
+    ``on_tick(tick, command)`` is called every control tick (e.g. ``LiveViewer.on_tick``).
 
     ``sc`` is a :class:`~ccs_mj.scenario.Scenario`, a built-in scenario name or a path to a TOML file.
     An ``out_dir`` from an earlier run loses that run's outputs first (its ``trajectories.json`` and
@@ -119,9 +124,9 @@ def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_
     if case == "open-loop":
         cmd = open_loop_program(sc, target, open_loop, length)
         return run_commander(sc, target, cmd, rng, seed=seed, case=case, static=static, disturbances=disturbances,
-                             out_dir=out_dir, options=options)
+                             out_dir=out_dir, options=options, on_tick=on_tick)
     return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances, out_dir=out_dir,
-                           options=options)
+                           options=options, on_tick=on_tick)
 
 
 RUN_OUTPUTS = ("log.npz", "summary.json", "trajectories.json", "trajectories.npz", "scenario.json")
@@ -164,7 +169,8 @@ def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.ran
 
 def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: str, rng: np.random.Generator, *,
                     static: bool = False, disturbances: bool = True, out_dir: Path | None = None,
-                    options: dict[str, Any] | None = None) -> RunResult:
+                    options: dict[str, Any] | None = None,
+                    on_tick: Callable[[Tick, Command], None] | None = None) -> RunResult:
     """Case I (``preop``) or Case II (``intraop``) through the co-simulation; also ``trajectories.json``.
 
     ``rng`` is split in two: the plan and the tracker's replans draw from one, the environment
@@ -179,7 +185,7 @@ def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: s
     tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng, world)
     res = run_commander(sc, target_index, tracker, run_rng, seed=seed, case=case, out_dir=out_dir,
                         setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng,
-                        options=options, world=world, meta=plugin_meta(sc))
+                        options=options, world=world, meta=plugin_meta(sc), on_tick=on_tick)
     res.extra["tracker"] = tracker
     res.extra["plan"] = tracker.plan
     if out_dir is not None:
@@ -232,10 +238,25 @@ def cmd_run(args: argparse.Namespace) -> int:
                         "an open-loop insertion follows its stylet program: drop them or choose --case")
     sc = with_plugin_options(sc, args.planner_class, args.controller_class)
     out = args.out or default_out(sc.name, case, args.target, args.seed)
-    res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
-              static=args.static, disturbances=not args.no_disturbance, out_dir=out,
-              options={"command": "run", **{k: v if isinstance(v, (bool, int, float, str, type(None))) else str(v)
-                                            for k, v in vars(args).items() if not k.startswith("_")}})
+    viewer = None
+    if getattr(args, "viewer", False):  # opened (or refused) before the simulation starts
+        from ccs_mj.render.rundata import scene_run
+        from ccs_mj.render.viewer import LiveViewer
+
+        viewer = LiveViewer(scene_run(sc, args.target), title=f"{sc.name}  {case}  target {args.target}  (live)")
+    options = {"command": "run", **{k: v if isinstance(v, (bool, int, float, str, type(None))) else str(v)
+                                    for k, v in vars(args).items() if not k.startswith("_")}}
+    try:
+        res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
+                  static=args.static, disturbances=not args.no_disturbance, out_dir=out, options=options,
+                  on_tick=None if viewer is None else viewer.on_tick)
+        if viewer is not None:
+            if viewer.running:
+                print("viewer: the run is over; close the window to go on", flush=True)
+            viewer.finish(f"finished: {outcome_line(res.summary)}")
+    finally:
+        if viewer is not None:
+            viewer.close()
     s = res.summary
     clear = s["min_clearance_mm"]
     line = (f"{case}: {s['stop_reason']} after {s['sim_time_s']:.1f} s simulated "

@@ -80,13 +80,12 @@ def markdown(result: dict[str, Any]) -> str:
 
 def plot(result: dict[str, Any], path: Path) -> str | None:
     """Target error and stylet rotation against tip noise, a line per (case, k_scale), with 95 % CI bars."""
-    try:
-        import matplotlib
+    from ccs_mj.plotting import pyplot, save_figure
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return "matplotlib is not installed: skipped the PNG chart (pip install 'ccs-mj[plots]')"
+    try:
+        plt = pyplot("the sensing chart")
+    except UserError as exc:
+        return f"skipped the PNG chart: {exc}"
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for ax, (col, label) in zip(axes, (METRICS[0], METRICS[3]), strict=True):
         for case, style in (("intraop", "-o"), ("preop", "--s")):
@@ -106,11 +105,10 @@ def plot(result: dict[str, Any], path: Path) -> str | None:
     axes[1].legend(fontsize=7, ncol=2)
     fig.suptitle(f"Sensing experiment ({result['scenario']}, target 1, {result['seeds']} seeds; mean ± 95 % CI)")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        save_figure(fig, path)
+    finally:
+        plt.close(fig)
     return None
 
 

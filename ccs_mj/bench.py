@@ -15,7 +15,8 @@ Sections (``--only`` takes a comma-separated subset; default all):
 
 ``--peer ompl`` adds the OMPL comparison (``benchmarks/bench_ompl.py``), run in a subprocess so
 that OMPL's nanobind shutdown messages and any crash stay out of this process.
-``--profile`` also prints the cProfile hot spots of one Case II run.
+``--profile`` also profiles one Case II run (with ``closedloop``): the component shares and the top
+functions by cumulative and own time, printed and written to ``OUT/profile.txt``.
 
 Every row is ``{"name", "value", "unit", "target", "holds"}``; targets are printed, never asserted.
 ``OUT/bench.json`` (default ``renders/bench/``) holds ``{"machine": {...}, "rows": [...]}``.
@@ -235,16 +236,29 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
                  row("Case II replan latency p95", p95, "ms", "info", None),
                  row("Case II replan latency p99", p99, "ms", "< 20 ms", p99 < 20),
                  row("Case II replan latency max", mx, "ms", "info", None)]
-    report = ""
-    if profile:
-        pr = cProfile.Profile()
-        pr.enable()
-        closed_loop_run(sc, "intraop", 1, 0)
-        pr.disable()
-        buf = io.StringIO()
-        pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(18)
-        report = buf.getvalue()
+    report = profile_report(sc, [r for r in rows if r["name"].startswith("  share:")]) if profile else ""
     return rows, report
+
+
+def profile_report(sc: Any, shares: list[Row], top: int = 25) -> str:
+    """cProfile of one Case II run (paper scenario ``sc``, target 1, seed 0): the component shares
+    ``shares`` (rows of the timed run) and the ``top`` functions by cumulative and by own time."""
+    pr = cProfile.Profile()
+    t0 = time.perf_counter()
+    pr.enable()
+    closed_loop_run(sc, "intraop", 1, 0)
+    pr.disable()
+    wall = time.perf_counter() - t0
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+    lines = [f"Case II run (paper, target 1, seed 0) under cProfile: {wall:.2f} s wall "
+             f"(profiling overhead included), load average {load:.2f}", "",
+             "Shares of wall time by component (a separate run with the targeted timers, no cProfile):"]
+    lines += [f"  {r['name'].removeprefix('  share: '):<60} {r['value']:6.1f} %" for r in shares]
+    for key, what in (("cumulative", "cumulative time"), ("tottime", "own time")):
+        buf = io.StringIO()
+        pstats.Stats(pr, stream=buf).strip_dirs().sort_stats(key).print_stats(top)
+        lines += ["", f"Top {top} functions by {what}:", buf.getvalue().split("\n", 4)[-1].rstrip()]
+    return "\n".join(lines) + "\n"
 
 
 def bench_table2(quick: bool, runs: list[RunTiming], workers: int = 2) -> list[Row]:
@@ -357,7 +371,7 @@ def add_bench_arguments(p: argparse.ArgumentParser) -> None:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from ccs_mj.errors import UserError
-    from ccs_mj.runlog import atomic_write_json
+    from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
 
     only = SECTIONS if not args.only else tuple(s.strip() for s in args.only.split(",") if s.strip())
     bad = [s for s in only if s not in SECTIONS + OPTIONAL_SECTIONS]
@@ -402,7 +416,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     for n in notes:
         print("note: " + n)
     if profile:
-        print("\ncProfile of one Case II run (sorted by own time):\n" + profile)
+        atomic_write_bytes(out / "profile.txt", profile.encode())
+        print("\n" + profile + f"(written to {out / 'profile.txt'})")
     doc = {"machine": machine, "quick": bool(args.quick), "sections": list(only), "peer": args.peer,
            "wall_time_s": wall, "notes": notes, "rows": rows}
     atomic_write_json(out / "bench.json", doc)

@@ -214,9 +214,9 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
                 float(np.median(rtf)), "x", ">= 50x", float(np.median(rtf)) >= 50),
             row("Case II RTF (co-sim loop only = summary realtime_factor)",
                 float(np.median(rtf_loop)), "x", ">= 50x", float(np.median(rtf_loop)) >= 50)]
-    # time shares: one more run with the targeted timers installed
+    # time shares: one more run with the targeted timers installed (and the planner's work counted)
     timers = Timers()
-    with timed(timers):
+    with timed(timers), planner_work() as work:
         t0 = time.perf_counter()
         closed_loop_run(sc, "intraop", 1, 0)
         total = time.perf_counter() - t0
@@ -235,7 +235,9 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
         rows += [row(f"Case II replan latency median ({t.size} replans)", med, "ms", "< 5 ms", med < 5),
                  row("Case II replan latency p95", p95, "ms", "info", None),
                  row("Case II replan latency p99", p99, "ms", "< 20 ms", p99 < 20),
-                 row("Case II replan latency max", mx, "ms", "info", None)]
+                 row("Case II replan latency max", mx, "ms", "info", None),
+                 row("Case II replan p99 (issue 16 target)", p99, "ms", "<= 5 ms", p99 <= 5)]
+    rows += work_rows(work, "Case II (target 1, seed 0)")
     report = profile_report(sc, [r for r in rows if r["name"].startswith("  share:")]) if profile else ""
     return rows, report
 
@@ -259,6 +261,51 @@ def profile_report(sc: Any, shares: list[Row], top: int = 25) -> str:
         pstats.Stats(pr, stream=buf).strip_dirs().sort_stats(key).print_stats(top)
         lines += ["", f"Top {top} functions by {what}:", buf.getvalue().split("\n", 4)[-1].rstrip()]
     return "\n".join(lines) + "\n"
+
+
+@contextlib.contextmanager
+def planner_work() -> Iterator[dict[str, list[int]]]:
+    """Count the planner's machine-independent work per intraoperative replan while active:
+    ``checks`` (motion-validity checks, :meth:`~ccs_mj.planning.validity.Validator.motion`) and
+    ``iterations`` (tree iterations, summed over the replan's trees), one entry per replan."""
+    from ccs_mj.planning import validity
+
+    work: dict[str, list[int]] = {"checks": [], "iterations": []}
+    count = [0]
+    motion = validity.Validator.motion
+    tracker = importlib.import_module("ccs_mj.tracker")
+    plan_t = tracker.plan_intraop
+
+    def counted(self: Any, *a: Any, **kw: Any) -> Any:
+        count[0] += 1
+        return motion(self, *a, **kw)
+
+    def replan(*a: Any, **kw: Any) -> Any:
+        c0 = count[0]
+        res = plan_t(*a, **kw)
+        work["checks"].append(count[0] - c0)
+        work["iterations"].append(int(sum(t.iterations for t in res.trajectories)))
+        return res
+
+    validity.Validator.motion = counted
+    tracker.plan_intraop = replan
+    try:
+        yield work
+    finally:
+        validity.Validator.motion = motion
+        tracker.plan_intraop = plan_t
+
+
+def work_rows(work: dict[str, list[int]], label: str) -> list[Row]:
+    """Info rows of :func:`planner_work`'s counts (mean and p99 per replan)."""
+    out = []
+    for key, what in (("checks", "motion-validity checks"), ("iterations", "tree iterations")):
+        v = np.asarray(work[key], float)
+        if v.size:
+            out.append(row(f"{label}: {what} per replan, mean ({v.size} replans)", float(v.mean()), "count",
+                           "info", None))
+            out.append(row(f"{label}: {what} per replan, p99", float(np.percentile(v, 99)), "count", "info", None))
+    return out
 
 
 def bench_table2(quick: bool, runs: list[RunTiming], workers: int = 2) -> list[Row]:

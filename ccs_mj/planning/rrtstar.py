@@ -104,15 +104,13 @@ class Tree:
 
     def segments(self, i: int) -> tuple[Segment, ...]:
         idx = self.path(i)
-        segs = []
-        for a, b in zip(idx[:-1], idx[1:], strict=True):
-            t = self.T[a].copy()
-            n = self.seg_n[b].copy()
-            segs.append(Segment(start=self.P[a].copy(), start_tangent=t, end=self.P[b].copy(),
-                                end_tangent=self.T[b].copy(), normal=n, curvature=float(self.seg_rho[b]),
-                                plane_angle=float(plane_angle(t, n)), length=float(self.seg_len[b]),
-                                rotation=float(self.seg_rot[b]), cost=float(self.seg_cost[b])))
-        return tuple(segs)
+        a, b = idx[:-1], idx[1:]
+        theta = plane_angle(self.T[a], self.seg_n[b]).tolist()  # elementwise: as one call per segment
+        return tuple(Segment(start=self.P[j].copy(), start_tangent=self.T[j].copy(), end=self.P[k].copy(),
+                             end_tangent=self.T[k].copy(), normal=self.seg_n[k].copy(),
+                             curvature=float(self.seg_rho[k]), plane_angle=th, length=float(self.seg_len[k]),
+                             rotation=float(self.seg_rot[k]), cost=float(self.seg_cost[k]))
+                     for j, k, th in zip(a, b, theta, strict=True))
 
 
 class Planner:
@@ -140,8 +138,14 @@ class Planner:
         return None
 
     # --- one arc ---------------------------------------------------------------------
-    def connect(self, p: np.ndarray, t: np.ndarray, b_in: np.ndarray, q: np.ndarray) -> tuple | None:
-        """Feasible arc p,t → q as (rho, phi, L, n, b, t_q, rot, d_min), or None."""
+    def connect(self, p: np.ndarray, t: np.ndarray, b_in: np.ndarray, q: np.ndarray,
+                limit: tuple[float, float] | None = None) -> tuple | None:
+        """Feasible arc p,t → q as (rho, phi, L, n, b, t_q, rot, d_min), or None.
+
+        ``limit`` = (c0, c_max): also None, before the motion check, when the arc cannot make
+        c0 + c_S < c_max (c0 + c_S without f_C ≥ c_max; f_C ≥ 0 and rounding is monotonic, so the
+        caller that rejects c0 + c_S ≥ c_max decides exactly as with the full check).
+        """
         tl = t.tolist()
         a = steer(p.tolist(), tl, q.tolist())
         if a is None:
@@ -149,11 +153,13 @@ class Planner:
         rho, phi, L, td, n, b, tq = a
         if not (self.rho_min <= rho <= self.rho_max and td > 0.0):
             return None
+        rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
+        if limit is not None and limit[0] + self.seg_cost(rho, rot, math.inf) >= limit[1]:
+            return None
         n = np.array(n)
         dmin = self.val.motion(p, t, n, rho, phi, L, td)
         if dmin is None:
             return None
-        rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
         return rho, phi, L, n, np.array(b), np.array(tq), rot, dmin
 
     def seg_cost(self, rho: float, rot: float, dmin: float) -> float:
@@ -216,6 +222,11 @@ class Planner:
         ok = (td > 0.0) & (rho >= self.rho_min) & (rho <= self.rho_max)
         if not ok.any():
             return best
+        best_cost = best[8]
+        # c_S ≥ c1·ρ/ρ_min (the other terms are ≥ 0 and rounding is monotonic): when even this bound
+        # reaches the best cost for every candidate, so does the lower bound lb below (exact early-out)
+        if not np.any(tree.cost[cand[ok]] + self.params.c1 * (rho[ok] / self.rho_min) < best_cost):
+            return best
         cand = cand[ok]
         rho, phi, L = rho[ok], phi[ok], L[ok]
         n, bb, tq = (np.stack(v, axis=1)[ok] for v in (n, bb, tq))
@@ -223,7 +234,6 @@ class Planner:
         has_b = np.any(Bp != 0.0, axis=1)
         rot = np.where(has_b, rotation_angle(Bp.T, bb.T, tree.T[cand].T, np), 0.0)
         lb = tree.cost[cand] + segment_cost(rho, rot, math.inf, self.rho_min, self.params)  # c_S without f_C ≥ 0
-        best_cost = best[8]
         for k in np.argsort(lb, kind="stable"):
             if lb[k] >= best_cost:
                 break
@@ -243,7 +253,8 @@ class Planner:
         for x in ahead.tolist():
             if x == 0 or tree.is_ancestor(x, i_new):
                 continue
-            arc = self.connect(tree.P[i_new], tree.T[i_new], tree.B[i_new], tree.P[x])
+            c_new = float(tree.cost[i_new])
+            arc = self.connect(tree.P[i_new], tree.T[i_new], tree.B[i_new], tree.P[x], (c_new, float(tree.cost[x])))
             if arc is None:
                 continue
             rho, _phi, L, n, b, tq, rot, dmin = arc

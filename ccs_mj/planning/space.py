@@ -53,23 +53,15 @@ def nearest(P: np.ndarray, T: np.ndarray, q: np.ndarray, rho_min: float, rho_max
 
     The metric is the arc length L = |d|²·atan2(s, t·d)/s of :func:`~ccs_mj.planning.geometry.steer`
     (s = |t × d|, ρ = 2s/|d|²), computed per coordinate from |t × d|² = |d|² − (t·d)² (unit t:
-    no normal needed), and only for the admissible nodes.
+    no normal needed); inadmissible nodes count as infinitely far.
     """
-    qx, qy, qz = q.tolist()
-    Px, Py, Pz = P.T
-    Tx, Ty, Tz = T.T
-    dx = qx - Px
-    dy = qy - Py
-    dz = qz - Pz
-    dd = dx * dx + dy * dy + dz * dz
-    td = Tx * dx + Ty * dy + Tz * dz
+    d = q - P  # (n, 3); the sums of three products below add in the order x, y, z, as written out
+    dd = (d * d).sum(axis=1)
+    td = (T * d).sum(axis=1)
     s = np.sqrt(np.maximum(dd - td * td, 0.0))  # |t × d| for unit t
     rho = 2.0 * s / np.maximum(dd, _EPS)
-    ok = np.flatnonzero((Px < qx) & (td > 0.0) & (rho >= rho_min) & (rho <= rho_max))
-    if ok.size == 0:
+    ok = (d[:, 0] > 0.0) & (td > 0.0) & (rho >= rho_min) & (rho <= rho_max)  # d_x > 0: the node is behind q
+    if not ok.any():
         return None
-    if ok.size == 1:
-        return int(ok[0])
-    dd, td, s = dd[ok], td[ok], s[ok]
     length = np.where(s > _EPS, dd * np.arctan2(s, td) / np.maximum(s, _EPS), np.sqrt(dd))
-    return int(ok[np.argmin(length)])
+    return int(np.argmin(np.where(ok, length, np.inf)))  # the first admissible node of least L

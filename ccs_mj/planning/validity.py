@@ -63,6 +63,7 @@ distance ≥ max(r_k + r_needle, d0_k − ε) (capped at the full requirement), 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -71,6 +72,23 @@ from ccs_mj.controllers.reference import arc_position
 from ccs_mj.planning.geometry import sinusoid_max
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
+
+
+@functools.lru_cache(maxsize=8)
+def _constraint_rows(max_angle_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(U (5,3), bounds (5,), M (2,11,6)) for the bound ``max_angle_deg`` [deg] (built once per value,
+    read-only): rows u so that the angle/forward constraints read u·t ≤ bound, and M so that
+    (A, B) = M @ (t, n) are the sinusoid coefficients of those rows and of ±p's coordinates."""
+    rad = math.radians(max_angle_deg)
+    sm, tm = math.sin(rad), math.tan(rad)
+    U = np.array([[0, 0, 1.0], [0, 0, -1.0], [-tm, 1.0, 0], [-tm, -1.0, 0], [-1.0, 0, 0]])
+    bound = np.array([sm, sm, 0.0, 0.0, -1e-9])
+    z, e = np.zeros((3, 3)), np.eye(3)
+    M = np.array([np.block([[U, np.zeros((5, 3))], [z, -e], [z, e]]),
+                  np.block([[np.zeros((5, 3)), U], [e, z], [-e, z]])])
+    for a in (U, bound, M):
+        a.flags.writeable = False
+    return U, bound, M
 
 
 class Validator:
@@ -97,14 +115,8 @@ class Validator:
         self.tan_max = math.tan(math.radians(params.max_angle_deg))
         self.wmin = problem.workspace_min
         self.wmax = problem.workspace_max
-        # rows u so that the angle/forward constraints read u·t ≤ bound
-        tm = self.tan_max
-        self._U = np.array([[0, 0, 1.0], [0, 0, -1.0], [-tm, 1.0, 0], [-tm, -1.0, 0], [-1.0, 0, 0]])
-        self._Ubound = np.array([self.sin_max, self.sin_max, 0.0, 0.0, -1e-9])
+        self._U, self._Ubound, self._M = _constraint_rows(params.max_angle_deg)
         self._Ubound_tol = (self._Ubound + 1e-12).tolist()
-        z, e = np.zeros((3, 3)), np.eye(3)
-        self._M = np.array([np.block([[self._U, np.zeros((5, 3))], [z, -e], [z, e]]),
-                            np.block([[np.zeros((5, 3)), self._U], [e, z], [-e, z]])])  # (2,11,6)
         self._wmin_l = np.asarray(self.wmin, float).tolist()
         self._wmax_l = np.asarray(self.wmax, float).tolist()
         # columns (K,1) of the centres now and of required², for the (K, m) layout of the samples
@@ -119,6 +131,8 @@ class Validator:
             self.x0 = float(problem.start.position[0])
             # columns (K,1) of P0, for the (K, m) layout of _clearance_moving
             self._p0c = [np.ascontiguousarray(c)[:, None] for c in np.asarray(self.p0, float).T]
+            # P0 rows then the centres now: the samples' squared distances to both in one pass
+            self._p0cc = [np.concatenate((a, b)) for a, b in zip(self._p0c, self._cc, strict=True)]
             self._reach_m_sq_c = self.reach_m_sq[:, None]
         # whole-needle clearance: every sample's window lasts until the end of the insertion
         self.hold_until: float | None = None
@@ -208,11 +222,10 @@ class Validator:
         Layout (K, m), coordinate by coordinate, so that every array op runs along the samples
         (the same floating-point expressions as an (m, K, 3) einsum, whose order is (x² + z²) + y²).
         """
-        X, Y, Z = P
-        cx, cy, cz = columns
-        dx = X - cx[sel]
-        dy = Y - cy[sel]
-        dz = Z - cz[sel]
+        cx, cy, cz = columns if isinstance(sel, slice) and sel == slice(None) else (c[sel] for c in columns)
+        dx = P[0] - cx
+        dy = P[1] - cy
+        dz = P[2] - cz
         return dx * dx + dz * dz + dy * dy
 
     def _clearance(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float) -> float | None:
@@ -256,25 +269,28 @@ class Validator:
         once the arc is known to be clear.
         """
         s, P = self._samples(p, t, n, rho, length)
-        r2 = self._d2(P, self._p0c)
+        k = len(self.p0)
+        d2 = self._d2(P, self._p0cc)  # (2K, m): to every P0, then to every centre now
+        r2 = d2[:k]
         close = r2 < self._reach_m_sq_c
         if close.any():  # some sample within reach of a state the obstacle may take
             cols = close.any(axis=1)
             rows = close.any(axis=0)
             idx = np.flatnonzero(cols)
-            lo, hi = self.mot.windows(float(p[0]) - self.x0, s[rows], self.hold_until)
+            s_r, P_r, r2_r = s[rows], P[:, rows], r2[cols][:, rows]
+            lo, hi = self.mot.windows(float(p[0]) - self.x0, s_r, self.hold_until)
             if self.escape is not None and self._from_start(p):
-                early = s[rows] < self.escape_s  # escape rule: relaxed requirement, the rest as usual
+                early = s_r < self.escape_s  # escape rule: relaxed requirement, the rest as usual
                 for part, req in ((early, self.escape), (~early, self.pad_req)):
-                    if part.any() and self.mot._blocked(P[:, rows][:, part], r2[idx][:, rows][:, part], lo[part],
-                                                        hi[part], req[idx], idx):
+                    if part.any() and self.mot._blocked(P_r[:, part], r2_r[:, part], lo[part], hi[part], req[idx],
+                                                        idx):
                         return None
-            elif self.mot._blocked(P[:, rows], r2[idx][:, rows], lo, hi, self.pad_req[idx], idx):
+            elif self.mot._blocked(P_r, r2_r, lo, hi, self.pad_req[idx], idx):
                 return None
         near = self._near(p, t, n, rho, length, self.centers, self.reach)
         if not near.any():
             return math.inf
-        return float(math.sqrt(self._d2(P, self._cc, near).min()))
+        return float(math.sqrt(d2[k:][near].min()))
 
     def min_center_distance(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float,
                             length: float) -> float:

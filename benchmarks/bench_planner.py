@@ -2,9 +2,9 @@
 
 Run ``python benchmarks/bench_planner.py [--quick]``; ``run(quick)`` returns rows
 {name, value, unit, target, holds} for ``ccs-mj bench``.
-Targets: static plan with 200 trees < 1 s (issue 16: <= 0.25 s); intraoperative replan (3 trees) median < 5 ms, p99 < 20 ms,
-both for the plain replans along a planned path and for the motion-aware ones (Case II conditions:
-eq. 23 motion, time-aware clearance, failed replans keep the old plan).
+Targets: static plan with 200 trees < 1 s (issue 16: <= 0.25 s); intraoperative replan (3 trees)
+median < 5 ms, p99 < 20 ms, both for the plain replans along a planned path and for the motion-aware ones
+(Case II conditions: eq. 23 motion, time-aware clearance, failed replans keep the old plan).
 """
 
 from __future__ import annotations

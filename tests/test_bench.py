@@ -20,7 +20,7 @@ MACHINE_KEYS = {"platform", "cpu", "cores", "python", "mujoco", "numpy"}
 
 
 def test_bench_quick_writes_valid_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    rc = main(["bench", "--quick", "--out", str(tmp_path), "--only", "openloop,closedloop,table2"])
+    rc = main(["bench", "--quick", "--out", str(tmp_path), "--only", "openloop,closedloop,table2", "--profile"])
     assert rc == 0
     doc = json.loads((tmp_path / "bench.json").read_text())
     assert MACHINE_KEYS <= set(doc["machine"])
@@ -31,8 +31,16 @@ def test_bench_quick_writes_valid_json(tmp_path: Path, capsys: pytest.CaptureFix
         assert r["value"] is None or isinstance(r["value"], int | float)
         assert r["holds"] in (True, False, None)
     names = " ".join(r["name"] for r in doc["rows"])
-    for part in ("open-loop RTF", "Case II RTF", "share: physics", "table2 estimate"):
+    for part in ("open-loop RTF", "Case II RTF", "share: physics", "table2 estimate",
+                 "Case II replan p99 (issue 16 target)", "motion-validity checks per replan",
+                 "tree iterations per replan"):
         assert part in names
+    checks = next(r for r in doc["rows"] if "motion-validity checks per replan, mean" in r["name"])
+    assert checks["value"] >= 1  # a replan checks at least the direct arc
+    prof = (tmp_path / "profile.txt").read_text()
+    for part in ("Shares of wall time by component", "physics (mj_step)", "by cumulative time", "by own time",
+                 "run_closed_loop"):
+        assert part in prof
     out = capsys.readouterr().out
     assert "machine:" in out and "benchmark" in out
 

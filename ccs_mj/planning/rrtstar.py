@@ -43,6 +43,7 @@ from ccs_mj.planning.space import Sampler, nearest
 from ccs_mj.planning.validity import Validator
 
 VARIANTS = ("proposed", "conventional")
+_NO_NODES = np.zeros(0, dtype=np.int64)
 
 # A sample source: tree → (q_samp, direct, pre-validated (i_near, arc tuple, d_min) or None)
 SampleFn = Callable[["Tree"], tuple[np.ndarray, bool, tuple | None]]
@@ -153,13 +154,17 @@ class Planner:
         rho, phi, L, td, n, b, tq = a
         if not (self.rho_min <= rho <= self.rho_max and td > 0.0):
             return None
-        rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
-        if limit is not None and limit[0] + self.seg_cost(rho, rot, math.inf) >= limit[1]:
-            return None
+        rot = None
+        if limit is not None:
+            rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
+            if limit[0] + self.seg_cost(rho, rot, math.inf) >= limit[1]:
+                return None
         n = np.array(n)
         dmin = self.val.motion(p, t, n, rho, phi, L, td)
         if dmin is None:
             return None
+        if rot is None:
+            rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
         return rho, phi, L, n, np.array(b), np.array(tq), rot, dmin
 
     def seg_cost(self, rho: float, rot: float, dmin: float) -> float:
@@ -200,12 +205,15 @@ class Planner:
                 dmin = self.val.min_center_distance(tree.P[i_near], tree.T[i_near], n, rho, L_new)
             best = (i_near, rho, n, b, t_new, L_new, rot, dmin,
                     tree.cost[i_near] + self.seg_cost(rho, rot, dmin))
-            # FindNeighbor
-            d2 = np.sum((tree.P[: tree.n] - q_new) ** 2, axis=1)
-            nb = np.flatnonzero(d2 <= r2)
-            behind = nb[tree.P[nb, 0] < q_new[0]]
-            ahead = nb[tree.P[nb, 0] > q_new[0]]
-            best = self._opt_new_parent(tree, q_new, behind, best)
+            # FindNeighbor (the root alone is the parent already and is never rewired: nothing to do)
+            if tree.n > 1:
+                d2 = np.sum((tree.P[: tree.n] - q_new) ** 2, axis=1)
+                nb = np.flatnonzero(d2 <= r2)
+                behind = nb[tree.P[nb, 0] < q_new[0]]
+                ahead = nb[tree.P[nb, 0] > q_new[0]]
+                best = self._opt_new_parent(tree, q_new, behind, best)
+            else:
+                ahead = _NO_NODES
             i_par, rho, n, b, t_new, L_new, rot, dmin, c_new = best
             i_new = tree.add(i_par, q_new, t_new, b, rho, n, L_new, rot, c_new - tree.cost[i_par], dmin)
             self._opt_neighbors(tree, i_new, ahead)
@@ -218,14 +226,21 @@ class Planner:
         cand = cand[cand != best[0]]
         if cand.size == 0:
             return best
+        best_cost = best[8]
+        c1 = self.params.c1
+        # c_S ≥ c1·ρ/ρ_min (the other terms are ≥ 0 and rounding is monotonic): when even this bound
+        # reaches the best cost for every candidate, so does the lower bound lb below (exact early-out)
+        if cand.size == 1:  # the common case: decided on floats (steer's ρ and t·d are the same numbers)
+            i = int(cand[0])
+            a = steer(tree.P[i].tolist(), tree.T[i].tolist(), q.tolist())
+            if a is not None and not (a[3] > 0.0 and self.rho_min <= a[0] <= self.rho_max
+                                      and tree.cost[i] + c1 * (a[0] / self.rho_min) < best_cost):
+                return best
         rho, phi, L, td, n, bb, tq = steer(tree.P[cand].T, tree.T[cand].T, q, np)
         ok = (td > 0.0) & (rho >= self.rho_min) & (rho <= self.rho_max)
         if not ok.any():
             return best
-        best_cost = best[8]
-        # c_S ≥ c1·ρ/ρ_min (the other terms are ≥ 0 and rounding is monotonic): when even this bound
-        # reaches the best cost for every candidate, so does the lower bound lb below (exact early-out)
-        if not np.any(tree.cost[cand[ok]] + self.params.c1 * (rho[ok] / self.rho_min) < best_cost):
+        if not np.any(tree.cost[cand[ok]] + c1 * (rho[ok] / self.rho_min) < best_cost):
             return best
         cand = cand[ok]
         rho, phi, L = rho[ok], phi[ok], L[ok]

@@ -235,8 +235,9 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
         rows += [row(f"Case II replan latency median ({t.size} replans)", med, "ms", "< 5 ms", med < 5),
                  row("Case II replan latency p95", p95, "ms", "info", None),
                  row("Case II replan latency p99", p99, "ms", "< 20 ms", p99 < 20),
-                 row("Case II replan latency max", mx, "ms", "info", None),
-                 row("Case II replan p99 (issue 16 target)", p99, "ms", "<= 5 ms", p99 <= 5)]
+                 row("Case II replan latency max", mx, "ms", "info", None)]
+    p99 = float(np.percentile(t, 99)) if t.size else None
+    rows.append(row("Case II replan p99 (issue 16 target)", p99, "ms", "<= 5 ms", None if p99 is None else p99 <= 5))
     rows += work_rows(work, "Case II (target 1, seed 0)")
     report = profile_report(sc, [r for r in rows if r["name"].startswith("  share:")]) if profile else ""
     return rows, report
@@ -297,14 +298,13 @@ def planner_work() -> Iterator[dict[str, list[int]]]:
 
 
 def work_rows(work: dict[str, list[int]], label: str) -> list[Row]:
-    """Info rows of :func:`planner_work`'s counts (mean and p99 per replan)."""
+    """Info rows of :func:`planner_work`'s counts (mean and p99 per replan; no value without replans)."""
     out = []
     for key, what in (("checks", "motion-validity checks"), ("iterations", "tree iterations")):
         v = np.asarray(work[key], float)
-        if v.size:
-            out.append(row(f"{label}: {what} per replan, mean ({v.size} replans)", float(v.mean()), "count",
-                           "info", None))
-            out.append(row(f"{label}: {what} per replan, p99", float(np.percentile(v, 99)), "count", "info", None))
+        mean, p99 = (float(v.mean()), float(np.percentile(v, 99))) if v.size else (None, None)
+        out.append(row(f"{label}: {what} per replan, mean ({v.size} replans)", mean, "count", "info", None))
+        out.append(row(f"{label}: {what} per replan, p99", p99, "count", "info", None))
     return out
 
 

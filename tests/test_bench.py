@@ -35,14 +35,39 @@ def test_bench_quick_writes_valid_json(tmp_path: Path, capsys: pytest.CaptureFix
                  "Case II replan p99 (issue 16 target)", "motion-validity checks per replan",
                  "tree iterations per replan"):
         assert part in names
-    checks = next(r for r in doc["rows"] if "motion-validity checks per replan, mean" in r["name"])
-    assert checks["value"] >= 1  # a replan checks at least the direct arc
     prof = (tmp_path / "profile.txt").read_text()
     for part in ("Shares of wall time by component", "physics (mj_step)", "by cumulative time", "by own time",
                  "run_closed_loop"):
         assert part in prof
     out = capsys.readouterr().out
     assert "machine:" in out and "benchmark" in out
+
+
+def test_planner_work_counts_checks_and_iterations_per_replan() -> None:
+    import ccs_mj.tracker as tracker
+    from ccs_mj.assembly import problem_from_scenario
+    from ccs_mj.bench import planner_work, work_rows
+    from ccs_mj.planning import validity
+    from ccs_mj.scenario import load
+
+    sc = load("paper")
+    prob = problem_from_scenario(sc, 1)
+    calls = []
+    motion = validity.Validator.motion
+    plan = tracker.plan_intraop
+    with planner_work() as work:
+        inner = validity.Validator.motion  # the counting wrapper; count again around it, independently
+        validity.Validator.motion = lambda self, *a, **kw: calls.append(1) or inner(self, *a, **kw)
+        try:
+            res = [tracker.plan_intraop(prob, sc.planner, np.random.default_rng(s), None) for s in range(3)]
+        finally:
+            validity.Validator.motion = inner
+    assert validity.Validator.motion is motion and tracker.plan_intraop is plan  # restored
+    assert len(work["checks"]) == 3 and sum(work["checks"]) == len(calls) > 3
+    assert work["iterations"] == [sum(t.iterations for t in r.trajectories) for r in res]
+    rows = work_rows(work, "x")
+    assert rows[0]["value"] == np.mean(work["checks"]) and len(rows) == 4
+    assert all(r["value"] is None for r in work_rows({"checks": [], "iterations": []}, "x"))
 
 
 def test_bench_rejects_unknown_section(tmp_path: Path) -> None:

@@ -269,12 +269,12 @@ def planner_work() -> Iterator[dict[str, list[int]]]:
     """Count the planner's machine-independent work per intraoperative replan while active:
     ``checks`` (motion-validity checks, :meth:`~ccs_mj.planning.validity.Validator.motion`) and
     ``iterations`` (tree iterations, summed over the replan's trees), one entry per replan."""
+    from ccs_mj import tracker
     from ccs_mj.planning import validity
 
     work: dict[str, list[int]] = {"checks": [], "iterations": []}
     count = [0]
     motion = validity.Validator.motion
-    tracker = importlib.import_module("ccs_mj.tracker")
     plan_t = tracker.plan_intraop
 
     def counted(self: Any, *a: Any, **kw: Any) -> Any:

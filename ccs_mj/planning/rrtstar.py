@@ -227,20 +227,13 @@ class Planner:
         if cand.size == 0:
             return best
         best_cost = best[8]
-        c1 = self.params.c1
-        # c_S ≥ c1·ρ/ρ_min (the other terms are ≥ 0 and rounding is monotonic): when even this bound
-        # reaches the best cost for every candidate, so does the lower bound lb below (exact early-out)
-        if cand.size == 1:  # the common case: decided on floats (steer's ρ and t·d are the same numbers)
-            i = int(cand[0])
-            a = steer(tree.P[i].tolist(), tree.T[i].tolist(), q.tolist())
-            if a is not None and not (a[3] > 0.0 and self.rho_min <= a[0] <= self.rho_max
-                                      and tree.cost[i] + c1 * (a[0] / self.rho_min) < best_cost):
-                return best
         rho, phi, L, td, n, bb, tq = steer(tree.P[cand].T, tree.T[cand].T, q, np)
         ok = (td > 0.0) & (rho >= self.rho_min) & (rho <= self.rho_max)
         if not ok.any():
             return best
-        if not np.any(tree.cost[cand[ok]] + c1 * (rho[ok] / self.rho_min) < best_cost):
+        # c_S ≥ c1·ρ/ρ_min (the other terms are ≥ 0 and rounding is monotonic): when even this bound
+        # reaches the best cost for every candidate, so does the lower bound lb below (exact early-out)
+        if not np.any(tree.cost[cand[ok]] + self.params.c1 * (rho[ok] / self.rho_min) < best_cost):
             return best
         cand = cand[ok]
         rho, phi, L = rho[ok], phi[ok], L[ok]

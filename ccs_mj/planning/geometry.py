@@ -31,6 +31,16 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
+def chord(p: Any, t: Any, q: Any) -> tuple:
+    """(d_x, d_y, d_z, |d|², t·d) of the chord d = q − p [mm] seen from a node (p, t), on components
+    (3-sequences of floats, or of arrays with one node per element; sums in the order x, y, z)."""
+    px, py, pz = p
+    tx, ty, tz = t
+    qx, qy, qz = q
+    dx, dy, dz = qx - px, qy - py, qz - pz
+    return dx, dy, dz, dx * dx + dy * dy + dz * dz, tx * dx + ty * dy + tz * dz
+
+
 def steer(p: Any, t: Any, q: Any, trig: Any = math) -> tuple | None:
     """The arc tangent to ``t`` at ``p`` that passes through ``q`` (EQUATIONS §6), on components.
 
@@ -42,12 +52,8 @@ def steer(p: Any, t: Any, q: Any, trig: Any = math) -> tuple | None:
     the result is None, with arrays such elements have ρ ≈ 0 and an arbitrary n (callers keep
     ρ ≥ ρ_min > 0 only). Forward iff t·d > 0.
     """
-    px, py, pz = p
     tx, ty, tz = t
-    qx, qy, qz = q
-    dx, dy, dz = qx - px, qy - py, qz - pz
-    dd = dx * dx + dy * dy + dz * dz
-    td = tx * dx + ty * dy + tz * dz
+    dx, dy, dz, dd, td = chord(p, t, q)
     ex, ey, ez = dx - td * tx, dy - td * ty, dz - td * tz  # d − (t·d)t
     s = trig.sqrt(ex * ex + ey * ey + ez * ez)  # |t × d|
     if trig is math:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ccs_mj.planning.geometry import _EPS
+from ccs_mj.planning.geometry import _EPS, chord
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 
@@ -73,12 +73,7 @@ def nearest(P: np.ndarray, T: np.ndarray, q: np.ndarray, rho_min: float, rho_max
 def _reach(p: Any, t: Any, q: Any, trig: Any) -> tuple:
     """(d_x, |d|², t·d, |t × d|, ρ) from nodes (p, t) to ``q`` on components: 3-sequences of floats with
     ``trig`` = :mod:`math`, or of arrays (one node per element) with ``trig`` = :mod:`numpy`."""
-    px, py, pz = p
-    tx, ty, tz = t
-    qx, qy, qz = q
-    dx, dy, dz = qx - px, qy - py, qz - pz
-    dd = dx * dx + dy * dy + dz * dz
-    td = tx * dx + ty * dy + tz * dz
+    dx, _dy, _dz, dd, td = chord(p, t, q)
     big = max if trig is math else np.maximum
     s = trig.sqrt(big(dd - td * td, 0.0))  # |t × d| for unit t
     return dx, dd, td, s, 2.0 * s / big(dd, _EPS)

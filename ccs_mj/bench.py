@@ -17,7 +17,8 @@ Sections (``--only`` takes a comma-separated subset; default all):
 
 ``--peer ompl`` adds the OMPL comparison (``benchmarks/bench_ompl.py``), run in a subprocess so
 that OMPL's nanobind shutdown messages and any crash stay out of this process.
-``--profile`` also prints the cProfile hot spots of one Case II run.
+``--profile`` also profiles one Case II run (with ``closedloop``): the component shares and the top
+functions by cumulative and own time, printed and written to ``OUT/profile.txt``.
 
 Every row is ``{"name", "value", "unit", "target", "holds"}``; targets are printed, never asserted.
 ``OUT/bench.json`` (default ``renders/bench/``) holds ``{"machine": {...}, "rows": [...]}``.
@@ -215,9 +216,9 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
                 float(np.median(rtf)), "x", ">= 50x", float(np.median(rtf)) >= 50),
             row("Case II RTF (co-sim loop only = summary realtime_factor)",
                 float(np.median(rtf_loop)), "x", ">= 50x", float(np.median(rtf_loop)) >= 50)]
-    # time shares: one more run with the targeted timers installed
+    # time shares: one more run with the targeted timers installed (and the planner's work counted)
     timers = Timers()
-    with timed(timers):
+    with timed(timers), planner_work() as work:
         t0 = time.perf_counter()
         closed_loop_run(sc, "intraop", 1, 0)
         total = time.perf_counter() - t0
@@ -237,16 +238,76 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
                  row("Case II replan latency p95", p95, "ms", "info", None),
                  row("Case II replan latency p99", p99, "ms", "< 20 ms", p99 < 20),
                  row("Case II replan latency max", mx, "ms", "info", None)]
-    report = ""
-    if profile:
-        pr = cProfile.Profile()
-        pr.enable()
-        closed_loop_run(sc, "intraop", 1, 0)
-        pr.disable()
-        buf = io.StringIO()
-        pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(18)
-        report = buf.getvalue()
+    p99 = float(np.percentile(t, 99)) if t.size else None
+    rows.append(row("Case II replan p99 (issue 16 target)", p99, "ms", "<= 5 ms", None if p99 is None else p99 <= 5))
+    rows += work_rows(work, "Case II (target 1, seed 0)")
+    report = profile_report(sc, [r for r in rows if r["name"].startswith("  share:")]) if profile else ""
     return rows, report
+
+
+def profile_report(sc: Any, shares: list[Row], top: int = 25) -> str:
+    """cProfile of one Case II run (paper scenario ``sc``, target 1, seed 0): the component shares
+    ``shares`` (rows of the timed run) and the ``top`` functions by cumulative and by own time."""
+    pr = cProfile.Profile()
+    t0 = time.perf_counter()
+    pr.enable()
+    closed_loop_run(sc, "intraop", 1, 0)
+    pr.disable()
+    wall = time.perf_counter() - t0
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+    lines = [f"Case II run (paper, target 1, seed 0) under cProfile: {wall:.2f} s wall "
+             f"(profiling overhead included), load average {load:.2f}", "",
+             "Shares of wall time by component (a separate run with the targeted timers, no cProfile):"]
+    lines += [f"  {r['name'].removeprefix('  share: '):<60} {r['value']:6.1f} %" for r in shares]
+    for key, what in (("cumulative", "cumulative time"), ("tottime", "own time")):
+        buf = io.StringIO()
+        pstats.Stats(pr, stream=buf).strip_dirs().sort_stats(key).print_stats(top)
+        lines += ["", f"Top {top} functions by {what}:", buf.getvalue().split("\n", 4)[-1].rstrip()]
+    return "\n".join(lines) + "\n"
+
+
+@contextlib.contextmanager
+def planner_work() -> Iterator[dict[str, list[int]]]:
+    """Count the planner's machine-independent work per intraoperative replan while active:
+    ``checks`` (motion-validity checks, :meth:`~ccs_mj.planning.validity.Validator.motion`) and
+    ``iterations`` (tree iterations, summed over the replan's trees), one entry per replan."""
+    from ccs_mj import tracker
+    from ccs_mj.planning import validity
+
+    work: dict[str, list[int]] = {"checks": [], "iterations": []}
+    count = [0]
+    motion = validity.Validator.motion
+    plan_t = tracker.plan_intraop
+
+    def counted(self: Any, *a: Any, **kw: Any) -> Any:
+        count[0] += 1
+        return motion(self, *a, **kw)
+
+    def replan(*a: Any, **kw: Any) -> Any:
+        c0 = count[0]
+        res = plan_t(*a, **kw)
+        work["checks"].append(count[0] - c0)
+        work["iterations"].append(int(sum(t.iterations for t in res.trajectories)))
+        return res
+
+    validity.Validator.motion = counted
+    tracker.plan_intraop = replan
+    try:
+        yield work
+    finally:
+        validity.Validator.motion = motion
+        tracker.plan_intraop = plan_t
+
+
+def work_rows(work: dict[str, list[int]], label: str) -> list[Row]:
+    """Info rows of :func:`planner_work`'s counts (mean and p99 per replan; no value without replans)."""
+    out = []
+    for key, what in (("checks", "motion-validity checks"), ("iterations", "tree iterations")):
+        v = np.asarray(work[key], float)
+        mean, p99 = (float(v.mean()), float(np.percentile(v, 99))) if v.size else (None, None)
+        out.append(row(f"{label}: {what} per replan, mean ({v.size} replans)", mean, "count", "info", None))
+        out.append(row(f"{label}: {what} per replan, p99", p99, "count", "info", None))
+    return out
 
 
 def bench_table2(quick: bool, runs: list[RunTiming], workers: int = 2) -> list[Row]:
@@ -391,7 +452,7 @@ def add_bench_arguments(p: argparse.ArgumentParser) -> None:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from ccs_mj.errors import UserError
-    from ccs_mj.runlog import atomic_write_json
+    from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
 
     only = SECTIONS if not args.only else tuple(s.strip() for s in args.only.split(",") if s.strip())
     bad = [s for s in only if s not in SECTIONS + OPTIONAL_SECTIONS]
@@ -437,7 +498,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     for n in notes:
         print("note: " + n)
     if profile:
-        print("\ncProfile of one Case II run (sorted by own time):\n" + profile)
+        atomic_write_bytes(out / "profile.txt", profile.encode())
+        print("\n" + profile + f"(written to {out / 'profile.txt'})")
     doc = {"machine": machine, "quick": bool(args.quick), "sections": list(only), "peer": args.peer,
            "wall_time_s": wall, "notes": notes, "rows": rows}
     atomic_write_json(out / "bench.json", doc)

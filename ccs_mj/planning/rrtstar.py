@@ -43,6 +43,7 @@ from ccs_mj.planning.space import Sampler, nearest
 from ccs_mj.planning.validity import Validator
 
 VARIANTS = ("proposed", "conventional")
+_NO_NODES = np.zeros(0, dtype=np.int64)
 
 # A sample source: tree → (q_samp, direct, pre-validated (i_near, arc tuple, d_min) or None)
 SampleFn = Callable[["Tree"], tuple[np.ndarray, bool, tuple | None]]
@@ -104,15 +105,13 @@ class Tree:
 
     def segments(self, i: int) -> tuple[Segment, ...]:
         idx = self.path(i)
-        segs = []
-        for a, b in zip(idx[:-1], idx[1:], strict=True):
-            t = self.T[a].copy()
-            n = self.seg_n[b].copy()
-            segs.append(Segment(start=self.P[a].copy(), start_tangent=t, end=self.P[b].copy(),
-                                end_tangent=self.T[b].copy(), normal=n, curvature=float(self.seg_rho[b]),
-                                plane_angle=float(plane_angle(t, n)), length=float(self.seg_len[b]),
-                                rotation=float(self.seg_rot[b]), cost=float(self.seg_cost[b])))
-        return tuple(segs)
+        a, b = idx[:-1], idx[1:]
+        theta = plane_angle(self.T[a], self.seg_n[b]).tolist()  # elementwise: as one call per segment
+        return tuple(Segment(start=self.P[j].copy(), start_tangent=self.T[j].copy(), end=self.P[k].copy(),
+                             end_tangent=self.T[k].copy(), normal=self.seg_n[k].copy(),
+                             curvature=float(self.seg_rho[k]), plane_angle=th, length=float(self.seg_len[k]),
+                             rotation=float(self.seg_rot[k]), cost=float(self.seg_cost[k]))
+                     for j, k, th in zip(a, b, theta, strict=True))
 
 
 class Planner:
@@ -140,8 +139,14 @@ class Planner:
         return None
 
     # --- one arc ---------------------------------------------------------------------
-    def connect(self, p: np.ndarray, t: np.ndarray, b_in: np.ndarray, q: np.ndarray) -> tuple | None:
-        """Feasible arc p,t → q as (rho, phi, L, n, b, t_q, rot, d_min), or None."""
+    def connect(self, p: np.ndarray, t: np.ndarray, b_in: np.ndarray, q: np.ndarray,
+                limit: tuple[float, float] | None = None) -> tuple | None:
+        """Feasible arc p,t → q as (rho, phi, L, n, b, t_q, rot, d_min), or None.
+
+        ``limit`` = (c0, c_max): also None, before the motion check, when the arc cannot make
+        c0 + c_S < c_max (c0 + c_S without f_C ≥ c_max; f_C ≥ 0 and rounding is monotonic, so the
+        caller that rejects c0 + c_S ≥ c_max decides exactly as with the full check).
+        """
         tl = t.tolist()
         a = steer(p.tolist(), tl, q.tolist())
         if a is None:
@@ -149,11 +154,17 @@ class Planner:
         rho, phi, L, td, n, b, tq = a
         if not (self.rho_min <= rho <= self.rho_max and td > 0.0):
             return None
+        rot = None
+        if limit is not None:
+            rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
+            if limit[0] + self.seg_cost(rho, rot, math.inf) >= limit[1]:
+                return None
         n = np.array(n)
         dmin = self.val.motion(p, t, n, rho, phi, L, td)
         if dmin is None:
             return None
-        rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
+        if rot is None:
+            rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
         return rho, phi, L, n, np.array(b), np.array(tq), rot, dmin
 
     def seg_cost(self, rho: float, rot: float, dmin: float) -> float:
@@ -194,12 +205,15 @@ class Planner:
                 dmin = self.val.min_center_distance(tree.P[i_near], tree.T[i_near], n, rho, L_new)
             best = (i_near, rho, n, b, t_new, L_new, rot, dmin,
                     tree.cost[i_near] + self.seg_cost(rho, rot, dmin))
-            # FindNeighbor
-            d2 = np.sum((tree.P[: tree.n] - q_new) ** 2, axis=1)
-            nb = np.flatnonzero(d2 <= r2)
-            behind = nb[tree.P[nb, 0] < q_new[0]]
-            ahead = nb[tree.P[nb, 0] > q_new[0]]
-            best = self._opt_new_parent(tree, q_new, behind, best)
+            # FindNeighbor (the root alone is the parent already and is never rewired: nothing to do)
+            if tree.n > 1:
+                d2 = np.sum((tree.P[: tree.n] - q_new) ** 2, axis=1)
+                nb = np.flatnonzero(d2 <= r2)
+                behind = nb[tree.P[nb, 0] < q_new[0]]
+                ahead = nb[tree.P[nb, 0] > q_new[0]]
+                best = self._opt_new_parent(tree, q_new, behind, best)
+            else:
+                ahead = _NO_NODES
             i_par, rho, n, b, t_new, L_new, rot, dmin, c_new = best
             i_new = tree.add(i_par, q_new, t_new, b, rho, n, L_new, rot, c_new - tree.cost[i_par], dmin)
             self._opt_neighbors(tree, i_new, ahead)
@@ -212,9 +226,14 @@ class Planner:
         cand = cand[cand != best[0]]
         if cand.size == 0:
             return best
+        best_cost = best[8]
         rho, phi, L, td, n, bb, tq = steer(tree.P[cand].T, tree.T[cand].T, q, np)
         ok = (td > 0.0) & (rho >= self.rho_min) & (rho <= self.rho_max)
         if not ok.any():
+            return best
+        # c_S ≥ c1·ρ/ρ_min (the other terms are ≥ 0 and rounding is monotonic): when even this bound
+        # reaches the best cost for every candidate, so does the lower bound lb below (exact early-out)
+        if not np.any(tree.cost[cand[ok]] + self.params.c1 * (rho[ok] / self.rho_min) < best_cost):
             return best
         cand = cand[ok]
         rho, phi, L = rho[ok], phi[ok], L[ok]
@@ -223,7 +242,6 @@ class Planner:
         has_b = np.any(Bp != 0.0, axis=1)
         rot = np.where(has_b, rotation_angle(Bp.T, bb.T, tree.T[cand].T, np), 0.0)
         lb = tree.cost[cand] + segment_cost(rho, rot, math.inf, self.rho_min, self.params)  # c_S without f_C ≥ 0
-        best_cost = best[8]
         for k in np.argsort(lb, kind="stable"):
             if lb[k] >= best_cost:
                 break
@@ -243,7 +261,8 @@ class Planner:
         for x in ahead.tolist():
             if x == 0 or tree.is_ancestor(x, i_new):
                 continue
-            arc = self.connect(tree.P[i_new], tree.T[i_new], tree.B[i_new], tree.P[x])
+            c_new = float(tree.cost[i_new])
+            arc = self.connect(tree.P[i_new], tree.T[i_new], tree.B[i_new], tree.P[x], (c_new, float(tree.cost[x])))
             if arc is None:
                 continue
             rho, _phi, L, n, b, tq, rot, dmin = arc

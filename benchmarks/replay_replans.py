@@ -49,7 +49,7 @@ def fingerprint(res: Any, rng: np.random.Generator | None = None) -> str:
 
 def capture(out: Path, suite: int | None, seeds: int) -> None:
     """Run the Case II runs and pickle every replan's inputs to ``out``."""
-    import ccs_mj.tracker as tracker
+    import ccs_mj.planning.protocol as tracker  # RRTStarPlanner.replan calls this module's plan_intraop
     from ccs_mj.runlog import atomic_write_bytes
     from ccs_mj.runner import run_closed_loop
     from ccs_mj.scenario import load

@@ -271,32 +271,32 @@ def planner_work() -> Iterator[dict[str, list[int]]]:
     """Count the planner's machine-independent work per intraoperative replan while active:
     ``checks`` (motion-validity checks, :meth:`~ccs_mj.planning.validity.Validator.motion`) and
     ``iterations`` (tree iterations, summed over the replan's trees), one entry per replan."""
-    from ccs_mj import tracker
     from ccs_mj.planning import validity
+    from ccs_mj.planning.protocol import RRTStarPlanner
 
     work: dict[str, list[int]] = {"checks": [], "iterations": []}
     count = [0]
     motion = validity.Validator.motion
-    plan_t = tracker.plan_intraop
+    plan_t = RRTStarPlanner.replan
 
     def counted(self: Any, *a: Any, **kw: Any) -> Any:
         count[0] += 1
         return motion(self, *a, **kw)
 
-    def replan(*a: Any, **kw: Any) -> Any:
+    def replan(self: Any, *a: Any, **kw: Any) -> Any:
         c0 = count[0]
-        res = plan_t(*a, **kw)
+        res = plan_t(self, *a, **kw)
         work["checks"].append(count[0] - c0)
         work["iterations"].append(int(sum(t.iterations for t in res.trajectories)))
         return res
 
     validity.Validator.motion = counted
-    tracker.plan_intraop = replan
+    RRTStarPlanner.replan = replan  # type: ignore[method-assign]
     try:
         yield work
     finally:
         validity.Validator.motion = motion
-        tracker.plan_intraop = plan_t
+        RRTStarPlanner.replan = plan_t  # type: ignore[method-assign]
 
 
 def work_rows(work: dict[str, list[int]], label: str) -> list[Row]:

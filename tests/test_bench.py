@@ -44,25 +44,26 @@ def test_bench_quick_writes_valid_json(tmp_path: Path, capsys: pytest.CaptureFix
 
 
 def test_planner_work_counts_checks_and_iterations_per_replan() -> None:
-    import ccs_mj.tracker as tracker
     from ccs_mj.assembly import problem_from_scenario
     from ccs_mj.bench import planner_work, work_rows
     from ccs_mj.planning import validity
+    from ccs_mj.planning.protocol import RRTStarPlanner
     from ccs_mj.scenario import load
 
     sc = load("paper")
     prob = problem_from_scenario(sc, 1)
     calls = []
     motion = validity.Validator.motion
-    plan = tracker.plan_intraop
+    replan = RRTStarPlanner.replan
     with planner_work() as work:
         inner = validity.Validator.motion  # the counting wrapper; count again around it, independently
         validity.Validator.motion = lambda self, *a, **kw: calls.append(1) or inner(self, *a, **kw)
         try:
-            res = [tracker.plan_intraop(prob, sc.planner, np.random.default_rng(s), None) for s in range(3)]
+            planner = RRTStarPlanner(sc.planner)
+            res = [planner.replan(prob, np.random.default_rng(s), None) for s in range(3)]
         finally:
             validity.Validator.motion = inner
-    assert validity.Validator.motion is motion and tracker.plan_intraop is plan  # restored
+    assert validity.Validator.motion is motion and RRTStarPlanner.replan is replan  # restored
     assert len(work["checks"]) == 3 and sum(work["checks"]) == len(calls) > 3
     assert work["iterations"] == [sum(t.iterations for t in r.trajectories) for r in res]
     rows = work_rows(work, "x")

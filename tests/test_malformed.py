@@ -367,7 +367,7 @@ def test_rerun_into_an_old_folder_removes_the_old_runs_files(tmp_path, capsys):
     for stale in ("trajectories.json", "video.mp4", "video-follow.mp4"):
         (out / stale).write_text("old run")
     assert main(["run", "--open-loop", "3,0", "--length", "5", "--no-video", "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["log.npz", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["log.npz", "scenario.json", "summary.json"]
     from ccs_mj.runlog import load_log, log_frame
 
     log, summary = load_log(out)

@@ -177,8 +177,36 @@ def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
         rtf.append(sim_t / wall)
     med = float(np.median(rtf))
     hz = 1.0 / sc.sim.physics_dt
+    phys = float(np.median([physics_only_rtf(sc, r.log) for _ in range(n)]))
     return [row(f"open-loop RTF ({length:.0f} mm @ {sc.needle.speed:g} mm/s, {hz:.0f} Hz physics, median of {n})",
-                med, "x", ">= 100x", med >= 100)]
+                med, "x", ">= 100x", med >= 100),
+            row("  physics-only RTF of the same ticks (the run's joint references, mj_step only)", phys, "x",
+                "info", None),
+            row("open-loop RTF / physics-only RTF (issue 16 target)", med / phys, "ratio", ">= 0.6",
+                med / phys >= 0.6)]
+
+
+def physics_only_rtf(sc: Any, log: dict[str, np.ndarray], target: int = 1) -> float:
+    """Real-time factor of the run's model stepped the run's number of ticks with only the writes that
+    drive it: the recorded joint references (rates by finite differences), the tissue load at the
+    recorded depth, then ``mj_step``: what the co-simulation would cost with no Python work of its own."""
+    from ccs_mj.assembly import cosim_setup, environment_from_scenario
+    from ccs_mj.cosim import build_plant
+    from ccs_mj.robot import plant
+
+    setup = cosim_setup(sc)
+    sim = build_plant(setup, environment_from_scenario(sc, target, np.random.default_rng(0)))
+    io = plant.tick_io(sim)
+    dt, n_sub, tissue = setup.control_dt, setup.steps_per_tick, setup.tissue
+    refs = log["joints_ref"].tolist()
+    rates = np.vstack([np.zeros((1, 3)), np.diff(log["joints_ref"], axis=0) / dt]).tolist()
+    depth = log["joints"][:, 0].tolist()
+    t0 = time.perf_counter()
+    for q_ref, qd_ref, s in zip(refs, rates, depth, strict=True):
+        io.set_reference(q_ref, qd_ref)
+        io.set_tissue(tissue, s)
+        plant.step(sim, n_sub)
+    return len(refs) * dt / (time.perf_counter() - t0)
 
 
 @dataclasses.dataclass
@@ -190,6 +218,7 @@ class RunTiming:
     sim_s: float
     rtf_loop: float  # the summary's realtime_factor (co-simulation loop only)
     replan_ms: list[float]
+    log: dict[str, np.ndarray] | None = None
 
 
 def closed_loop_run(sc: Any, case: str, target: int, seed: int) -> RunTiming:
@@ -201,7 +230,7 @@ def closed_loop_run(sc: Any, case: str, target: int, seed: int) -> RunTiming:
     wall = time.perf_counter() - t0
     s = res.summary
     return RunTiming(case, target, seed, wall, float(s["sim_time_s"]), float(s["realtime_factor"] or math.nan),
-                     list(res.extra["tracker"].stats.times_ms))
+                     list(res.extra["tracker"].stats.times_ms), res.log)
 
 
 def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False) -> tuple[list[Row], str]:
@@ -216,6 +245,12 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
                 float(np.median(rtf)), "x", ">= 50x", float(np.median(rtf)) >= 50),
             row("Case II RTF (co-sim loop only = summary realtime_factor)",
                 float(np.median(rtf_loop)), "x", ">= 50x", float(np.median(rtf_loop)) >= 50)]
+    phys = float(np.median([physics_only_rtf(sc, r.log) for r in ii if r.log is not None]))
+    ratio = float(np.median(rtf_loop)) / phys
+    rows += [row("  physics-only RTF of the same ticks (the runs' joint references, mj_step only)", phys, "x",
+                 "info", None),
+             row("Case II loop RTF / physics-only RTF (issue 16 target)", ratio if math.isfinite(ratio) else None,
+                 "ratio", ">= 0.4", ratio >= 0.4 if math.isfinite(ratio) else None)]
     # time shares: one more run with the targeted timers installed (and the planner's work counted)
     timers = Timers()
     with timed(timers), planner_work() as work:

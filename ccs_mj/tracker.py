@@ -221,8 +221,9 @@ class ChainedTracker:
             q = kin.rk4_step(q, np.array(v), self.k, h)
         start = start_state_of(q, self.k)
         radii = self.world.radii(tick.t) if self.world is not None and self.world.estimated else None
-        prob = self.problem.with_environment(tick.obstacles, tick.target, start, motion=self._motion(tick.t + h),
-                                             clearance=self.ctrl.safety, obstacle_radii=radii)
+        base = self.problem if self.problem.k == self.k else self.problem.with_k(self.k)
+        prob = base.with_environment(tick.obstacles, tick.target, start, motion=self._motion(tick.t + h),
+                                     clearance=self.ctrl.safety, obstacle_radii=radii)
         t_wall = time.perf_counter()
         res = self.planner.replan(prob, self.rng, self.trajectory)
         self.stats.times_ms.append(1e3 * (time.perf_counter() - t_wall))
@@ -307,10 +308,8 @@ class ChainedTracker:
 
     def command(self, tick: Tick) -> Command:
         q = tick.tip
-        if tick.k is not None and tick.k != self.k:  # [sensing] estimate_k: the law and replans use the estimate
+        if tick.k is not None:  # [sensing] estimate_k: the law and the replans use the estimate
             self.k = tick.k
-            if self.problem is not None:
-                self.problem = self.problem.with_k(tick.k)
         if self.pending is not None and tick.index >= self.pending[0]:
             _, self.trajectory, self.reference = self.pending
             self.sampler = ArcSampler(self.reference)

@@ -168,14 +168,30 @@ def _distributed() -> Any:
     return distributed
 
 
+# A Dask worker runs jobs in a thread, not the main thread: glibc then gives it a malloc arena of
+# its own, which made a closed-loop run about 6 % slower (CPU) than in a pool process; a single
+# arena removes that. The statistical profiler samples the job's stack every 10 ms (≈ 2-3 %).
+# Measured on 40 paper runs, 2 workers: Dask 0.92x the pool as shipped by Dask, 0.95x with these.
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
+                        "distributed.nanny.pre-spawn-environ.MALLOC_ARENA_MAX": 1}
+
+
 def dask(address: str, workers: int = 2) -> SweepExecutor:
-    """A Dask cluster: ``local`` starts a LocalCluster of ``workers`` single-threaded processes."""
+    """A Dask cluster: ``local`` starts a LocalCluster of ``workers`` single-threaded processes.
+
+    The local cluster's workers use one malloc arena and no statistical profiler
+    (:data:`LOCAL_CLUSTER_CONFIG`); for workers you start yourself, the README shows the same
+    (``MALLOC_ARENA_MAX=1 dask worker ...``).
+    """
     distributed = _distributed()
     cluster = None
     try:
         if address == "local":
-            cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                               dashboard_address=":0")  # any free port: no clash, no warning
+            import dask as dask_core
+
+            with dask_core.config.set(LOCAL_CLUSTER_CONFIG):
+                cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                                   dashboard_address=":0")  # any free port: no clash, no warning
             client = distributed.Client(cluster)
         else:
             client = distributed.Client(address, timeout="20s")

@@ -32,13 +32,19 @@ def shaft_text(value: float) -> str:
     return f"{value:.2f}" if value < EXACT_BELOW_MM else f"≥ {EXACT_BELOW_MM:g}"
 
 
+def row_norms(x: np.ndarray) -> np.ndarray:
+    """Euclidean norms along the last axis: ``np.linalg.norm(x, axis=-1)`` bit for bit (the same
+    ``sqrt(add.reduce(x * x))``), without its per-call argument handling (the per-tick path)."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1))
+
+
 def point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from points ``c`` to segments ``a``–``b`` (all (..., 3), broadcasting) [mm]."""
     ab = b - a
     den = np.einsum("...i,...i->...", ab, ab)
     s = np.where(den > 0.0, np.einsum("...i,...i->...", c - a, ab) / np.where(den > 0.0, den, 1.0), 0.0)
     s = np.clip(s, 0.0, 1.0)
-    return np.linalg.norm(a + s[..., None] * ab - c, axis=-1)
+    return row_norms(a + s[..., None] * ab - c)
 
 
 class ShaftMonitor:
@@ -122,5 +128,4 @@ class ShaftMonitor:
 
     def tip_clearance(self, tip: np.ndarray, centers: np.ndarray) -> np.ndarray:
         """(M,) clearance of the tip point to each obstacle [mm]."""
-        return np.linalg.norm(np.asarray(centers, float) - np.asarray(tip, float)[:3], axis=-1) \
-            - self.radius - self.needle_r
+        return row_norms(np.asarray(centers, float) - np.asarray(tip, float)[:3]) - self.radius - self.needle_r

@@ -25,17 +25,21 @@ STATE_DIM = 7
 INPUT_DIM = 3
 
 
+def tip_rate_components(beta: Any, gamma: Any, d_in: Any, d_off: Any, vx: Any, wy: Any, wz: Any, k: float,
+                        trig: Any = np) -> tuple:
+    """The seven components of q̇ = G(q)·v (eq. 6): the one implementation of the model's rates,
+    on arrays with ``trig`` = :mod:`numpy` (:func:`tip_rates`) or on Python floats with :mod:`math`
+    (:func:`rk4_step_floats`)."""
+    cb, sb, cg, sg = trig.cos(beta), trig.sin(beta), trig.cos(gamma), trig.sin(gamma)
+    return cg * cb * vx, sg * cb * vx, -sb * vx, k * d_in * vx, k * d_off * vx, wy, wz
+
+
 def tip_rates(q: np.ndarray, v: np.ndarray, k: float) -> np.ndarray:
     """q̇ = G(q)·v (eq. 6). ``q`` (..., 7), ``v`` (..., 3), ``k`` in mm⁻²."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
-    beta, gamma, d_in, d_off = q[..., 3], q[..., 4], q[..., 5], q[..., 6]
-    vx = v[..., 0]
-    cb, sb, cg, sg = np.cos(beta), np.sin(beta), np.cos(gamma), np.sin(gamma)
-    return np.stack(
-        [cg * cb * vx, sg * cb * vx, -sb * vx, k * d_in * vx, k * d_off * vx, v[..., 1], v[..., 2]],
-        axis=-1,
-    )
+    return np.stack(tip_rate_components(q[..., 3], q[..., 4], q[..., 5], q[..., 6], v[..., 0], v[..., 1],
+                                        v[..., 2], k), axis=-1)
 
 
 def rk4_step(q: np.ndarray, v: np.ndarray, k: float, dt: float) -> np.ndarray:
@@ -45,6 +49,23 @@ def rk4_step(q: np.ndarray, v: np.ndarray, k: float, dt: float) -> np.ndarray:
     k3 = tip_rates(q + 0.5 * dt * k2, v, k)
     k4 = tip_rates(q + dt * k3, v, k)
     return q + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def rk4_step_floats(q: list[float], v: tuple[float, float, float], k: float, dt: float) -> list[float]:
+    """:func:`rk4_step` on Python floats (the supervisor's look-ahead, 50 steps per check): the same
+    operations in the same order, so the same numbers bit for bit (``tests/test_kinematics.py``)."""
+    vx, wy, wz = v
+
+    def rates(s: list[float]) -> tuple:
+        return tip_rate_components(s[3], s[4], s[5], s[6], vx, wy, wz, k, math)
+
+    h = 0.5 * dt
+    k1 = rates(q)
+    k2 = rates([a + h * b for a, b in zip(q, k1, strict=True)])
+    k3 = rates([a + h * b for a, b in zip(q, k2, strict=True)])
+    k4 = rates([a + dt * b for a, b in zip(q, k3, strict=True)])
+    w = dt / 6.0
+    return [a + w * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(q, k1, k2, k3, k4, strict=True)]
 
 
 def _sinc_int(c0: float | np.ndarray, w: float | np.ndarray, h: float, trig: Any = np) -> tuple:

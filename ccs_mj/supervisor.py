@@ -26,7 +26,10 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.clearance import row_norms
 from ccs_mj.planning.motion import ObstacleMotion
+
+_CLEAR_EPS_MM = 1e-9  # the early-out's bound must beat this (the exact gaps' round-off is ~1e-12 mm)
 
 
 @dataclass(frozen=True)
@@ -83,21 +86,40 @@ class SafetySupervisor:
         if self._last is not None and math.dist(p, self._last) < self.p.spacing_mm:
             return
         self._last = p.copy()
-        if len(self.p0) and (np.linalg.norm(self.p0 - p, axis=1) <= self.reach).any():
+        if len(self.p0) and (row_norms(self.p0 - p) <= self.reach).any():
             self._shaft.append(p.copy())
             self._shaft_arr = None
+
+    def clear(self, ahead: np.ndarray, p0: np.ndarray, amplitude: np.ndarray) -> bool:
+        """True when no obstacle can come within its required distance of the points ``ahead`` (n, 3)
+        or of the recorded shaft, wherever it is in its range of motion (its centre within
+        ``amplitude`` (K,) of ``p0`` (K, 3); static obstacles: their centres and zero amplitude).
+
+        A lower bound of every gap :meth:`tip_threat` and :meth:`shaft_threat` compute, whatever the
+        motion model's time windows (|point − centre| ≥ |point − p0| − A), so when it holds neither can
+        find a threat: the look-ahead's cheap early-out. The bound must exceed 1e-9 mm, far above the
+        round-off of the exact gaps, so that it never disagrees with them.
+        """
+        if not len(self.required):
+            return True
+        pts = ahead if not self._shaft else np.concatenate([ahead, np.asarray(self._shaft)])
+        if not len(pts):
+            return True
+        rel = pts[:, None, :] - np.asarray(p0, float)[None]
+        d = np.sqrt(np.einsum("nki,nki->nk", rel, rel).min(axis=0))
+        return bool(np.all(d - amplitude - self.required > _CLEAR_EPS_MM))
 
     def _gaps(self, motion: ObstacleMotion | None, centers: np.ndarray, pts: np.ndarray, lo: np.ndarray,
               hi: np.ndarray) -> np.ndarray:
         if motion is None:  # static obstacles: where they are now
-            return np.linalg.norm(pts[:, None, :] - centers[None], axis=2) - self.required
+            return row_norms(pts[:, None, :] - centers[None]) - self.required
         return motion.gaps(pts, lo, hi, self.required)
 
     def tip_threat(self, t: float, ahead: np.ndarray, motion: ObstacleMotion | None, centers: np.ndarray) -> bool:
         """Is a point ``ahead`` (n, 3) of the tip, reached at t + s/v_d, predicted too close?"""
         if not len(self.required) or not len(ahead):
             return False
-        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ahead, axis=0), axis=1))])
+        s = np.concatenate([[0.0], np.cumsum(row_norms(np.diff(ahead, axis=0)))])
         lo = np.maximum(t + s / self.v_d - self.p.slack_s, t)
         hi = t + s / self.v_d + self.p.slack_s
         return bool(self._gaps(motion, centers, ahead, lo, hi).min() < 0.0)

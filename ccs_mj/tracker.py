@@ -210,6 +210,9 @@ class ChainedTracker:
         self.s_ref = 0.0
         self.d_cmd: tuple[float, float] = (0.0, 0.0)
         self.theta_ref = 0.0
+        # arc lengths of the look-ahead's points beyond the tip [mm]
+        self._ahead_steps = (np.arange(0.0, supervisor.p.horizon_mm + 1e-9, 0.5).tolist()
+                             if supervisor is not None else [])
 
     # -- replanning ---------------------------------------------------------------------------
 
@@ -241,36 +244,47 @@ class ChainedTracker:
             return self.world.motion(t, self.v_d)
         return None
 
+    def _motion_bounds(self, tick: Tick) -> tuple[np.ndarray, np.ndarray]:
+        """(p0, amplitude) of :meth:`_motion` at the tick without building the model; the obstacles
+        where they are and no motion when it is None."""
+        b = self.world.motion_bounds(tick.t) if self.ctrl.replan.motion_aware and self.world is not None else None
+        return b if b is not None else (tick.obstacles, np.zeros(len(tick.obstacles)))
+
     # -- the safety supervisor -----------------------------------------------------------------
 
     def _ahead(self, tick: Tick, sigma: float) -> np.ndarray:
         """Where the tip will be over the next horizon [mm]: the tracked path when the tip is on it,
         else the tip under the tracker's own law (the pure kinematics, 0.1 s steps, offsets capped)."""
         h = self.supervisor.p.horizon_mm
-        if math.dist(self.sampler.sample(sigma)[0], tick.tip[:3]) <= 0.2:
-            return np.array([self.sampler.sample(sigma + d)[0] for d in np.arange(0.0, h + 1e-9, 0.5)])
+        if math.dist(self.sampler.point(sigma), tick.tip[:3]) <= 0.2:
+            return np.array([self.sampler.point(sigma + d) for d in self._ahead_steps])
         step = 0.1
-        q, t, pts = np.array(tick.tip, float), tick.t, [np.array(tick.tip[:3], float)]
+        q, t = [float(v) for v in tick.tip], tick.t
+        pts = [q[:3]]
         for _ in range(max(1, int(round(h / (self.v_d * step))))):
-            (vx, wy, wz), _ = chained.track(q.tolist(), self.sampler, t, self.t0, self.v_d, self.ctrl.gains, self.k)
+            (vx, wy, wz), _ = chained.track(q, self.sampler, t, self.t0, self.v_d, self.ctrl.gains, self.k)
             if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
                 break
-            q = kin.rk4_step(q, np.array([max(vx, 0.0), wy, wz]), self.k, step)
+            q = kin.rk4_step_floats(q, (max(vx, 0.0), wy, wz), self.k, step)
             mag = math.hypot(q[5], q[6])
             if mag > self.ctrl.delta_cap_mm:
-                q[5:] *= self.ctrl.delta_cap_mm / mag
+                scale = self.ctrl.delta_cap_mm / mag
+                q[5], q[6] = q[5] * scale, q[6] * scale
             t += step
-            pts.append(q[:3].copy())
+            pts.append(q[:3])
         return np.array(pts)
 
     def _supervise(self, tick: Tick, sigma: float) -> Command | None:
         """Look ahead; replan, pause or abort when the prediction says so (None: carry on)."""
         sup = self.supervisor
+        ahead = self._ahead(tick, sigma)
+        if sup.clear(ahead, *self._motion_bounds(tick)):  # nothing can come near: no model needed
+            return None
         motion = self._motion(tick.t)
         if sup.shaft_threat(tick.t, motion, tick.obstacles):
             sup.stats.abort_reason = "an obstacle is predicted to reach the inserted shaft"
             return self._hold(tick, "aborted_unsafe")
-        if not sup.tip_threat(tick.t, self._ahead(tick, sigma), motion, tick.obstacles):
+        if not sup.tip_threat(tick.t, ahead, motion, tick.obstacles):
             return None
         sup.stats.threats += 1
         if self.case == "intraop" and self.pending is None:

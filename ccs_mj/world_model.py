@@ -54,6 +54,11 @@ class OracleWorld:
         """The motion model at ``t`` (None when nothing moves)."""
         return motion_from_environment(self.env, t, speed) if self.moving else None
 
+    def motion_bounds(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(p0 (K,3), amplitude (K,)) of :meth:`motion` at ``t`` without building it: every centre the
+        model admits lies within the amplitude of p0 (None exactly when :meth:`motion` is None)."""
+        return (self.env.obstacles.p0, self.env.obstacles.amplitude) if self.moving else None
+
     def radii(self, t: float) -> np.ndarray:
         return self.env.obstacle_radius
 
@@ -125,12 +130,21 @@ class ObservedWorld:
     def radii(self, t: float) -> np.ndarray:
         return self.radius + self.inflation(t)
 
-    def motion(self, t: float, speed: float) -> ObstacleMotion | None:
-        """The motion model at ``t`` from the estimate (None when no obstacle is seen to move)."""
+    def motion_bounds(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(p0 (K,3), amplitude bound (K,)) of :meth:`motion` at ``t`` without building it (None
+        exactly when :meth:`motion` is None)."""
         e = self.estimate(t)
         amp = e.amplitude_bound[:-1]
         if not len(amp) or not np.any(amp > 0):
             return None
+        return e.p0[:-1], amp
+
+    def motion(self, t: float, speed: float) -> ObstacleMotion | None:
+        """The motion model at ``t`` from the estimate (None when no obstacle is seen to move)."""
+        if self.motion_bounds(t) is None:
+            return None
+        e = self.estimate(t)
+        amp = e.amplitude_bound[:-1]
         d = np.where(e.direction_known[:-1, None], e.v_now[:-1], 0.0)
         # in the current half period v_now = A d with the sign of sin folded in: direction = v / |v|
         return ObstacleMotion.make(e.p0[:-1], amp, self.est.period[:-1], d, t, speed)

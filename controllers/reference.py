@@ -418,21 +418,39 @@ class ArcSampler:
         self.end_p = [float(v) for v in end_p]
         self.end_t = [float(v) for v in end_t]
 
-    def sample(self, sigma: float) -> tuple[list[float], list[float], list[float], list[float]]:
-        if sigma > self.total:
-            past = sigma - self.total
-            return ([self.end_p[j] + past * self.end_t[j] for j in range(3)], list(self.end_t), [0.0] * 3, [0.0] * 3)
-        if sigma < 0.0:
-            t0 = self.tangents[0]
-            return ([self.starts[0][j] + sigma * t0[j] for j in range(3)], list(t0), [0.0] * 3, [0.0] * 3)
+    def _arc(self, sigma: float) -> tuple[int, float, list[float]]:
+        """(segment i, arc length s into it, point p) for 0 ≤ σ ≤ total: the one arc-point formula."""
         i = min(bisect.bisect_right(self.sigma, sigma) - 1, len(self.kappa) - 1)
         s = sigma - self.sigma[i]
         kap = self.kappa[i]
         p0, t0, n0 = self.starts[i], self.tangents[i], self.normals[i]
+        c1, c2 = arc_offsets(kap, s) if kap > 0.0 else (s, 0.0)
+        return i, s, [p0[j] + c1 * t0[j] + c2 * n0[j] for j in range(3)]
+
+    def _beyond(self, sigma: float) -> tuple[list[float], list[float]] | None:
+        """(p, tangent) on the straight continuations past either end, None on the path itself."""
+        if sigma > self.total:
+            past = sigma - self.total
+            return [self.end_p[j] + past * self.end_t[j] for j in range(3)], list(self.end_t)
+        if sigma < 0.0:
+            t0 = self.tangents[0]
+            return [self.starts[0][j] + sigma * t0[j] for j in range(3)], list(t0)
+        return None
+
+    def point(self, sigma: float) -> list[float]:
+        """p(σ) alone: ``sample(sigma)[0]``, by the same arithmetic (the supervisor's look-ahead)."""
+        off = self._beyond(sigma)
+        return off[0] if off is not None else self._arc(sigma)[2]
+
+    def sample(self, sigma: float) -> tuple[list[float], list[float], list[float], list[float]]:
+        off = self._beyond(sigma)
+        if off is not None:
+            return off[0], off[1], [0.0] * 3, [0.0] * 3
+        i, s, p = self._arc(sigma)
+        kap = self.kappa[i]
+        t0, n0 = self.tangents[i], self.normals[i]
         a = kap * s
         ca, sa = math.cos(a), math.sin(a)
-        c1, c2 = arc_offsets(kap, s) if kap > 0.0 else (s, 0.0)
-        p = [p0[j] + c1 * t0[j] + c2 * n0[j] for j in range(3)]
         t = [ca * t0[j] + sa * n0[j] for j in range(3)]
         n = [-sa * t0[j] + ca * n0[j] for j in range(3)]
         return p, t, [kap * n[j] for j in range(3)], [-kap * kap * t[j] for j in range(3)]

@@ -23,6 +23,7 @@ def test_sampler_matches_reference_inside_and_beyond():
         b = fs.sample(sigma)
         for x, y in zip(a, b, strict=True):
             np.testing.assert_allclose(y, x, atol=1e-12)
+        assert fs.point(sigma) == b[0]  # the look-ahead's point alone: the same floats, bit for bit
 
 
 def test_track_equals_vectorised_law():

@@ -165,3 +165,14 @@ def test_sinc_integrals_closed_form_float_and_array_paths_agree():
     scalar = np.array([kin._sinc_int(float(a), float(b), float(c), math) for a, b, c in zip(c0, w, h, strict=True)])
     np.testing.assert_allclose(scalar[:, 0], ci, rtol=0, atol=1e-13)
     np.testing.assert_allclose(scalar[:, 1], si, rtol=0, atol=1e-13)
+
+
+def test_rk4_on_floats_is_rk4_on_arrays_bit_for_bit():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        q = rng.uniform(-3, 3, 7) * [30, 30, 30, 0.3, 0.3, 2, 2]
+        v = (float(rng.uniform(0, 3)), float(rng.normal()), float(rng.normal()))
+        k, dt = float(rng.uniform(1e-3, 5e-3)), float(rng.uniform(0.001, 0.5))
+        a = kin.rk4_step(q, np.array(v), k, dt)
+        b = kin.rk4_step_floats(q.tolist(), v, k, dt)
+        assert a.tolist() == b

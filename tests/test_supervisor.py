@@ -97,3 +97,41 @@ def test_a_disturbance_next_to_obstacles_reaches_or_aborts_never_collides(seed):
     s = run(_ring_with_disturbance(), 1, seed, "intraop").summary
     assert s["outcome"] in ("reached", "aborted_unsafe") and not s["collided"]
     assert s["min_clearance_mm"]["tip"] > 0.0 and s["min_clearance_mm"]["shaft"] > 0.0
+
+
+def test_the_clear_early_out_never_disagrees_with_the_exact_threat_checks():
+    """``clear`` is a lower bound of every gap: whenever it holds, neither threat check finds one;
+    and it does not hold vacuously (near obstacles it is False, far from them True)."""
+    from ccs_mj.planning.motion import ObstacleMotion
+
+    rng = np.random.default_rng(3)
+    verdicts = {True: 0, False: 0}
+    for _ in range(300):
+        k = int(rng.integers(1, 5))
+        p0 = rng.uniform(-20, 20, (k, 3))
+        amp = rng.uniform(0.0, 8.0, k)
+        radius = rng.uniform(2.0, 6.0, k)
+        d = rng.normal(size=(k, 3))
+        motion = ObstacleMotion.make(p0, amp, rng.uniform(10, 60, k), d, float(rng.uniform(0, 50)), 1.0)
+        sup = SafetySupervisor(SupervisorParams(), radius, 0.2, 1.0, radius + amp, p0)
+        for p in rng.uniform(-30, 30, (int(rng.integers(0, 6)), 3)):
+            sup.record(p)
+        start = rng.uniform(-30, 30, 3)
+        ahead = start + np.cumsum(np.vstack([np.zeros(3), rng.normal(0, 0.3, (10, 3))]), axis=0)
+        centers = motion.current_centers()
+        for m, (b0, ba) in ((motion, (p0, amp)), (None, (centers, np.zeros(k)))):
+            clear = sup.clear(ahead, b0, ba)
+            verdicts[clear] += 1
+            if clear:
+                assert not sup.tip_threat(motion.t_now, ahead, m, centers)
+                assert not sup.shaft_threat(motion.t_now, m, centers)
+    assert verdicts[True] > 50 and verdicts[False] > 50
+
+
+def test_row_norms_are_numpy_norms_bit_for_bit():
+    from ccs_mj.clearance import row_norms
+
+    rng = np.random.default_rng(0)
+    for shape in ((7, 3), (4, 5, 3), (3,)):
+        x = rng.normal(0, 50, shape)
+        assert np.array_equal(row_norms(x), np.linalg.norm(x, axis=-1))

@@ -71,6 +71,7 @@ class OscillationEstimator:
         self.z_sum = np.zeros((m, 3))
         self.count = np.zeros(m)
         self._halves: list[dict[int, np.ndarray]] = [{} for _ in range(m)]  # h -> [n, S1, S2, SZ(3)]
+        self._fitted: _Fit | None = None
 
     def add(self, t: float, z: np.ndarray) -> None:
         """One image taken at ``t`` [s] of the M points ``z`` (M, 3) [mm]."""
@@ -89,17 +90,16 @@ class OscillationEstimator:
             acc[2] += sm * sm
             acc[3:] += sm * z[m]
 
-    def estimate(self, t: float) -> OscillationEstimate:
-        """The estimate at ``t`` [s] (the current half period is ⌊2t/T⌋)."""
+    def _fit(self) -> _Fit:
+        """The least-squares fit of the images so far (refitted only when an image was added)."""
+        if self._fitted is not None and self._fitted.n == self.n:
+            return self._fitted
         m = len(self.period)
         p0 = np.zeros((m, 3))
-        v_now = np.zeros((m, 3))
-        known = np.zeros(m, bool)
         amp = np.zeros(m)
         amp_bound = np.zeros(m)
         p0_sig = np.full(m, math.inf)
-        v_sig = np.full(m, math.inf)
-        h_now = np.floor(2.0 * t / self.period).astype(int)
+        per_half: list[dict[int, tuple[np.ndarray, float]]] = [{} for _ in range(m)]
         sig2 = self.sigma ** 2
         for i in range(m):
             halves = self._halves[i]
@@ -123,12 +123,44 @@ class OscillationEstimator:
                 v = (acc[3:] - acc[1] * p0[i]) / s2
                 a_sum += acc[2] * float(np.linalg.norm(v))
                 w_sum += acc[2]
-                if h == h_now[i]:
-                    v_now[i] = v
-                    v_sig[i] = math.sqrt(sig2 / s2 + (acc[1] / s2) ** 2 * var_p0)
+                per_half[i][h] = (v, math.sqrt(sig2 / s2 + (acc[1] / s2) ** 2 * var_p0))
             if w_sum > 1e-12:
                 amp[i] = a_sum / w_sum
                 amp_bound[i] = amp[i] + self.k_sigma * math.sqrt(sig2 / w_sum + var_p0)
+        self._fitted = _Fit(self.n, p0, amp, amp_bound, p0_sig, per_half)
+        return self._fitted
+
+    def estimate(self, t: float) -> OscillationEstimate:
+        """The estimate at ``t`` [s] (the current half period is ⌊2t/T⌋).
+
+        The fit depends only on the images (:meth:`_fit`, redone when one is added); ``t`` picks the
+        current half period's amplitude vector and its uncertainty from it.
+        """
+        fit = self._fit()
+        m = len(self.period)
+        v_now = np.zeros((m, 3))
+        known = np.zeros(m, bool)
+        v_sig = np.full(m, math.inf)
+        h_now = np.floor(2.0 * t / self.period).astype(int).tolist()
+        for i in range(m):
+            now = fit.halves[i].get(h_now[i])
+            if now is None:
+                continue
+            v_now[i], v_sig[i] = now
             known[i] = v_sig[i] <= self.direction_sigma and bool(np.any(v_now[i] != 0.0))
-        return OscillationEstimate(float(t), p0, v_now, known, amp, amp_bound, p0_sig, v_sig,
+        return OscillationEstimate(float(t), fit.p0.copy(), v_now, known, fit.amplitude.copy(),
+                                   fit.amplitude_bound.copy(), fit.p0_sigma.copy(), v_sig,
                                    np.sin(self.omega * t), self.n)
+
+
+@dataclass(frozen=True)
+class _Fit:
+    """What :meth:`OscillationEstimator.estimate` needs from the images, whatever ``t``: per point p0,
+    amplitude, its bound and p0's 1σ, and per half period h seen its v_h and 1σ."""
+
+    n: int  # images fitted
+    p0: np.ndarray
+    amplitude: np.ndarray
+    amplitude_bound: np.ndarray
+    p0_sigma: np.ndarray
+    halves: list[dict[int, tuple[np.ndarray, float]]]

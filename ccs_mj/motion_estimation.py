@@ -121,7 +121,7 @@ class OscillationEstimator:
             for h, acc in halves.items():
                 s2 = acc[2] + lam
                 v = (acc[3:] - acc[1] * p0[i]) / s2
-                a_sum += acc[2] * float(np.linalg.norm(v))
+                a_sum += acc[2] * math.sqrt(v.dot(v))  # np.linalg.norm(v) of a 3-vector, bit for bit
                 w_sum += acc[2]
                 per_half[i][h] = (v, math.sqrt(sig2 / s2 + (acc[1] / s2) ** 2 * var_p0))
             if w_sum > 1e-12:

@@ -68,8 +68,10 @@ class ShaftMonitor:
         self._seg_a: list[list[np.ndarray]] = [[] for _ in range(m)]  # candidate segments per obstacle
         self._seg_b: list[list[np.ndarray]] = [[] for _ in range(m)]
         self._arr: list[tuple[np.ndarray, np.ndarray] | None] = [None] * m  # stacked candidates (cache)
-        self._d = np.full(m, math.inf)  # centre-to-shaft distance at _t0 (or a lower bound then)
-        self._t0 = np.zeros(m)
+        # per obstacle, as Python floats (the per-tick bound is scalar arithmetic)
+        self._d = [math.inf] * m  # centre-to-shaft distance at _t0 (or a lower bound then)
+        self._t0 = [0.0] * m
+        self._r, self._v = self.radius.tolist(), self.vmax.tolist()
 
     # -- the shaft ------------------------------------------------------------------------------
 
@@ -79,7 +81,7 @@ class ShaftMonitor:
         if self._last is None:
             self._last = p.copy()
             return
-        if math.dist(p, self._last) < self.spacing:
+        if math.dist(p.tolist(), self._last.tolist()) < self.spacing:  # floats: the same distance, faster
             return
         self._add_segment(self._last, p, t, centers)
         self._last = p.copy()
@@ -101,7 +103,7 @@ class ShaftMonitor:
             self._seg_b[i].append(b)
             self._arr[i] = None
             # the bound at t0 stays valid for the old segments; fold the new one in at its own time
-            old = self._d[i] - self.vmax[i] * (t - self._t0[i])
+            old = self._d[i] - self._v[i] * (t - self._t0[i])
             self._d[i] = min(old, float(d_now[j]))
             self._t0[i] = t
 
@@ -114,7 +116,7 @@ class ShaftMonitor:
             if not self._seg_a[i]:
                 out[i] = math.inf
                 continue
-            bound = self._d[i] - self.vmax[i] * (t - self._t0[i]) - self.radius[i] - self.needle_r
+            bound = self._d[i] - self._v[i] * (t - self._t0[i]) - self._r[i] - self.needle_r
             if bound >= self.exact_below:
                 out[i] = bound
                 continue
@@ -123,7 +125,7 @@ class ShaftMonitor:
             a, b = self._arr[i]
             d = float(point_segment_distance(centers[i], a, b).min())
             self._d[i], self._t0[i] = d, t
-            out[i] = d - self.radius[i] - self.needle_r
+            out[i] = d - self._r[i] - self.needle_r
         return out
 
     def tip_clearance(self, tip: np.ndarray, centers: np.ndarray) -> np.ndarray:

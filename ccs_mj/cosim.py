@@ -346,6 +346,7 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     moving = bool(env.obstacles.amplitude.any() or env.target.amplitude.any())
     offset_total = np.zeros(3)
     q, joints = run.q, run.joints
+    j_prev = [float(v) for v in joints]  # the last tick's joints as floats (the tip model's fast path)
     monitor = run.monitor
     for i in range(max_ticks + 1):
         t = run.t = i * dt
@@ -354,11 +355,12 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         jl, rl = io.read()
         joints_new, rates = np.array(jl), np.array(rl)
         if i > 0:
-            q = run.q = advance_tip(q, joints, joints_new, k)
+            q = run.q = advance_tip(q, j_prev, jl, k)
             if ekf is not None:
                 ekf.predict(t, joints, joints_new)
         monitor.advance(q[:3], t, obs)
         joints = run.joints = joints_new
+        j_prev = jl
         disturbed = False
         if jl[0] >= next_dist_depth:
             cb = math.cos(q[3])

@@ -83,7 +83,7 @@ class SafetySupervisor:
     def record(self, tip: np.ndarray) -> None:
         """Keep the tip position as shaft when it travelled ``spacing_mm`` (tip from the tick)."""
         p = np.asarray(tip[:3], float)
-        if self._last is not None and math.dist(p, self._last) < self.p.spacing_mm:
+        if self._last is not None and math.dist(p.tolist(), self._last.tolist()) < self.p.spacing_mm:
             return
         self._last = p.copy()
         if len(self.p0) and (row_norms(self.p0 - p) <= self.reach).any():

@@ -183,7 +183,8 @@ def unwrap_near(theta_ref, theta_now):
 
     Works on scalars (returns a float) and arrays (broadcasts).
     """
-    if np.ndim(theta_ref) == 0 and np.ndim(theta_now) == 0:
+    if (isinstance(theta_ref, float) and isinstance(theta_now, float)) or (np.ndim(theta_ref) == 0 and
+                                                                            np.ndim(theta_now) == 0):
         return theta_ref - TWO_PI * math.floor((theta_ref - theta_now) / TWO_PI + 0.5)
     r = np.asarray(theta_ref, dtype=float)
     return r - TWO_PI * np.floor((r - np.asarray(theta_now)) / TWO_PI + 0.5)

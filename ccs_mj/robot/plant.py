@@ -362,6 +362,8 @@ class TickIO:
     def set_reference(self, q_ref, qd_ref) -> None:
         """Servo references (θ unwrapped near the measured angle): ``act = q + (Kd/Kp) q̇``, ``ctrl = q̇``."""
         s = units.M_PER_MM
+        if isinstance(q_ref, np.ndarray):  # Python floats: the same numbers, without NumPy scalar arithmetic
+            q_ref, qd_ref = q_ref.tolist(), np.asarray(qd_ref, float).tolist()
         th = pd.unwrap_near(float(q_ref[2]), float(self._qpos[self._qadr[2]]))
         qr = (q_ref[0] * s, q_ref[1] * s, th)
         qd = (qd_ref[0] * s, qd_ref[1] * s, float(qd_ref[2]))

@@ -22,6 +22,36 @@ from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.scenario import load
 
 
+def _parallel_rows(sc, quick: bool) -> list[dict]:
+    """``[planner] parallel_trees``: the same 200 trees per seed on the cores and in one process."""
+    import dataclasses
+    import os
+
+    from ccs_mj.workers import WORKER_ENV, available_cores
+
+    prm = dataclasses.replace(sc.planner, parallel_trees=True)
+    times: dict[str, list[float]] = {"cores": [], "one": []}
+    for ti in (1, 2, 3):
+        prob = problem_from_scenario(sc, ti)
+        plan_static(prob, prm, np.random.default_rng(99), trees=20)  # start the pool outside the timing
+        for rep in range(1 if quick else 3):
+            times["cores"].append(plan_static(prob, prm, np.random.default_rng(rep), trees=200).time_s)
+            os.environ[WORKER_ENV] = "1"  # as inside a sweep's worker: the same trees, in this process
+            try:
+                times["one"].append(plan_static(prob, prm, np.random.default_rng(rep), trees=200).time_s)
+            finally:
+                os.environ.pop(WORKER_ENV, None)
+    cores, one = float(np.median(times["cores"])), float(np.median(times["one"]))
+    n = available_cores()
+    return [
+        {"name": f"static plan, 200 trees, parallel_trees on {n} cores (issue 16 target)", "value": cores,
+         "unit": "s", "target": "<= 0.25 s", "holds": cores <= 0.25},
+        {"name": "  the same trees in one process (as in a sweep worker)", "value": one, "unit": "s",
+         "target": "info", "holds": None},
+        {"name": "  speed-up of parallel_trees", "value": one / cores, "unit": "x", "target": "info", "holds": None},
+    ]
+
+
 def run(quick: bool = False) -> list[dict]:
     """Measure; ``quick`` uses fewer repetitions."""
     sc = load("paper")
@@ -43,6 +73,7 @@ def run(quick: bool = False) -> list[dict]:
                  "target": "<= 0.25 s", "holds": med <= 0.25})
     rows.append({"name": "static planning rate", "value": 200 / med, "unit": "trees/s", "target": "> 200",
                  "holds": 200 / med > 200})
+    rows += _parallel_rows(sc, quick)
     ratio = float(np.mean(prop_nodes) / np.mean(conv_nodes))
     rows.append({"name": "nodes proposed / conventional", "value": ratio, "unit": "ratio", "target": "< 1",
                  "holds": ratio < 1})

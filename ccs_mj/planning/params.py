@@ -40,6 +40,9 @@ class PlannerParams:
     sample_margin_mm: float = 30.0  # lateral widening of the sampling box around root and goal
     replan_interval_mm: float = 1.0  # intraoperative update resolution
     escape_mm: float = 10.0  # path length from a start inside the clearance margin over which it may stay inside
+    # preoperative trees each from their own generator (spawned from the run's), grown on the
+    # machine's cores: another random stream than the paper reproduction's one shared generator
+    parallel_trees: bool = False
 
     def sample_padding(self, required_mm: np.ndarray) -> float:
         """Clearance padding ε = h²/(4 r_min) [mm] of the sampled clearance test (h = ``sample_spacing_mm``,
@@ -59,7 +62,10 @@ class PlannerParams:
             if key not in known:
                 raise ValueError(f"unknown key '{key}' (known: {', '.join(known)})")
             default = known[key].default
-            if isinstance(default, int) and not isinstance(default, bool):
+            if isinstance(default, bool):
+                if not isinstance(val, bool):
+                    raise ValueError(f"'{key}' must be true or false, got {val!r}")
+            elif isinstance(default, int):
                 lo, hi = INT_RANGE.get(key, (1, 100_000))
                 if not isinstance(val, int) or isinstance(val, bool) or not lo <= val <= hi:
                     raise ValueError(f"'{key}' must be an integer in [{lo}, {hi}], got {val!r}")

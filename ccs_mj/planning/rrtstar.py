@@ -30,12 +30,13 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from ccs_mj.planning.cost import segment_cost
 from ccs_mj.planning.geometry import arc_end, plane_angle, rotation_angle, steer
+from ccs_mj.planning.parallel import map_chunks, workers_for
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.result import PlanResult, Segment, Status, Trajectory
@@ -353,11 +354,25 @@ def plan_static(problem: Problem, params: PlannerParams, rng: np.random.Generato
     if bad is not None:
         return PlanResult(bad, time.perf_counter() - t0, None, (), {"variant": variant})
     n_trees = params.trees_static if trees is None else int(trees)
-    sampler = Sampler(problem, params, rng)
-    sample = random_sampler(sampler)
+    if params.parallel_trees:  # one generator per tree: the same trees whatever the processes
+        gens = rng.spawn(n_trees)
+        out = map_chunks(_grow_trees, gens, (problem, params, variant), workers_for(n_trees))
+    else:  # the paper reproduction: every tree draws from the one generator in turn
+        out = _grow_trees(problem, params, variant, [rng] * n_trees, planner)
+    return plan_result(out, t0, {"variant": variant, "rewires": int(sum(t.rewires for t in out))})
+
+
+def _grow_trees(problem: Problem, params: PlannerParams, variant: str, gens: Sequence[np.random.Generator],
+                planner: Planner | None = None) -> list[Trajectory]:
+    """Grow one tree per generator in ``gens`` (the same generator repeated: they draw in turn)."""
+    planner = Planner(problem, params) if planner is None else planner
     out = []
-    for _ in range(n_trees):
+    samplers: dict[int, SampleFn] = {}
+    for g in gens:
+        sample = samplers.get(id(g))
+        if sample is None:
+            sample = samplers[id(g)] = random_sampler(Sampler(problem, params, g))
         tree = Tree(problem.start, params.max_iterations + 1)
         goal, iters = planner.grow(tree, sample, variant, params.max_iterations)
         out.append(planner.trajectory(tree, goal, iters, variant))
-    return plan_result(out, t0, {"variant": variant, "rewires": int(sum(t.rewires for t in out))})
+    return out

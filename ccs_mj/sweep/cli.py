@@ -17,6 +17,7 @@ from typing import Any
 
 from ccs_mj.sweep import spec
 from ccs_mj.sweep.project import UserError, atomic_write_bytes
+from ccs_mj.workers import available_cores
 
 DESCRIPTION = ("run a sweep file (many runs: scenarios x cases x targets x seeds x overrides) on a process pool "
                "or a Dask cluster; resumable; results as a Parquet/CSV table")
@@ -24,10 +25,7 @@ DESCRIPTION = ("run a sweep file (many runs: scenarios x cases x targets x seeds
 
 def default_workers() -> int:
     """The cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
+    return available_cores()
 
 
 def add_sweep_arguments(p: argparse.ArgumentParser) -> None:

@@ -23,6 +23,7 @@ from typing import Any
 
 from ccs_mj.sweep.jobs import WORKER_ENV
 from ccs_mj.sweep.project import UserError
+from ccs_mj.workers import in_worker
 
 DASK_MISSING = ("--dask needs Dask distributed, which is not installed: pip install 'ccs-mj[dask]' "
                 "(or pip install 'dask[distributed]')")
@@ -39,21 +40,6 @@ class InlineExecutor(cf.Executor):
         except Exception as exc:  # KeyboardInterrupt and SystemExit propagate to the driver
             fut.set_exception(exc)
         return fut
-
-
-def in_worker() -> bool:
-    """True inside a process that runs sweep jobs (our pool, a Dask worker)."""
-    if os.environ.get(WORKER_ENV):
-        return True
-    if "distributed" in sys.modules:
-        try:
-            from distributed import get_worker
-
-            get_worker()
-            return True
-        except (ValueError, ImportError):
-            return False
-    return False
 
 
 def init_worker() -> None:

@@ -39,8 +39,8 @@ from ccs_mj.sweep.project import (
 )
 from ccs_mj.sweep.rows import scalar, summary_columns
 from ccs_mj.sweep.spec import BaseScenario, RunOptions, Sweep
+from ccs_mj.workers import WORKER_ENV
 
-WORKER_ENV = "CCS_MJ_SWEEP_WORKER"  # set in every process that runs jobs: a sweep there runs inline
 KEY_VERSION = 1  # bump when the key document changes
 
 

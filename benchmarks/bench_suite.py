@@ -17,7 +17,16 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.workers import WORKER_ENV
+
 Row = dict[str, Any]
+
+
+def _mark_worker() -> None:
+    """Each pool process is one of this benchmark's workers: no pool of its own (parallel_trees)."""
+    import os
+
+    os.environ[WORKER_ENV] = "1"
 
 
 def _row(name: str, value: float, unit: str, target: str, holds: bool | None) -> Row:
@@ -33,7 +42,7 @@ def run(quick: bool = False, count: int | None = None, workers: int = 2) -> list
         generate("medium", n, 0, Path(tmp))
         paths = sorted(str(p) for p in Path(tmp).glob("medium-*.toml"))
         t0 = time.perf_counter()
-        with ProcessPoolExecutor(max_workers=workers) as ex:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_mark_worker) as ex:
             results = list(ex.map(case2_replan_times, paths))
         wall = time.perf_counter() - t0
     times = np.concatenate([np.asarray(r[0], float) for r in results]) if results else np.zeros(0)

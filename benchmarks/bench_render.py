@@ -102,8 +102,10 @@ def run(quick: bool = False, run_dir: Path | str | None = None) -> list[dict]:
             rows.append({"name": "default composed video of a 185 s run", "value": dt, "unit": "s",
                          "target": f"< {COMPOSED_VIDEO_TARGET_S:.0f} s", "holds": dt < COMPOSED_VIDEO_TARGET_S})
         for cam in (("iso",) if quick else ("iso", "follow")):
-            fps = _fps(rd, tmp, 120 if quick else 300, cam)
-            rows.append({"name": f"render+encode 640x480 ({cam} camera)", "value": fps, "unit": "frames/s",
+            # median of 3: the software renderer's rate varies by ~10 % from one pass to the next
+            fps = float(np.median([_fps(rd, tmp, 120 if quick else 300, cam) for _ in range(1 if quick else 3)]))
+            rows.append({"name": f"render+encode 640x480 ({cam} camera, median of {1 if quick else 3})", "value": fps,
+                         "unit": "frames/s",
                          "target": f">= {FPS_TARGET:.0f}", "holds": fps >= FPS_TARGET})
             if cam == "iso":
                 rows.append({"name": "render+encode 640x480 iso (issue 16 target)", "value": fps, "unit": "frames/s",

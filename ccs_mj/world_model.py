@@ -141,10 +141,11 @@ class ObservedWorld:
 
     def motion(self, t: float, speed: float) -> ObstacleMotion | None:
         """The motion model at ``t`` from the estimate (None when no obstacle is seen to move)."""
-        if self.motion_bounds(t) is None:
+        bounds = self.motion_bounds(t)
+        if bounds is None:
             return None
+        p0, amp = bounds
         e = self.estimate(t)
-        amp = e.amplitude_bound[:-1]
         d = np.where(e.direction_known[:-1, None], e.v_now[:-1], 0.0)
         # in the current half period v_now = A d with the sign of sin folded in: direction = v / |v|
-        return ObstacleMotion.make(e.p0[:-1], amp, self.est.period[:-1], d, t, speed)
+        return ObstacleMotion.make(p0, amp, self.est.period[:-1], d, t, speed)

@@ -157,7 +157,7 @@ def _distributed() -> Any:
 # A Dask worker runs jobs in a thread, not the main thread: glibc then gives it a malloc arena of
 # its own, which made a closed-loop run about 6 % slower (CPU) than in a pool process; a single
 # arena removes that. The statistical profiler samples the job's stack every 10 ms (≈ 2-3 %).
-# Measured on 40 paper runs, 2 workers: Dask 0.92x the pool as shipped by Dask, 0.95x with these.
+# `ccs-mj bench --only sweep` (200 paper runs, 2 workers): Dask 0.93x the pool with these.
 LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
                         "distributed.nanny.pre-spawn-environ.MALLOC_ARENA_MAX": 1}
 

@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 from ccs_mj.controllers.chained import desired_from_derivatives, state_from_chained
 
-__all__ = ["ArcReference", "arc_offsets", "arc_point", "arc_position", "arc_tangent", "rotate_normal",
-           "reference_chained", "state_on_reference"]
+__all__ = ["ArcReference", "arc_offsets", "arc_offsets_float", "arc_point", "arc_position", "arc_tangent",
+           "rotate_normal", "reference_chained", "state_on_reference"]
 
 _TOL_UNIT = 1e-6
 _TOL_END_MM = 1e-6
@@ -76,10 +76,21 @@ def arc_offsets(kappa: float, s: Any, trig: Any = math) -> tuple[Any, Any]:
         safe = np.where(straight, 1.0, kappa)
         a = kappa * s
         return np.where(straight, s, np.sin(a) / safe), np.where(straight, 0.0 * s, 2.0 * np.sin(0.5 * a) ** 2 / safe)
+    if trig is math:
+        return arc_offsets_float(kappa, s)
     if kappa == 0.0:
         return s, 0.0 * s
     a = kappa * s
     return trig.sin(a) / kappa, 2.0 * trig.sin(0.5 * a) ** 2 / kappa
+
+
+def arc_offsets_float(kappa: float, s: float) -> tuple[float, float]:
+    """:func:`arc_offsets` of one arc on floats with :mod:`math` (also compiled, as it is, into the
+    planner's kernels: :mod:`ccs_mj.planning.kernels`)."""
+    if kappa == 0.0:
+        return s, 0.0 * s
+    a = kappa * s
+    return math.sin(a) / kappa, 2.0 * math.sin(0.5 * a) ** 2 / kappa
 
 
 def arc_position(p: Any, t: Any, n: Any, kappa: float, s: Any, trig: Any = math) -> Any:

@@ -123,7 +123,7 @@ def test_abs_sin_helpers_match_brute_force():
     assert np.allclose(_abs_sin_max(x1, x2), np.abs(np.sin(xs)).max(axis=1), atol=1e-6)
     peak = _abs_sin_peak(x1, x2)
     assert np.array_equal(peak, np.abs(np.sin(xs)).max(axis=1) > 1 - 1e-6)
-    assert np.array_equal(_abs_sin_max(x1, x2, peak), _abs_sin_max(x1, x2))
+    assert np.all(_abs_sin_max(x1, x2)[peak] == 1.0)  # exactly A at a peak
 
 
 def test_capsule_gap_is_the_distance_to_the_swept_segment():
@@ -253,37 +253,18 @@ def test_validation_errors():
 
 
 @pytest.mark.parametrize("horizon", [math.inf, 20.0])
-def test_blocked_agrees_with_the_full_gaps_row_by_row(horizon):
-    # the fail-fast test (envelope at a peak, envelope, capsule) must give np.any(gaps < 0)
-    rng = np.random.default_rng(7)
-    k = 4
-    mo = ObstacleMotion.make(rng.uniform(-10, 10, (k, 3)), rng.uniform(0, 8, k), rng.uniform(20, 60, k),
-                             rng.normal(size=(k, 3)), 37.0, 1.0, horizon_s=horizon)
-    pts = rng.uniform(-18, 18, (400, 3))
-    lo = 37.0 + rng.uniform(0, 40, 400)
-    hi = lo + rng.uniform(0, 30, 400)
-    req = rng.uniform(1, 5, k)
-    idx = np.arange(k)
-    g = mo.gaps(pts, lo, hi, req)
-    r2 = np.sum((pts[:, None, :] - mo.p0[None]) ** 2, axis=2)
-    got = [mo._blocked(pts[i:i + 1].T, r2[i:i + 1].T, lo[i:i + 1], hi[i:i + 1], req, idx) for i in range(400)]
-    want = list(np.any(g < 0.0, axis=1))
-    assert got == want
-    assert 0 < sum(want) < len(want)  # both outcomes exercised
-    sub = np.array([1, 3])
-    want_sub = bool(np.any(mo.gaps(pts, lo, hi, req[sub], sub) < 0))
-    assert mo._blocked(pts.T, r2[:, sub].T, lo, hi, req[sub], sub) == want_sub
-
-
 @pytest.mark.parametrize("seed", range(6))
-def test_time_aware_motion_check_matches_the_gaps_of_every_sample(seed):
-    # Validator.motion with a motion model: None iff some sample's worst-case gap is negative
-    # (given the exact geometric checks pass), else the min sample distance to the centres now
+def test_time_aware_motion_check_matches_the_gaps_of_every_sample(seed, horizon):
+    # Validator.motion with a motion model (the compiled kernel, which tests only the obstacles and
+    # samples within reach): None iff some sample's worst-case gap (the NumPy ``gaps``) is negative
+    # (given the exact geometric checks pass), else the min sample distance to the centres now;
+    # a finite horizon checks the samples beyond it against the centres now
     from ccs_mj.planning.validity import Validator
 
     prob = _moving_problem(seed)
     if prob.obstacle_centers.shape[0] == 0:
         pytest.skip("no obstacles")
+    prob = dataclasses.replace(prob, motion=dataclasses.replace(prob.motion, horizon_s=horizon))
     val = Validator(prob, PRM)
     mo = prob.motion
     p = prob.start.position

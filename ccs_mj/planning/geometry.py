@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ccs_mj.controllers.reference import arc_position, arc_tangent
+from ccs_mj.planning import kernels
 
 _EPS = 1e-12
 _TWO_PI = 2.0 * np.pi
@@ -82,12 +83,11 @@ def sinusoid_max(A: np.ndarray, B: np.ndarray, phi: float | np.ndarray) -> np.nd
     """Exact max of A·cos(a) + B·sin(a) over a ∈ [0, φ] (φ ≤ 2π); broadcasts.
 
     Every linear functional u·t(s) of the tangent and every coordinate of p(s) has this
-    form, so angle and workspace bounds are checked exactly, not by sampling. A float ``phi``
-    (one arc, many functionals: the validator's hot path) takes its cos/sin from :mod:`math`.
+    form, so angle and workspace bounds are checked exactly, not by sampling: the end value, or
+    |(A, B)| when the peak angle atan2(B, A) mod 2π lies in [0, φ]. Compiled once
+    (:func:`ccs_mj.planning.kernels.sinusoid_max1`, which the validity kernel calls too).
     """
-    trig = math if isinstance(phi, float) else np
-    end = A * trig.cos(phi) + B * trig.sin(phi)
-    return np.where(np.mod(np.arctan2(B, A), _TWO_PI) <= phi, np.hypot(A, B), np.maximum(A, end))
+    return kernels.sinusoid_max_v(A, B, phi)
 
 
 def rotation_angle(b1: Any, b2: Any, t: Any, trig: Any = math) -> Any:

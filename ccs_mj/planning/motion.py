@@ -61,7 +61,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_HALF_PI = 0.5 * math.pi
+from ccs_mj.planning import kernels
+
 _TWO_PI = 2.0 * math.pi
 CLEARANCE_MODES = ("tip", "whole-needle")
 
@@ -178,14 +179,9 @@ class ObstacleMotion:
         ``until`` [s] (whole-needle clearance: the end of the insertion): every window then lasts
         from the earliest arrival until max(its own end, ``until``).
         """
-        v = self.speed
-        dep = max(depth0, 0.0)
-        base = self.t_now + s / v
-        lo = np.maximum(base + (dep / v - self.slack_s), self.t_now)
-        hi = base + (self.stretch * dep / v + self.slack_s)
-        if until is not None:
-            hi = np.maximum(hi, until)
-        return lo, hi
+        s = np.ascontiguousarray(s, float).reshape(-1)
+        return kernels.windows(self.t_now, self.speed, self.slack_s, self.stretch,
+                               -math.inf if until is None else float(until), float(depth0), s)
 
     def gaps(self, pts: np.ndarray, t_lo: np.ndarray, t_hi: np.ndarray, required: np.ndarray,
              idx: np.ndarray | None = None) -> np.ndarray:
@@ -201,64 +197,14 @@ class ObstacleMotion:
 
     def _gaps(self, rel: np.ndarray, r2: np.ndarray, t_lo: np.ndarray, t_hi: np.ndarray, required: np.ndarray,
               sl: slice | np.ndarray) -> np.ndarray:
-        a, w, xc = self.amplitude[sl], self._w[sl], self._xc[sl]  # type: ignore[attr-defined]
-        x1 = t_lo[:, None] * w  # phases (n,K)
-        x2 = t_hi[:, None] * w
         u = np.einsum("nki,ki->nk", rel, self._dsig[sl])  # type: ignore[attr-defined]
-        g = np.where(x1 < xc, _capsule_gap(r2, u, a, x1, np.minimum(x2, xc), xc), np.inf)
-        env = x2 > xc
-        if env.any():
-            g = np.where(env, np.minimum(g, np.sqrt(r2) - a * _abs_sin_max(np.maximum(x1, xc), x2)), g)
-        g = g - required
-        # beyond the horizon: where the obstacles are now
         h_end = self.t_now + self.horizon_s
+        dc: np.ndarray | float = 0.0  # used only beyond the horizon: the distance to where the obstacles are now
         if math.isfinite(h_end) and np.any(t_hi > h_end):
-            cur = self.current_centers()[sl]
-            rc = rel + (self.p0[sl] - cur)[None]
+            rc = rel + (self.p0[sl] - self.current_centers()[sl])[None]
             dc = np.sqrt(np.einsum("nki,nki->nk", rc, rc)) - required
-            lo, hi = t_lo[:, None], t_hi[:, None]
-            g = np.where(lo > h_end, dc, np.where(hi > h_end, np.minimum(g, dc), g))
-        return g
-
-    def _blocked(self, pts: np.ndarray, r2: np.ndarray, t_lo: np.ndarray, t_hi: np.ndarray,
-                 required: np.ndarray, idx: np.ndarray) -> bool:
-        """``np.any(self.gaps(pts.T, t_lo, t_hi, required, idx) < 0)``, decided with the cheaper
-        term first. Transposed layout: ``pts`` (3,n) samples, ``r2`` (K',n) their squared
-        distances to ``p0[idx]``, ``t_lo``/``t_hi`` (n,), ``required`` (K',).
-
-        With an infinite horizon the gap is min(capsule, envelope) − required, so it is negative
-        iff either term is below ``required``; both terms are the functions :meth:`_gaps` uses
-        (fl(min(a, b) − c) = min(fl(a − c), fl(b − c))), so the answer is the same. The envelope
-        term (after the next zero crossing), and within it the windows that contain a peak of
-        |sin| (where e = A exactly), rejects nearly every blocked arc, so it goes first; the
-        capsule is computed only for arcs that pass it. A finite horizon takes the full :meth:`_gaps`.
-        """
-        h_end = self.t_now + self.horizon_s
-        if math.isfinite(h_end) and np.any(t_hi > h_end):
-            rel = pts.T[:, None, :] - self.p0[idx][None, :, :]
-            return bool(np.any(self._gaps(rel, r2.T, t_lo, t_hi, required, idx) < 0.0))
-        a = self.amplitude[idx][:, None]
-        w = self._w[idx][:, None]  # type: ignore[attr-defined]
-        xc = self._xc[idx][:, None]  # type: ignore[attr-defined]
-        req = required[:, None]
-        x1 = w * t_lo  # phases (K',n)
-        x2 = w * t_hi
-        env = x2 > xc
-        if env.any():
-            y1 = np.maximum(x1, xc)
-            at_peak = _abs_sin_peak(y1, x2)  # there e = A·1.0 = A exactly: decide those first
-            d = np.sqrt(r2)
-            if np.any(env & at_peak & (d - a - req < 0.0)):
-                return True
-            if np.any(env & (d - a * _abs_sin_max(y1, x2, at_peak) - req < 0.0)):
-                return True
-        known = x1 < xc
-        if not known.any():
-            return False
-        rel = pts.T[:, None, :] - self.p0[idx][None, :, :]  # (n,K',3)
-        u = np.einsum("nki,ki->nk", rel, self._dsig[idx]).T  # type: ignore[attr-defined]
-        g = _capsule_gap(r2, u, a, x1, np.minimum(x2, xc), xc)
-        return bool(np.any(known & (g - req < 0.0)))
+        return kernels.obstacle_gap_v(r2, u, self.amplitude[sl], self._w[sl], self._xc[sl],  # type: ignore[attr-defined]
+                                      t_lo[:, None], t_hi[:, None], required, dc, h_end)
 
 
 def _check_clearance(clearance: str, t_end: float | None, t_now: float) -> None:
@@ -269,31 +215,14 @@ def _check_clearance(clearance: str, t_end: float | None, t_now: float) -> None:
         raise ValueError(f"t_end must be None or finite and >= t_now = {t_now}, got {t_end}")
 
 
-def _capsule_gap(r2: np.ndarray, u: np.ndarray, a: np.ndarray, x1: np.ndarray, xk: np.ndarray,
-                 xc: np.ndarray) -> np.ndarray:
-    """Distance [mm] of a point to the segment its obstacle's centre sweeps in the known part [x1, xk].
+# the worst-case formulas (elementwise ufuncs compiled from the kernels' scalar functions)
+_capsule_gap = kernels.capsule_gap_v
+"""Distance [mm] of a point to the segment its obstacle's centre sweeps in the known part [x1, xk].
 
-    Phases x = ωτ in the current half period (xk ≤ xc = ω t_c), where sin(ωτ) has one sign and
-    |sin| is unimodal (peak at xc − π/2): the centre is p0 + b·(±direction) with b ∈ [A min|sin|,
-    A max|sin|], so the distance is to that segment (a capsule's axis). ``r2`` = |rel|², ``u`` =
-    rel·(±direction) with rel = point − p0; all arrays broadcast elementwise.
-    """
-    s1 = np.abs(np.sin(x1))
-    s2 = np.abs(np.sin(xk))
-    pk = xc - _HALF_PI
-    smax = np.where((x1 <= pk) & (pk <= xk), 1.0, np.maximum(s1, s2))
-    b = np.minimum(np.maximum(u, a * np.minimum(s1, s2)), a * smax)
-    return np.sqrt(np.maximum(r2 - b * (2.0 * u - b), 0.0))
-
-
-def _abs_sin_peak(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """Whether [x1, x2] (x1 ≤ x2) contains a peak π/2 + jπ of |sin|, elementwise."""
-    return _HALF_PI + math.pi * np.ceil((x1 - _HALF_PI) / math.pi) <= x2
-
-
-def _abs_sin_max(x1: np.ndarray, x2: np.ndarray, at_peak: np.ndarray | None = None) -> np.ndarray:
-    """max |sin| over [x1, x2] (x1 ≤ x2), elementwise (``at_peak``: :func:`_abs_sin_peak`, if known):
-    the envelope radius factor after a zero crossing."""
-    if at_peak is None:
-        at_peak = _abs_sin_peak(x1, x2)
-    return np.where(at_peak, 1.0, np.maximum(np.abs(np.sin(x1)), np.abs(np.sin(x2))))
+Phases x = ωτ in the current half period (xk ≤ xc = ω t_c), where sin(ωτ) has one sign and
+|sin| is unimodal (peak at xc − π/2): the centre is p0 + b·(±direction) with b ∈ [A min|sin|,
+A max|sin|], so the distance is to that segment (a capsule's axis). Arguments (r2, u, a, x1, xk, xc):
+``r2`` = |rel|², ``u`` = rel·(±direction) with rel = point − p0; all arrays broadcast elementwise.
+"""
+_abs_sin_peak = kernels.abs_sin_peak_v  # whether [x1, x2] (x1 ≤ x2) contains a peak π/2 + jπ of |sin|
+_abs_sin_max = kernels.abs_sin_max_v  # max |sin| over [x1, x2]: the envelope radius factor after a crossing

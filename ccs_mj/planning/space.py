@@ -16,12 +16,9 @@ arc that reaches them.
 
 from __future__ import annotations
 
-import math
-from typing import Any
-
 import numpy as np
 
-from ccs_mj.planning.geometry import _EPS, chord
+from ccs_mj.planning import kernels
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 
@@ -55,30 +52,9 @@ def nearest(P: np.ndarray, T: np.ndarray, q: np.ndarray, rho_min: float, rho_max
     """Index of the nearest node (rows of ``P``, ``T``) to ``q`` under the steering-aware metric.
 
     The metric is the arc length L = |d|²·atan2(s, t·d)/s of :func:`~ccs_mj.planning.geometry.steer`
-    (s = |t × d|, ρ = 2s/|d|²), computed per coordinate from |t × d|² = |d|² − (t·d)² (unit t:
-    no normal needed); inadmissible nodes count as infinitely far. A one-node tree (about half the
-    calls: every tree starts so) needs no metric, only admissibility, on Python floats.
+    (s = |t × d|, ρ = 2s/|d|²), computed from |t × d|² = |d|² − (t·d)² (unit t: no normal needed);
+    inadmissible nodes count as infinitely far, and the first admissible node of least L wins.
+    Compiled: :func:`ccs_mj.planning.kernels.nearest_node`.
     """
-    if len(P) == 1:
-        dx, _dd, td, _s, rho = _reach(P[0].tolist(), T[0].tolist(), q.tolist(), math)
-        return 0 if _admissible(dx, td, rho, rho_min, rho_max) else None
-    dx, dd, td, s, rho = _reach(P.T, T.T, q.tolist(), np)
-    ok = _admissible(dx, td, rho, rho_min, rho_max)
-    if not ok.any():
-        return None
-    length = np.where(s > _EPS, dd * np.arctan2(s, td) / np.maximum(s, _EPS), np.sqrt(dd))
-    return int(np.argmin(np.where(ok, length, np.inf)))  # the first admissible node of least L
-
-
-def _reach(p: Any, t: Any, q: Any, trig: Any) -> tuple:
-    """(d_x, |d|², t·d, |t × d|, ρ) from nodes (p, t) to ``q`` on components: 3-sequences of floats with
-    ``trig`` = :mod:`math`, or of arrays (one node per element) with ``trig`` = :mod:`numpy`."""
-    dx, _dy, _dz, dd, td = chord(p, t, q)
-    big = max if trig is math else np.maximum
-    s = trig.sqrt(big(dd - td * td, 0.0))  # |t × d| for unit t
-    return dx, dd, td, s, 2.0 * s / big(dd, _EPS)
-
-
-def _admissible(dx: Any, td: Any, rho: Any, rho_min: float, rho_max: float) -> Any:
-    """Node behind q (d_x > 0), seeing it ahead (t·d > 0), within the nominal curvature range; elementwise."""
-    return (dx > 0.0) & (td > 0.0) & (rho >= rho_min) & (rho <= rho_max)
+    i = kernels.nearest_node(P, T, len(P), q, rho_min, rho_max)
+    return None if i < 0 else i

@@ -68,8 +68,7 @@ import math
 
 import numpy as np
 
-from ccs_mj.controllers.reference import arc_position
-from ccs_mj.planning.geometry import sinusoid_max
+from ccs_mj.planning import kernels
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 
@@ -92,11 +91,12 @@ def _constraint_rows(max_angle_deg: float) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 class Validator:
-    """ConstrainsFree for one problem; precomputes obstacle arrays.
+    """ConstrainsFree for one problem; packs the problem once for the compiled check.
 
     :meth:`motion` returns ``None`` when the arc is infeasible, else the minimum distance
     [mm] from any arc sample to any obstacle centre (``inf`` without obstacles), which the
-    cost's f_C term needs — so the hot path samples every arc once.
+    cost's f_C term needs — so the hot path samples every arc once. The check itself is
+    :func:`ccs_mj.planning.kernels.arc_motion` (compiled; the module docstring above is what it computes).
     """
 
     def __init__(self, problem: Problem, params: PlannerParams) -> None:
@@ -111,29 +111,10 @@ class Validator:
         self.required_sq = (self.required + pad) ** 2
         self.reach = np.maximum(np.sqrt(self.required_sq), params.proximity_mm)
         self.spacing = h
-        self.sin_max = math.sin(math.radians(params.max_angle_deg))
-        self.tan_max = math.tan(math.radians(params.max_angle_deg))
         self.wmin = problem.workspace_min
         self.wmax = problem.workspace_max
         self._U, self._Ubound, self._M = _constraint_rows(params.max_angle_deg)
-        self._Ubound_tol = (self._Ubound + 1e-12).tolist()
-        self._wmin_l = np.asarray(self.wmin, float).tolist()
-        self._wmax_l = np.asarray(self.wmax, float).tolist()
-        # columns (K,1) of the centres now and of required², for the (K, m) layout of the samples
-        self._cc = [np.ascontiguousarray(c)[:, None] for c in self.centers.T]
-        self._required_sq_c = self.required_sq[:, None]
         self.mot = problem.motion
-        if self.mot is not None:
-            self.pad_req = np.sqrt(self.required_sq)  # required + padding (K,)
-            self.p0 = self.mot.p0
-            self.reach_m = self.pad_req + self.mot.amplitude  # any obstacle state lies within A of P0
-            self.reach_m_sq = self.reach_m ** 2
-            self.x0 = float(problem.start.position[0])
-            # columns (K,1) of P0, for the (K, m) layout of _clearance_moving
-            self._p0c = [np.ascontiguousarray(c)[:, None] for c in np.asarray(self.p0, float).T]
-            # P0 rows then the centres now: the samples' squared distances to both in one pass
-            self._p0cc = [np.concatenate((a, b)) for a, b in zip(self._p0c, self._cc, strict=True)]
-            self._reach_m_sq_c = self.reach_m_sq[:, None]
         # whole-needle clearance: every sample's window lasts until the end of the insertion
         self.hold_until: float | None = None
         if self.mot is not None and self.mot.whole_needle:
@@ -145,13 +126,42 @@ class Validator:
         self.start = np.asarray(problem.start.position, float)
         self.escape: np.ndarray | None = None  # relaxed padded centre distances (K,) for the first arc, or None
         self.escape_s = params.escape_mm - h  # ... for its samples at arc length s < escape_s
+        pad_req = self.pad_req = np.sqrt(self.required_sq)  # required + padding (K,)
+        self.x0 = float(self.start[0])
         if self.centers.size:
-            d0 = np.sqrt(self._d2(self.start[:, None], self._cc)[:, 0])  # as the first arc's sample s = 0
-            pad_req = np.sqrt(self.required_sq)
+            r = self.start - self.centers  # as the first arc's sample s = 0, in the kernel's order (x² + z²) + y²
+            d0 = np.sqrt(r[:, 0] * r[:, 0] + r[:, 2] * r[:, 2] + r[:, 1] * r[:, 1])
             relaxed = np.minimum(pad_req, np.maximum(collision + pad, d0 - 1e-9))
             if np.any(relaxed < pad_req):
                 self.escape = relaxed
-                self._escape_sq_c = (relaxed ** 2)[:, None]
+        self._cfg, self._obs = self._pack(pad_req)
+
+    def _pack(self, pad_req: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The problem as the kernel's (cfg, obs) arrays (:mod:`ccs_mj.planning.kernels`)."""
+        k = len(self.centers)
+        escape = pad_req if self.escape is None else self.escape
+        cols = {"cx": self.centers[:, 0], "cy": self.centers[:, 1], "cz": self.centers[:, 2],
+                "required_sq": self.required_sq, "reach": self.reach, "escape_sq": escape ** 2,
+                "pad_req": pad_req, "escape": escape}
+        sx, sy, sz = self.start.tolist()
+        cfg = {"rho_min": self.rho_min, "rho_max": self.rho_max, "spacing": self.spacing,
+               "escape_s": self.escape_s, "has_escape": float(self.escape is not None), "sx": sx, "sy": sy, "sz": sz,
+               "h_end": math.inf, "until": -math.inf}
+        for i, c in enumerate("xyz"):
+            cfg[f"wmin_{c}"], cfg[f"wmax_{c}"] = float(self.wmin[i]), float(self.wmax[i])
+        for i, b in enumerate((self._Ubound + 1e-12).tolist()):
+            cfg[f"ub{i}"] = b
+        mot = self.mot
+        if mot is not None and k:
+            p0, now = np.asarray(mot.p0, float), mot.current_centers()
+            dsig = mot._dsig  # type: ignore[attr-defined]
+            cols.update(p0x=p0[:, 0], p0y=p0[:, 1], p0z=p0[:, 2], amplitude=mot.amplitude, omega=mot.omega,
+                        x_cross=mot._xc, dx=dsig[:, 0], dy=dsig[:, 1], dz=dsig[:, 2],  # type: ignore[attr-defined]
+                        reach_m_sq=(pad_req + mot.amplitude) ** 2, nx=now[:, 0], ny=now[:, 1], nz=now[:, 2])
+            cfg.update(moving=1.0, x0=self.x0, t_now=mot.t_now, speed=mot.speed, slack=mot.slack_s,
+                       stretch=mot.stretch, h_end=mot.t_now + mot.horizon_s,
+                       until=-math.inf if self.hold_until is None else self.hold_until)
+        return kernels.pack_config(cfg), kernels.pack_obstacles(cols, k)
 
     # --- states -------------------------------------------------------------------
     def state(self, p: np.ndarray, t: np.ndarray | None = None) -> bool:
@@ -183,118 +193,12 @@ class Validator:
     def motion(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, phi: float,
                length: float, td: float = 1.0) -> float | None:
         """ConstrainsFree for one arc; ``None`` if infeasible, else min distance to an obstacle centre."""
-        if not (td > 0.0 and phi < math.pi and rho >= self.rho_min * (1.0 - 1e-12)):
-            return None
-        if rho > self.rho_max:
-            return None
-        # angles, forward, |β| for derating and workspace in one exact sinusoid evaluation:
-        # u·t(a) = (u·t) cos a + (u·n) sin a;  p(a) = p + n/ρ + (−n cos a + t sin a)/ρ
-        # (A, B = self._M @ (t, n) in one product; scalar tests)
-        A, B = self._M @ np.concatenate((t, n))
-        mx = sinusoid_max(A, B, phi).tolist()
-        ub = self._Ubound_tol
-        if mx[0] > ub[0] or mx[1] > ub[1] or mx[2] > ub[2] or mx[3] > ub[3] or mx[4] > ub[4]:
-            return None
-        sz = max(mx[0], mx[1])  # max |t_z| = sin(max |β|) along the arc
-        if rho > self.rho_max * math.sqrt(max(0.0, 1.0 - sz * sz)):
-            return None
-        px, py, pz = p.tolist()
-        nx, ny, nz = n.tolist()
-        cx, cy, cz = px + nx / rho, py + ny / rho, pz + nz / rho
-        hi, lo = self._wmax_l, self._wmin_l
-        if (cx + mx[5] / rho > hi[0] or cy + mx[6] / rho > hi[1] or cz + mx[7] / rho > hi[2]
-                or cx - mx[8] / rho < lo[0] or cy - mx[9] / rho < lo[1] or cz - mx[10] / rho < lo[2]):
-            return None
-        return self._clearance(p, t, n, rho, length)
-
-    def _samples(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float,
-                 length: float) -> tuple[np.ndarray, np.ndarray]:
-        """Arc lengths s (m,) ≤ ``sample_spacing_mm`` apart, both ends included, and the arc's points (3, m)."""
-        m = max(2, int(math.ceil(length / self.spacing)) + 1)
-        s = np.arange(m) * (length / (m - 1))
-        return s, arc_position(p[:, None], t[:, None], n[:, None], rho, s, np)
-
-    @staticmethod
-    def _d2(P: np.ndarray, columns: list[np.ndarray], sel: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Squared distances (K', m) of the points ``P`` (3, m) to the points whose coordinates are the
-        (K, 1) ``columns`` (the centres now, or P0), rows ``sel``.
-
-        Layout (K, m), coordinate by coordinate, so that every array op runs along the samples
-        (the same floating-point expressions as an (m, K, 3) einsum, whose order is (x² + z²) + y²).
-        """
-        cx, cy, cz = columns if isinstance(sel, slice) and sel == slice(None) else (c[sel] for c in columns)
-        dx = P[0] - cx
-        dy = P[1] - cy
-        dz = P[2] - cz
-        return dx * dx + dz * dz + dy * dy
-
-    def _clearance(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float) -> float | None:
-        if not self.centers.size:
-            return math.inf
-        if self.mot is not None:
-            return self._clearance_moving(p, t, n, rho, length)
-        near = self._near(p, t, n, rho, length, self.centers, self.reach)
-        if not near.any():
-            return math.inf
-        s, P = self._samples(p, t, n, rho, length)
-        d2 = self._d2(P, self._cc, near)
-        req_sq = self._required_sq_c[near]
-        if self.escape is not None and self._from_start(p):
-            req_sq = np.where(s < self.escape_s, self._escape_sq_c[near], req_sq)
-        if np.any(d2 < req_sq):
-            return None
-        return float(math.sqrt(d2.min()))
-
-    def _from_start(self, p: np.ndarray) -> bool:
-        """Whether an arc starting at ``p`` is the plan's first arc (p is the start position)."""
-        return bool(p[0] == self.start[0] and p[1] == self.start[1] and p[2] == self.start[2])
-
-    @staticmethod
-    def _near(p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, length: float, centers: np.ndarray,
-              reach: np.ndarray) -> np.ndarray:
-        """Obstacles whose centre lies within |d|/2 + ``reach`` of the chord midpoint (K,) bool:
-        a minor arc lies inside the ball on its chord, so the others are farther than ``reach``."""
-        end = arc_position(p, t, n, rho, length)
-        mid = 0.5 * (p + end)
-        half = 0.5 * math.sqrt(float((end - p) @ (end - p)))
-        return np.sqrt(np.sum((centers - mid) ** 2, axis=1)) < half + reach
-
-    def _clearance_moving(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float,
-                          length: float) -> float | None:
-        """Time-aware clearance against ``self.mot``; distance to the centres now for f_C.
-
-        The samples' squared distances to every P0 (:meth:`_d2`, (K, m)) are computed once; only
-        the obstacles with a sample within reach of some state they may take, and only those
-        samples, go to the worst-case test. The chord prefilter for the f_C distance runs only
-        once the arc is known to be clear.
-        """
-        s, P = self._samples(p, t, n, rho, length)
-        k = len(self.p0)
-        d2 = self._d2(P, self._p0cc)  # (2K, m): to every P0, then to every centre now
-        r2 = d2[:k]
-        close = r2 < self._reach_m_sq_c
-        if close.any():  # some sample within reach of a state the obstacle may take
-            cols = close.any(axis=1)
-            rows = close.any(axis=0)
-            idx = np.flatnonzero(cols)
-            s_r, P_r, r2_r = s[rows], P[:, rows], r2[cols][:, rows]
-            lo, hi = self.mot.windows(float(p[0]) - self.x0, s_r, self.hold_until)
-            if self.escape is not None and self._from_start(p):
-                early = s_r < self.escape_s  # escape rule: relaxed requirement, the rest as usual
-                for part, req in ((early, self.escape), (~early, self.pad_req)):
-                    if part.any() and self.mot._blocked(P_r[:, part], r2_r[:, part], lo[part], hi[part], req[idx],
-                                                        idx):
-                        return None
-            elif self.mot._blocked(P_r, r2_r, lo, hi, self.pad_req[idx], idx):
-                return None
-        near = self._near(p, t, n, rho, length, self.centers, self.reach)
-        if not near.any():
-            return math.inf
-        return float(math.sqrt(d2[k:][near].min()))
+        d = kernels.arc_motion(p, t, n, rho, phi, length, td, self._cfg, self._M, self._obs)
+        return None if d != d else d
 
     def min_center_distance(self, p: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float,
                             length: float) -> float:
         """Min distance [mm] from the sampled arc to any obstacle centre (no feasibility test)."""
         if not self.centers.size:
             return math.inf
-        return float(np.sqrt(self._d2(self._samples(p, t, n, rho, length)[1], self._cc).min()))
+        return math.sqrt(kernels.arc_min_d2(p, t, n, rho, length, self.spacing, self._obs))

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 EXACT_BELOW_MM = 2.0  # shaft clearances below this are exact; above it, lower bounds
@@ -129,5 +130,15 @@ class ShaftMonitor:
         return out
 
     def tip_clearance(self, tip: np.ndarray, centers: np.ndarray) -> np.ndarray:
-        """(M,) clearance of the tip point to each obstacle [mm]."""
-        return row_norms(np.asarray(centers, float) - np.asarray(tip, float)[:3]) - self.radius - self.needle_r
+        """(M,) clearance of the tip point to each obstacle [mm] (compiled: the per-tick path)."""
+        return _tip_clearance(np.asarray(tip, float), np.asarray(centers, float), self.radius, self.needle_r)
+
+
+@numba.njit(cache=True, nogil=True)
+def _tip_clearance(tip: np.ndarray, centers: np.ndarray, radius: np.ndarray, needle_r: float) -> np.ndarray:
+    """|centre − tip| − radius − needle radius per obstacle (M,), summed x, y, z like :func:`row_norms`."""
+    out = np.empty(centers.shape[0])
+    for i in range(centers.shape[0]):
+        dx, dy, dz = centers[i, 0] - tip[0], centers[i, 1] - tip[1], centers[i, 2] - tip[2]
+        out[i] = math.sqrt(dx * dx + dy * dy + dz * dz) - radius[i] - needle_r
+    return out

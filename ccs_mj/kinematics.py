@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numba
 import numpy as np
 
 STATE_DIM = 7
@@ -140,28 +141,35 @@ def advance_tip(q: np.ndarray, j0, j1, k: float) -> np.ndarray:
 
     Inserted length and offsets are taken linear in time over the tick. β and γ are then
     exact quadratics, and the position is Simpson's rule (= RK4 for this system) of the
-    tangent over the tick: fourth order in the tick, in pure Python for speed.
+    tangent over the tick: fourth order in the tick. Compiled (:func:`_advance_tip`, the per-tick path);
+    returns a new state (7,) [mm, rad].
     """
-    ds = float(j1[0] - j0[0])
-    a0, b0 = j0[1] * math.cos(j0[2]), j0[1] * math.sin(j0[2])
-    a1, b1 = j1[1] * math.cos(j1[2]), j1[1] * math.sin(j1[2])
-    x, y, z, beta, gamma = (float(v) for v in q[:5])
+    return _advance_tip(np.asarray(q, float), j0[0], j0[1], j0[2], j1[0], j1[1], j1[2], k)
+
+
+@numba.njit(cache=True, nogil=True)
+def _advance_tip(q: np.ndarray, s0: float, dl0: float, th0: float, s1: float, dl1: float, th1: float,
+                 k: float) -> np.ndarray:
+    ds = s1 - s0
+    a0, b0 = dl0 * math.cos(th0), dl0 * math.sin(th0)
+    a1, b1 = dl1 * math.cos(th1), dl1 * math.sin(th1)
+    beta, gamma = q[3], q[4]
     kd = k * ds
-
-    def ang(tau: float) -> tuple[float, float]:
-        return (beta + kd * (a0 * tau + 0.5 * (a1 - a0) * tau * tau),
-                gamma + kd * (b0 * tau + 0.5 * (b1 - b0) * tau * tau))
-
     px = py = pz = 0.0
     for tau, w in ((0.0, 1.0), (0.5, 4.0), (1.0, 1.0)):
-        bt, gt = ang(tau)
+        bt = beta + kd * (a0 * tau + 0.5 * (a1 - a0) * tau * tau)
+        gt = gamma + kd * (b0 * tau + 0.5 * (b1 - b0) * tau * tau)
         cb = math.cos(bt)
         px += w * math.cos(gt) * cb
         py += w * math.sin(gt) * cb
         pz -= w * math.sin(bt)
-    b1_, g1_ = ang(1.0)
     f = ds / 6.0
-    return np.array([x + f * px, y + f * py, z + f * pz, b1_, g1_, a1, b1])
+    out = np.empty(7)
+    out[0], out[1], out[2] = q[0] + f * px, q[1] + f * py, q[2] + f * pz
+    out[3] = beta + kd * (a0 + 0.5 * (a1 - a0))
+    out[4] = gamma + kd * (b0 + 0.5 * (b1 - b0))
+    out[5], out[6] = a1, b1
+    return out
 
 
 # --- frames -------------------------------------------------------------------------

@@ -211,8 +211,8 @@ class ChainedTracker:
         self.d_cmd: tuple[float, float] = (0.0, 0.0)
         self.theta_ref = 0.0
         # arc lengths of the look-ahead's points beyond the tip [mm]
-        self._ahead_steps = (np.arange(0.0, supervisor.p.horizon_mm + 1e-9, 0.5).tolist()
-                             if supervisor is not None else [])
+        self._ahead_steps = (np.arange(0.0, supervisor.p.horizon_mm + 1e-9, 0.5)
+                             if supervisor is not None else np.zeros(0))
 
     # -- replanning ---------------------------------------------------------------------------
 
@@ -257,7 +257,7 @@ class ChainedTracker:
         else the tip under the tracker's own law (the pure kinematics, 0.1 s steps, offsets capped)."""
         h = self.supervisor.p.horizon_mm
         if math.dist(self.sampler.point(sigma), tick.tip[:3]) <= 0.2:
-            return np.array([self.sampler.point(sigma + d) for d in self._ahead_steps])
+            return self.sampler.points(sigma + self._ahead_steps)
         step = 0.1
         q, t = [float(v) for v in tick.tip], tick.t
         pts = [q[:3]]
@@ -350,7 +350,7 @@ class ChainedTracker:
             if verdict is not None:
                 return verdict
         # v = N(q)(u_d + e_u) on floats: chained.track is chained.control on components (tests/test_fast.py)
-        (vx, wy, wz), p = chained.track(q.tolist(), self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
+        (vx, wy, wz), p = chained.track(q, self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
         if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
             return self._hold(tick, "controller_singular")
         if self.case == "intraop" and self.pending is None and tick.target[0] - q[0] > self.ctrl.replan.stop_replan_mm:

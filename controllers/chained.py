@@ -37,12 +37,14 @@ All functions are pure and broadcast over leading axes unless stated otherwise.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 
 STATE_DIM = 7  # q = [x, y, z, β, γ, δ_in, δ_off] (the tip model's state, ccs_mj.kinematics)
 CHAINED_DIM = 7
@@ -91,6 +93,7 @@ def chained_state(q: np.ndarray, k: float) -> np.ndarray:
     return np.stack(chained_components(q[..., 0], q[..., 1], q[..., 2], cb, sb, cg, sg, d_in, d_off, k), axis=-1)
 
 
+@register_jitable
 def chained_components(x, y, z, cb, sb, cg, sg, d_in, d_off, k: float) -> tuple:
     """The seven components of ξ = M(q) from (x, y, z), cos/sin of β and γ, and the offsets.
 
@@ -177,6 +180,7 @@ def input_map_N(q: np.ndarray, k: float) -> np.ndarray:
     )
 
 
+@register_jitable
 def input_map_N_entries(cb, sb, cg, sg, d_in, d_off, k: float) -> tuple:
     """The six nonzero entries (N11, N21, N22, N23, N31, N32) of N(q); N12 = N13 = N33 = 0.
 
@@ -206,6 +210,19 @@ def jacobian_M(q: np.ndarray, k: float, h: float = 1e-6) -> np.ndarray:
 # --- gains and stability ----------------------------------------------------------------------------
 
 _GAIN_NAMES = ("k1", "k2", "k3", "k4", "k5", "k6", "k7")
+
+
+class GainTuple(NamedTuple):
+    """The gains of :class:`ChainedGains` as a named tuple (inside the compiled law)."""
+
+    k1: float
+    k2: float
+    k3: float
+    k4: float
+    k5: float
+    k6: float
+    k7: float
+    normalised: bool
 
 
 @dataclass(frozen=True)
@@ -245,6 +262,11 @@ class ChainedGains:
         if not isinstance(self.normalised, bool | np.bool_):
             raise ValueError(f"gain 'normalised' must be a bool, got {self.normalised!r}")
         object.__setattr__(self, "normalised", bool(self.normalised))
+
+    @functools.cached_property
+    def packed(self) -> np.ndarray:
+        """(k1, …, k7, normalised) as one float array (8,): how the compiled law receives the gains."""
+        return np.array([*(getattr(self, n) for n in _GAIN_NAMES), float(self.normalised)])
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ChainedGains:
@@ -391,6 +413,7 @@ def error_input(e: np.ndarray, u_d1: np.ndarray, gains: ChainedGains) -> np.ndar
                                            gains), axis=-1)
 
 
+@register_jitable
 def error_input_components(e1, e2, e3, e4, e5, e6, e7, V, gains: ChainedGains) -> tuple:
     """(e_u1, e_u2, e_u3) from the seven error components and u_d1 = V (floats or arrays).
 
@@ -421,6 +444,7 @@ def control(q: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray, gains: ChainedGain
                                        tuple(u_d[..., i] for i in range(3)), gains, k, np), axis=-1)
 
 
+@register_jitable
 def control_components(x, y, z, beta, gamma, d_in, d_off, xi_d: tuple, u_d: tuple, gains: ChainedGains, k: float,
                        trig: Any = math) -> tuple:
     """v = N(q)·(u_d + e_u(ξ_d − M(q))) as (v_x, ω_y, ω_z), on components (EQUATIONS §2-§5).
@@ -431,8 +455,8 @@ def control_components(x, y, z, beta, gamma, d_in, d_off, xi_d: tuple, u_d: tupl
     """
     cb, sb, cg, sg = trig.cos(beta), trig.sin(beta), trig.cos(gamma), trig.sin(gamma)
     xi = chained_components(x, y, z, cb, sb, cg, sg, d_in, d_off, k)
-    e = [a - b for a, b in zip(xi_d, xi, strict=True)]
-    eu1, eu2, eu3 = error_input_components(*e, u_d[0], gains)
+    eu1, eu2, eu3 = error_input_components(xi_d[0] - xi[0], xi_d[1] - xi[1], xi_d[2] - xi[2], xi_d[3] - xi[3],
+                                           xi_d[4] - xi[4], xi_d[5] - xi[5], xi_d[6] - xi[6], u_d[0], gains)
     u1, u2, u3 = u_d[0] + eu1, u_d[1] + eu2, u_d[2] + eu3
     n11, n21, n22, n23, n31, n32 = input_map_N_entries(cb, sb, cg, sg, d_in, d_off, k)
     return n11 * u1, n21 * u1 + n22 * u2 + n23 * u3, n31 * u1 + n32 * u2
@@ -457,6 +481,7 @@ def desired_from_derivatives(
     return np.stack(xi_d, axis=-1), np.stack(u_d, axis=-1)
 
 
+@register_jitable
 def desired_components(p: tuple, dp: tuple, ddp: tuple, dddp: tuple) -> tuple[tuple, tuple]:
     """(ξ_d, u_d) as tuples of components from (x, y, z) components of p and its time derivatives.
 
@@ -474,17 +499,15 @@ def desired_components(p: tuple, dp: tuple, ddp: tuple, dddp: tuple) -> tuple[tu
     return (p[0], y_xx, y_x, p[1], z_xx, z_x, p[2]), (x1, u2, u3)
 
 
-def track(q: list[float] | tuple, sampler: Any, t: float, t0: float, v_d: float, gains: ChainedGains,
-          k: float) -> tuple[tuple[float, float, float], list[float]]:
-    """One tick of the law on floats: returns v = (v_x, ω_y, ω_z) and the desired point p_d (mm).
+def track(q: np.ndarray | list[float], sampler: Any, t: float, t0: float, v_d: float, gains: ChainedGains,
+          k: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """One tick of the law: returns v = (v_x, ω_y, ω_z) and the desired point p_d (mm).
 
     ``q`` = [x, y, z, β, γ, δ_in, δ_off]; the reference is at σ = v_d (t − t0) ("arc" timing).
+    ``sampler`` is a :class:`~ccs_mj.controllers.reference.ArcSampler`, which runs it compiled:
+    :func:`desired_components` of (p, v_d·p′, v_d²·p″, v_d³·p‴), then :func:`control_components`.
     """
-    p, d1, d2, d3 = sampler.sample(v_d * (t - t0))
-    # time derivatives at constant path speed v_d
-    v2, v3 = v_d**2, v_d**3
-    xi_d, u_d = desired_components(p, [v_d * a for a in d1], [v2 * a for a in d2], [v3 * a for a in d3])
-    return control_components(*(float(v) for v in q), xi_d, u_d, gains, k), p
+    return sampler.track(q, t, t0, v_d, gains, k)
 
 
 def lateral_error(q: np.ndarray, xi_d: np.ndarray, k: float) -> np.ndarray:

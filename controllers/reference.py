@@ -18,13 +18,21 @@ At a junction σ = σ_{i+1} the later arc is used (right-continuous curvature).
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
-from ccs_mj.controllers.chained import desired_from_derivatives, state_from_chained
+from ccs_mj.controllers.chained import (
+    ChainedGains,
+    GainTuple,
+    control_components,
+    desired_components,
+    desired_from_derivatives,
+    state_from_chained,
+)
+from numba.extending import register_jitable
 
 __all__ = ["ArcReference", "arc_offsets", "arc_offsets_float", "arc_point", "arc_position", "arc_tangent",
            "rotate_normal", "reference_chained", "state_on_reference"]
@@ -84,6 +92,7 @@ def arc_offsets(kappa: float, s: Any, trig: Any = math) -> tuple[Any, Any]:
     return trig.sin(a) / kappa, 2.0 * trig.sin(0.5 * a) ** 2 / kappa
 
 
+@register_jitable
 def arc_offsets_float(kappa: float, s: float) -> tuple[float, float]:
     """:func:`arc_offsets` of one arc on floats with :mod:`math` (also compiled, as it is, into the
     planner's kernels: :mod:`ccs_mj.planning.kernels`)."""
@@ -411,57 +420,109 @@ def state_on_reference(ref: ArcReference, sigma: float | np.ndarray, k: float) -
 
 
 class ArcSampler:
-    """(p, p', p'', p''') of an :class:`ArcReference` at arc length σ on Python floats (the per-tick path).
+    """(p, p', p'', p''') of an :class:`ArcReference` at arc length σ, compiled (the per-tick path).
 
     Equal to :meth:`ArcReference.sample` to round-off (``tests/test_fast.py``), through the same
-    arc formula (:func:`arc_offsets`), without NumPy's per-call overhead on 3-vectors.
+    arc formula (:func:`arc_offsets_float`), without NumPy's per-call overhead on 3-vectors: the
+    reference is packed once into ``seg`` (n, 11), rows [p_i, t_i, n_i, κ_i, σ_i], and ``end`` (7,),
+    [end point, end tangent, total length], for the compiled :func:`_sample`. :meth:`track` runs one
+    tick of the chained-form law (:func:`ccs_mj.controllers.chained.control_components`) on it.
     """
 
     def __init__(self, ref: ArcReference) -> None:
-        self.starts = ref.starts.tolist()
-        self.tangents = ref.tangents.tolist()
-        self.normals = ref.normals.tolist()
-        self.kappa = ref.curvatures.tolist()
-        self.sigma = ref.sigma_starts.tolist()
+        n = len(ref.curvatures)
+        self.seg = np.ascontiguousarray(np.column_stack([ref.starts, ref.tangents, ref.normals, ref.curvatures,
+                                                         ref.sigma_starts[:n]]), float)
         self.total = float(ref.total_length)
-        end_p = ref.end_point
-        end_t = ref.end_tangent
-        self.end_p = [float(v) for v in end_p]
-        self.end_t = [float(v) for v in end_t]
+        self.end_p = [float(v) for v in ref.end_point]
+        self.end = np.array([*self.end_p, *(float(v) for v in ref.end_tangent), self.total])
 
-    def _arc(self, sigma: float) -> tuple[int, float, list[float]]:
-        """(segment i, arc length s into it, point p) for 0 ≤ σ ≤ total: the one arc-point formula."""
-        i = min(bisect.bisect_right(self.sigma, sigma) - 1, len(self.kappa) - 1)
-        s = sigma - self.sigma[i]
-        kap = self.kappa[i]
-        p0, t0, n0 = self.starts[i], self.tangents[i], self.normals[i]
-        c1, c2 = arc_offsets(kap, s) if kap > 0.0 else (s, 0.0)
-        return i, s, [p0[j] + c1 * t0[j] + c2 * n0[j] for j in range(3)]
+    def point(self, sigma: float) -> tuple[float, float, float]:
+        """p(σ) alone: ``sample(sigma)[0]`` (the supervisor's look-ahead)."""
+        return _sample(self.seg, self.end, sigma)[0]
 
-    def _beyond(self, sigma: float) -> tuple[list[float], list[float]] | None:
-        """(p, tangent) on the straight continuations past either end, None on the path itself."""
-        if sigma > self.total:
-            past = sigma - self.total
-            return [self.end_p[j] + past * self.end_t[j] for j in range(3)], list(self.end_t)
-        if sigma < 0.0:
-            t0 = self.tangents[0]
-            return [self.starts[0][j] + sigma * t0[j] for j in range(3)], list(t0)
-        return None
+    def points(self, sigmas: np.ndarray) -> np.ndarray:
+        """p(σ) (n, 3) of every σ in ``sigmas`` (n,), each equal to :meth:`point`."""
+        return _points(self.seg, self.end, np.ascontiguousarray(sigmas, float))
 
-    def point(self, sigma: float) -> list[float]:
-        """p(σ) alone: ``sample(sigma)[0]``, by the same arithmetic (the supervisor's look-ahead)."""
-        off = self._beyond(sigma)
-        return off[0] if off is not None else self._arc(sigma)[2]
+    def sample(self, sigma: float) -> tuple[tuple[float, float, float], ...]:
+        """(p, p', p'', p''') at σ [mm] (derivatives with respect to arc length)."""
+        return _sample(self.seg, self.end, sigma)
 
-    def sample(self, sigma: float) -> tuple[list[float], list[float], list[float], list[float]]:
-        off = self._beyond(sigma)
-        if off is not None:
-            return off[0], off[1], [0.0] * 3, [0.0] * 3
-        i, s, p = self._arc(sigma)
-        kap = self.kappa[i]
-        t0, n0 = self.tangents[i], self.normals[i]
-        a = kap * s
-        ca, sa = math.cos(a), math.sin(a)
-        t = [ca * t0[j] + sa * n0[j] for j in range(3)]
-        n = [-sa * t0[j] + ca * n0[j] for j in range(3)]
-        return p, t, [kap * n[j] for j in range(3)], [-kap * kap * t[j] for j in range(3)]
+    def track(self, q: np.ndarray, t: float, t0: float, v_d: float, gains: ChainedGains,
+              k: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """One tick of the law on this reference (:func:`ccs_mj.controllers.chained.track`)."""
+        return _track(np.asarray(q, float), self.seg, self.end, t, t0, v_d, gains.packed, k)
+
+
+_jit = numba.njit(cache=True, nogil=True)
+
+#: numba's disk cache is keyed on this file only: sha256[:16] of the source of every function from
+#: another file compiled into the kernels below (``tests/test_planning_kernels.py`` checks them; update a
+#: changed one here, which also invalidates the cache)
+DEPENDS = {
+    "ccs_mj.controllers.chained.chained_components": "c1bd8b06bcd17f7b",
+    "ccs_mj.controllers.chained.input_map_N_entries": "146c2c15e06d9bc4",
+    "ccs_mj.controllers.chained.error_input_components": "6b334d3001c75e4e",
+    "ccs_mj.controllers.chained.control_components": "a36fc06db0e80b4d",
+    "ccs_mj.controllers.chained.desired_components": "947ff85ae6e5f1be",
+}
+
+
+@_jit
+def _arc(seg: np.ndarray, sigma: float) -> tuple[int, float, tuple[float, float, float]]:
+    """(segment i, arc length s into it, point p) for 0 ≤ σ ≤ total: the one arc-point formula
+    (at a junction the later arc: i is the last with σ_i ≤ σ, as ``bisect_right``)."""
+    n = seg.shape[0]
+    j = 0
+    while j < n and seg[j, 10] <= sigma:
+        j += 1
+    i = min(j - 1, n - 1)
+    s = sigma - seg[i, 10]
+    kap = seg[i, 9]
+    if kap > 0.0:
+        c1, c2 = arc_offsets_float(kap, s)
+    else:
+        c1, c2 = s, 0.0
+    return i, s, (seg[i, 0] + c1 * seg[i, 3] + c2 * seg[i, 6], seg[i, 1] + c1 * seg[i, 4] + c2 * seg[i, 7],
+                  seg[i, 2] + c1 * seg[i, 5] + c2 * seg[i, 8])
+
+
+@_jit
+def _sample(seg: np.ndarray, end: np.ndarray, sigma: float) -> tuple:
+    """(p, p', p'', p''') at σ: on the arcs, or on the straight continuations past either end."""
+    zero = (0.0, 0.0, 0.0)
+    if sigma > end[6]:
+        past = sigma - end[6]
+        return ((end[0] + past * end[3], end[1] + past * end[4], end[2] + past * end[5]), (end[3], end[4], end[5]),
+                zero, zero)
+    if sigma < 0.0:
+        return ((seg[0, 0] + sigma * seg[0, 3], seg[0, 1] + sigma * seg[0, 4], seg[0, 2] + sigma * seg[0, 5]),
+                (seg[0, 3], seg[0, 4], seg[0, 5]), zero, zero)
+    i, s, p = _arc(seg, sigma)
+    kap = seg[i, 9]
+    a = kap * s
+    ca, sa = math.cos(a), math.sin(a)
+    t = (ca * seg[i, 3] + sa * seg[i, 6], ca * seg[i, 4] + sa * seg[i, 7], ca * seg[i, 5] + sa * seg[i, 8])
+    n = (-sa * seg[i, 3] + ca * seg[i, 6], -sa * seg[i, 4] + ca * seg[i, 7], -sa * seg[i, 5] + ca * seg[i, 8])
+    return p, t, (kap * n[0], kap * n[1], kap * n[2]), (-kap * kap * t[0], -kap * kap * t[1], -kap * kap * t[2])
+
+
+@_jit
+def _points(seg: np.ndarray, end: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
+    out = np.empty((sigmas.shape[0], 3))
+    for j in range(sigmas.shape[0]):
+        out[j, 0], out[j, 1], out[j, 2] = _sample(seg, end, sigmas[j])[0]
+    return out
+
+
+@_jit
+def _track(q: np.ndarray, seg: np.ndarray, end: np.ndarray, t: float, t0: float, v_d: float, g: np.ndarray,
+           k: float) -> tuple:
+    """v = (v_x, ω_y, ω_z) and p_d of :func:`ccs_mj.controllers.chained.track` ("arc" timing)."""
+    p, d1, d2, d3 = _sample(seg, end, v_d * (t - t0))
+    v2, v3 = v_d**2, v_d**3  # time derivatives at constant path speed v_d
+    xi_d, u_d = desired_components(p, (v_d * d1[0], v_d * d1[1], v_d * d1[2]),
+                                   (v2 * d2[0], v2 * d2[1], v2 * d2[2]), (v3 * d3[0], v3 * d3[1], v3 * d3[2]))
+    gains = GainTuple(g[0], g[1], g[2], g[3], g[4], g[5], g[6], g[7] != 0.0)
+    return control_components(q[0], q[1], q[2], q[3], q[4], q[5], q[6], xi_d, u_d, gains, k), p

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from ccs_mj.controllers import reference
 from ccs_mj.controllers.reference import arc_position
 
 from ccs_mj.planning import kernels
@@ -26,11 +27,12 @@ PRM = PlannerParams()
 def test_the_cache_fingerprints_of_functions_from_other_files_are_current():
     # numba's disk cache is keyed on kernels.py only: a change to a function compiled in from another
     # file must come with a new fingerprint in kernels.DEPENDS (which also invalidates the cache)
-    for qualname, want in kernels.DEPENDS.items():
-        mod, name = qualname.rsplit(".", 1)
-        src = inspect.getsource(getattr(importlib.import_module(mod), name))
-        got = hashlib.sha256(src.encode()).hexdigest()[:16]
-        assert got == want, f"{qualname} changed: set kernels.DEPENDS[{qualname!r}] = {got!r}"
+    for owner in (kernels, reference):
+        for qualname, want in owner.DEPENDS.items():
+            mod, name = qualname.rsplit(".", 1)
+            src = inspect.getsource(getattr(importlib.import_module(mod), name))
+            got = hashlib.sha256(src.encode()).hexdigest()[:16]
+            assert got == want, f"{qualname} changed: set {owner.__name__}.DEPENDS[{qualname!r}] = {got!r}"
 
 
 def test_arc_points_equal_the_numpy_arc_formula_bit_for_bit():

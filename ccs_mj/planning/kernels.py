@@ -37,7 +37,7 @@ vectorize = numba.vectorize(cache=True)  # compiled at the first call, for the a
 _offsets = jit(arc_offsets_float)
 
 #: sha256[:16] of the source of each function from another file compiled in here (see module docstring)
-DEPENDS = {"ccs_mj.controllers.reference.arc_offsets_float": "03463e360c0faff8"}
+DEPENDS = {"ccs_mj.controllers.reference.arc_offsets_float": "0134016f81d8c96f"}
 
 _EPS = 1e-12
 _HALF_PI = 0.5 * math.pi

@@ -177,11 +177,11 @@ def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
         rtf.append(sim_t / wall)
     med = float(np.median(rtf))
     hz = 1.0 / sc.sim.physics_dt
-    phys = float(np.median([physics_only_rtf(sc, r.log) for _ in range(n)]))
+    phys = physics_only_best(sc, [r.log] * n)
     return [row(f"open-loop RTF ({length:.0f} mm @ {sc.needle.speed:g} mm/s, {hz:.0f} Hz physics, median of {n})",
                 med, "x", ">= 100x", med >= 100),
-            row("  physics-only RTF of the same ticks (the run's joint references, mj_step only)", phys, "x",
-                "info", None),
+            row("  physics-only RTF of the same ticks (the run's joint references, mj_step only; best pass)", phys,
+                "x", "info", None),
             row("open-loop RTF / physics-only RTF (issue 16 target)", med / phys, "ratio", ">= 0.6",
                 med / phys >= 0.6)]
 
@@ -207,6 +207,13 @@ def physics_only_rtf(sc: Any, log: dict[str, np.ndarray], target: int = 1) -> fl
         io.set_tissue(tissue, s)
         plant.step(sim, n_sub)
     return len(refs) * dt / (time.perf_counter() - t0)
+
+
+def physics_only_best(sc: Any, logs: list[dict[str, np.ndarray]], passes: int = 2) -> float:
+    """The best :func:`physics_only_rtf` over ``passes`` passes of each log: the physics cost least
+    disturbed by other load on the machine (single passes vary by up to 1.5x on a shared VM), so a
+    ratio of a loop's RTF to it errs on the low side."""
+    return max(physics_only_rtf(sc, log) for log in logs for _ in range(passes))
 
 
 @dataclasses.dataclass
@@ -245,7 +252,7 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
                 float(np.median(rtf)), "x", ">= 50x", float(np.median(rtf)) >= 50),
             row("Case II RTF (co-sim loop only = summary realtime_factor)",
                 float(np.median(rtf_loop)), "x", ">= 50x", float(np.median(rtf_loop)) >= 50)]
-    phys = float(np.median([physics_only_rtf(sc, r.log) for r in ii if r.log is not None]))
+    phys = physics_only_best(sc, [r.log for r in ii if r.log is not None])
     ratio = float(np.median(rtf_loop)) / phys
     rows += [row("  physics-only RTF of the same ticks (the runs' joint references, mj_step only)", phys, "x",
                  "info", None),

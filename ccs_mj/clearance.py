@@ -66,6 +66,7 @@ class ShaftMonitor:
         self.exact_below = float(exact_below_mm)
         m = len(self.radius)
         self._last: np.ndarray | None = None  # last shaft point
+        self._last_l: list[float] = []  # ... as floats (the per-tick distance test)
         self._seg_a: list[list[np.ndarray]] = [[] for _ in range(m)]  # candidate segments per obstacle
         self._seg_b: list[list[np.ndarray]] = [[] for _ in range(m)]
         self._arr: list[tuple[np.ndarray, np.ndarray] | None] = [None] * m  # stacked candidates (cache)
@@ -79,19 +80,21 @@ class ShaftMonitor:
     def advance(self, tip: np.ndarray, t: float, centers: np.ndarray) -> None:
         """The tip moved to ``tip`` by insertion: extend the shaft when it travelled ``spacing``."""
         p = np.asarray(tip, float)
+        pl = p.tolist()
         if self._last is None:
-            self._last = p.copy()
+            self._last, self._last_l = p.copy(), pl
             return
-        if math.dist(p.tolist(), self._last.tolist()) < self.spacing:  # floats: the same distance, faster
+        if math.dist(pl, self._last_l) < self.spacing:  # floats: the same distance, faster
             return
         self._add_segment(self._last, p, t, centers)
-        self._last = p.copy()
+        self._last, self._last_l = p.copy(), pl
 
     def jump(self, before: np.ndarray, after: np.ndarray, t: float, centers: np.ndarray) -> None:
         """A disturbance moved the tip from ``before`` to ``after``: close the shaft at ``before``, restart."""
         if self._last is not None and math.dist(before, self._last) > 0.0:
             self._add_segment(self._last, np.asarray(before, float), t, centers)
         self._last = np.asarray(after, float).copy()
+        self._last_l = self._last.tolist()
 
     def _add_segment(self, a: np.ndarray, b: np.ndarray, t: float, centers: np.ndarray) -> None:
         a, b = a.copy(), b.copy()
@@ -132,6 +135,18 @@ class ShaftMonitor:
     def tip_clearance(self, tip: np.ndarray, centers: np.ndarray) -> np.ndarray:
         """(M,) clearance of the tip point to each obstacle [mm] (compiled: the per-tick path)."""
         return _tip_clearance(np.asarray(tip, float), np.asarray(centers, float), self.radius, self.needle_r)
+
+
+@numba.njit(cache=True, nogil=True)
+def array_min(a: np.ndarray) -> float:
+    """``float(a.min(initial=inf))`` of a 1-d array (NaN propagates), without NumPy's per-call overhead."""
+    m = math.inf
+    for x in a:
+        if x != x:
+            return x
+        if x < m:
+            m = x
+    return m
 
 
 @numba.njit(cache=True, nogil=True)

@@ -29,7 +29,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ccs_mj.clearance import ShaftMonitor
+from ccs_mj.clearance import ShaftMonitor, array_min
 from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.estimation import TipEKF
@@ -302,7 +302,7 @@ def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray,
     """Record the first contact (clearance ≤ 0) of the tip or the shaft; a tip pushed in by a
     disturbance at its own tick is counted apart, for as long as that contact lasts.
     Returns the tick's tip and shaft clearances (the minima over the obstacles, inf without any)."""
-    tip_min, shaft_min = float(tip_c.min(initial=math.inf)), float(shaft_c.min(initial=math.inf))
+    tip_min, shaft_min = array_min(tip_c), array_min(shaft_c)
     run.tip_clearance, run.shaft_clearance = tip_min, shaft_min
     tip_in = tip_min <= 0.0
     if tip_in and (disturbed or run.in_disturbance_contact):

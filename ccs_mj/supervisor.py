@@ -76,16 +76,17 @@ class SafetySupervisor:
         self.reach = np.asarray(reach, float) + needle_radius + params.margin_mm + params.spacing_mm
         self._shaft: list[np.ndarray] = []  # shaft points that can ever be at risk
         self._shaft_arr: np.ndarray | None = None  # the same, stacked (rebuilt when a point is added)
-        self._last: np.ndarray | None = None
+        self._last: list[float] | None = None  # the last kept tip position, as floats
         self.stats = SupervisorStats()
         self.paused_since: float | None = None
 
     def record(self, tip: np.ndarray) -> None:
         """Keep the tip position as shaft when it travelled ``spacing_mm`` (tip from the tick)."""
-        p = np.asarray(tip[:3], float)
-        if self._last is not None and math.dist(p.tolist(), self._last.tolist()) < self.p.spacing_mm:
+        pl = [float(v) for v in tip[:3]] if not isinstance(tip, np.ndarray) else tip[:3].tolist()
+        if self._last is not None and math.dist(pl, self._last) < self.p.spacing_mm:
             return
-        self._last = p.copy()
+        self._last = pl
+        p = np.array(pl)
         if len(self.p0) and (row_norms(self.p0 - p) <= self.reach).any():
             self._shaft.append(p.copy())
             self._shaft_arr = None

@@ -356,7 +356,7 @@ class ChainedTracker:
         if self.case == "intraop" and self.pending is None and tick.target[0] - q[0] > self.ctrl.replan.stop_replan_mm:
             due = tick.joints[0] >= self.next_replan_mm
             if not due and self.ctrl.replan.replan_deviation_mm > 0:  # event trigger, e.g. after a disturbance
-                due = math.dist(p, q[:3]) > self.ctrl.replan.replan_deviation_mm
+                due = math.dist(p, q[:3].tolist()) > self.ctrl.replan.replan_deviation_mm
             if due:
                 self.next_replan_mm = tick.joints[0] + self.params.replan_interval_mm
                 self._replan(tick, (max(vx, 0.0), wy, wz))

@@ -434,8 +434,9 @@ class ArcSampler:
         self.seg = np.ascontiguousarray(np.column_stack([ref.starts, ref.tangents, ref.normals, ref.curvatures,
                                                          ref.sigma_starts[:n]]), float)
         self.total = float(ref.total_length)
-        self.end_p = [float(v) for v in ref.end_point]
-        self.end = np.array([*self.end_p, *(float(v) for v in ref.end_tangent), self.total])
+        end_p, end_t = ref.frame(self.total)[:2]
+        self.end_p = end_p.tolist()
+        self.end = np.array([*self.end_p, *end_t.tolist(), self.total])
 
     def point(self, sigma: float) -> tuple[float, float, float]:
         """p(σ) alone: ``sample(sigma)[0]`` (the supervisor's look-ahead)."""

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 
 from ccs_mj.clearance import row_norms
@@ -103,12 +104,13 @@ class SafetySupervisor:
         """
         if not len(self.required):
             return True
-        pts = ahead if not self._shaft else np.concatenate([ahead, np.asarray(self._shaft)])
-        if not len(pts):
+        if self._shaft and self._shaft_arr is None:
+            self._shaft_arr = np.array(self._shaft)
+        shaft = self._shaft_arr if self._shaft else _NO_POINTS
+        if not len(ahead) and not len(shaft):
             return True
-        rel = pts[:, None, :] - np.asarray(p0, float)[None]
-        d = np.sqrt(np.einsum("nki,nki->nk", rel, rel).min(axis=0))
-        return bool(np.all(d - amplitude - self.required > _CLEAR_EPS_MM))
+        return _clear(np.ascontiguousarray(ahead, float), shaft, np.ascontiguousarray(p0, float),
+                      np.ascontiguousarray(amplitude, float), self.required, _CLEAR_EPS_MM)
 
     def _gaps(self, motion: ObstacleMotion | None, centers: np.ndarray, pts: np.ndarray, lo: np.ndarray,
               hi: np.ndarray) -> np.ndarray:
@@ -151,3 +153,21 @@ class SafetySupervisor:
 
     def pause_expired(self, t: float) -> bool:
         return self.paused_since is not None and t - self.paused_since >= self.p.pause_limit_s
+
+
+_NO_POINTS = np.zeros((0, 3))
+
+
+@numba.njit(cache=True, nogil=True)
+def _clear(ahead: np.ndarray, shaft: np.ndarray, p0: np.ndarray, amplitude: np.ndarray, required: np.ndarray,
+           eps: float) -> bool:
+    """min over the points (ahead, then shaft) of |point − p0_k| − A_k − required_k > eps for every k."""
+    for k in range(p0.shape[0]):
+        best = math.inf
+        for pts in (ahead, shaft):
+            for i in range(pts.shape[0]):
+                dx, dy, dz = pts[i, 0] - p0[k, 0], pts[i, 1] - p0[k, 1], pts[i, 2] - p0[k, 2]
+                best = min(best, dx * dx + dy * dy + dz * dz)
+        if not math.sqrt(best) - amplitude[k] - required[k] > eps:
+            return False
+    return True

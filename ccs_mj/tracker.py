@@ -221,7 +221,7 @@ class ChainedTracker:
         q = tick.tip.copy()
         h = self.ctrl.replan.handover_ticks * self.dt
         if h > 0:
-            q = kin.rk4_step(q, np.array(v), self.k, h)
+            q = np.array(kin.rk4_step_floats(q.tolist(), v, self.k, h))  # = rk4_step bit for bit, on floats
         start = start_state_of(q, self.k)
         radii = self.world.radii(tick.t) if self.world is not None and self.world.estimated else None
         base = self.problem if self.problem.k == self.k else self.problem.with_k(self.k)

@@ -156,8 +156,10 @@ class Planner:
         if not (self.rho_min <= rho <= self.rho_max and td > 0.0):
             return None
         rot = None
+        bl = b_in.tolist()
+        has_b = bool(bl[0] or bl[1] or bl[2])  # b_in.any() on floats
         if limit is not None:
-            rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
+            rot = rotation_angle(bl, b, tl) if has_b else 0.0
             if limit[0] + self.seg_cost(rho, rot, math.inf) >= limit[1]:
                 return None
         n = np.array(n)
@@ -165,7 +167,7 @@ class Planner:
         if dmin is None:
             return None
         if rot is None:
-            rot = rotation_angle(b_in.tolist(), b, tl) if b_in.any() else 0.0
+            rot = rotation_angle(bl, b, tl) if has_b else 0.0
         return rho, phi, L, n, np.array(b), np.array(tq), rot, dmin
 
     def seg_cost(self, rho: float, rot: float, dmin: float) -> float:
@@ -218,7 +220,8 @@ class Planner:
             i_par, rho, n, b, t_new, L_new, rot, dmin, c_new = best
             i_new = tree.add(i_par, q_new, t_new, b, rho, n, L_new, rot, c_new - tree.cost[i_par], dmin)
             self._opt_neighbors(tree, i_new, ahead)
-            if np.sum((q_new - self.goal) ** 2) <= self.tol ** 2:
+            gx, gy, gz = (q_new[0] - goal[0], q_new[1] - goal[1], q_new[2] - goal[2])
+            if gx * gx + gy * gy + gz * gz <= self.tol ** 2:  # = np.sum((q_new - goal) ** 2), on floats
                 return i_new, j
         return None, max_iter
 

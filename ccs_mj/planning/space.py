@@ -36,6 +36,7 @@ class Sampler:
         hi[0] = max(root[0], goal[0])
         self.lo = np.maximum(lo, problem.workspace_min)
         self.hi = np.minimum(hi, problem.workspace_max)
+        self.span = self.hi - self.lo
         self.goal = goal
         self.bias = params.goal_bias
         self.rng = rng
@@ -45,7 +46,7 @@ class Sampler:
         u = self.rng.random(4)
         if u[0] < self.bias:
             return self.goal, True
-        return self.lo + u[1:] * (self.hi - self.lo), False
+        return self.lo + u[1:] * self.span, False
 
 
 def nearest(P: np.ndarray, T: np.ndarray, q: np.ndarray, rho_min: float, rho_max: float) -> int | None:

@@ -39,13 +39,41 @@ def row_norms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.add.reduce(x * x, axis=-1))
 
 
+@numba.njit(cache=True, nogil=True)
+def _segment_distance(cx: float, cy: float, cz: float, ax: float, ay: float, az: float, bx: float, by: float,
+                      bz: float) -> float:
+    """Distance from the point c to the segment a–b [mm] (the one formula; sums in the order x, y, z)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    den = abx * abx + aby * aby + abz * abz
+    s = ((cx - ax) * abx + (cy - ay) * aby + (cz - az) * abz) / den if den > 0.0 else 0.0
+    s = min(max(s, 0.0), 1.0)
+    dx, dy, dz = ax + s * abx - cx, ay + s * aby - cy, az + s * abz - cz
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@numba.vectorize(cache=True)
+def _segment_distance_v(cx: float, cy: float, cz: float, ax: float, ay: float, az: float, bx: float, by: float,
+                        bz: float) -> float:
+    return _segment_distance(cx, cy, cz, ax, ay, az, bx, by, bz)
+
+
 def point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from points ``c`` to segments ``a``–``b`` (all (..., 3), broadcasting) [mm]."""
-    ab = b - a
-    den = np.einsum("...i,...i->...", ab, ab)
-    s = np.where(den > 0.0, np.einsum("...i,...i->...", c - a, ab) / np.where(den > 0.0, den, 1.0), 0.0)
-    s = np.clip(s, 0.0, 1.0)
-    return row_norms(a + s[..., None] * ab - c)
+    c, a, b = (np.asarray(v, float) for v in (c, a, b))
+    return _segment_distance_v(c[..., 0], c[..., 1], c[..., 2], a[..., 0], a[..., 1], a[..., 2],
+                               b[..., 0], b[..., 1], b[..., 2])
+
+
+@numba.njit(cache=True, nogil=True)
+def _min_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """min over the segments a[j]–b[j] (n, 3) of the distance from the point ``c`` (3,) (NaN propagates)."""
+    m = math.inf
+    for j in range(a.shape[0]):
+        d = _segment_distance(c[0], c[1], c[2], a[j, 0], a[j, 1], a[j, 2], b[j, 0], b[j, 1], b[j, 2])
+        if d != d:
+            return d
+        m = min(m, d)
+    return m
 
 
 class ShaftMonitor:
@@ -127,7 +155,7 @@ class ShaftMonitor:
             if self._arr[i] is None:
                 self._arr[i] = (np.array(self._seg_a[i]), np.array(self._seg_b[i]))
             a, b = self._arr[i]
-            d = float(point_segment_distance(centers[i], a, b).min())
+            d = _min_segment_distance(np.asarray(centers[i], float), a, b)
             self._d[i], self._t0[i] = d, t
             out[i] = d - self._r[i] - self.needle_r
         return out

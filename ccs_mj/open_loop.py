@@ -6,6 +6,7 @@ name says ``_deg``.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -50,11 +51,11 @@ class OpenLoopProgram:
         self.steps = steps
         self.v_d = v_d
         self.length_mm = length_mm
-        self._ends = np.array([s.until_mm for s in steps])
+        self._ends = [float(s.until_mm) for s in steps]
 
     def stylet_at(self, s_mm: float) -> tuple[float, float]:
         """(δ [mm], θ [rad]) the program asks for at inserted length ``s_mm``."""
-        i = min(int(np.searchsorted(self._ends, s_mm, side="right")), len(self.steps) - 1)
+        i = min(bisect.bisect_right(self._ends, s_mm), len(self.steps) - 1)  # = np.searchsorted(side="right")
         return self.steps[i].delta, math.radians(self.steps[i].theta_deg)
 
     def command(self, tick: Tick) -> Command:

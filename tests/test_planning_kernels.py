@@ -3,7 +3,6 @@ where the planner keeps the value (sample points, f_C distances), and the cache 
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import importlib
 import inspect
@@ -13,9 +12,9 @@ import numpy as np
 import pytest
 from ccs_mj.controllers import reference
 from ccs_mj.controllers.reference import arc_position
+from test_planning_motion import _feasible_arcs_from_start  # tests/ is on sys.path (pytest's rootdir)
 
 from ccs_mj.planning import kernels
-from ccs_mj.planning.geometry import steer
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import random_problem
 from ccs_mj.planning.space import nearest
@@ -44,25 +43,6 @@ def test_arc_points_equal_the_numpy_arc_formula_bit_for_bit():
         assert kernels._point(p, t, n, rho, s) == tuple(want.tolist())
 
 
-def _arcs(prob, rng, count=300):
-    """Random arcs from the start that pass the geometric checks: (Validator.motion args, samples (3, m))."""
-    geometry_only = Validator(dataclasses.replace(prob, obstacle_centers=np.zeros((0, 3)), obstacle_radii=np.zeros(0),
-                                                  motion=None), PRM)
-    p, t = prob.start.position, prob.start.tangent
-    for _ in range(count):
-        q = np.array([rng.uniform(5, prob.goal[0]), *rng.uniform(-40, 40, 2)])
-        arc = steer(p.tolist(), t.tolist(), q.tolist())
-        if arc is None:
-            continue
-        rho, phi, length, td, n, _b, _tq = arc
-        n = np.array(n)
-        if geometry_only.motion(p, t, n, rho, phi, length, td) is None:
-            continue
-        m = max(2, int(math.ceil(length / PRM.sample_spacing_mm)) + 1)
-        s = np.arange(m) * (length / (m - 1))
-        yield (p, t, n, rho, phi, length, td), arc_position(p[:, None], t[:, None], n[:, None], rho, s, np)
-
-
 @pytest.mark.parametrize("seed", range(8))
 def test_static_clearance_is_the_numpy_sample_test_and_distance(seed):
     prob = random_problem(seed)
@@ -73,7 +53,11 @@ def test_static_clearance_is_the_numpy_sample_test_and_distance(seed):
         pytest.skip("start inside the margin (the escape rule has its own tests)")
     c = prob.obstacle_centers
     seen = {True: 0, False: 0}
-    for args, P in _arcs(prob, np.random.default_rng(seed)):
+    for args, _s, _pts in _feasible_arcs_from_start(prob, np.random.default_rng(seed), count=300):
+        p, t, n, rho, _phi, length = args[:6]
+        m = max(2, int(math.ceil(length / PRM.sample_spacing_mm)) + 1)
+        s = np.arange(m) * (length / (m - 1))  # the planner's arc lengths and samples (3, m)
+        P = arc_position(p[:, None], t[:, None], n[:, None], rho, s, np)
         dx, dy, dz = (P[i][None, :] - c[:, i][:, None] for i in range(3))
         d2 = dx * dx + dz * dz + dy * dy  # (K, m), the planner's order
         blocked = bool(np.any(d2 < val.required_sq[:, None]))

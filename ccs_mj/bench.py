@@ -167,23 +167,23 @@ def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
     sc = _paper(False)
     length = 5.0 if quick else 185.0
     n = repeats or (1 if quick else 3)
-    rtf, sim_t = [], 0.0
+    rtf, phys = [], []
     for rep in range(n):
         prog = OpenLoopProgram((ProgramStep(math.inf, 2.0, 90.0),), sc.needle.speed, length)
         t0 = time.perf_counter()
         r = run_commander(sc, 1, prog, np.random.default_rng(rep), seed=rep)
         wall = time.perf_counter() - t0
-        sim_t = r.summary["sim_time_s"]
-        rtf.append(sim_t / wall)
+        rtf.append(r.summary["sim_time_s"] / wall)
+        phys.append(physics_only_best(sc, [r.log]))
     med = float(np.median(rtf))
+    ratio = float(np.median(np.array(rtf) / np.array(phys)))
     hz = 1.0 / sc.sim.physics_dt
-    phys = physics_only_best(sc, [r.log] * n)
     return [row(f"open-loop RTF ({length:.0f} mm @ {sc.needle.speed:g} mm/s, {hz:.0f} Hz physics, median of {n})",
                 med, "x", ">= 100x", med >= 100),
-            row("  physics-only RTF of the same ticks (the run's joint references, mj_step only; best pass)", phys,
-                "x", "info", None),
-            row("open-loop RTF / physics-only RTF (issue 16 target)", med / phys, "ratio", ">= 0.6",
-                med / phys >= 0.6)]
+            row("  physics-only RTF of the same ticks (the run's joint references, mj_step only; median of the "
+                "runs' best passes)", float(np.median(phys)), "x", "info", None),
+            row("open-loop RTF / physics-only RTF (issue 16 target; median of the runs' ratios)", ratio, "ratio",
+                ">= 0.6", ratio >= 0.6)]
 
 
 def physics_only_rtf(sc: Any, log: dict[str, np.ndarray], target: int = 1) -> float:
@@ -252,12 +252,13 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
                 float(np.median(rtf)), "x", ">= 50x", float(np.median(rtf)) >= 50),
             row("Case II RTF (co-sim loop only = summary realtime_factor)",
                 float(np.median(rtf_loop)), "x", ">= 50x", float(np.median(rtf_loop)) >= 50)]
-    phys = physics_only_best(sc, [r.log for r in ii if r.log is not None])
-    ratio = float(np.median(rtf_loop)) / phys
-    rows += [row("  physics-only RTF of the same ticks (the runs' joint references, mj_step only)", phys, "x",
-                 "info", None),
-             row("Case II loop RTF / physics-only RTF (issue 16 target)", ratio if math.isfinite(ratio) else None,
-                 "ratio", ">= 0.4", ratio >= 0.4 if math.isfinite(ratio) else None)]
+    phys = [physics_only_best(sc, [r.log]) for r in ii if r.log is not None]
+    ratio = float(np.median(np.array(rtf_loop) / np.array(phys)))  # each run against its own ticks
+    rows += [row("  physics-only RTF of the same ticks (the runs' joint references, mj_step only; median of the "
+                 "runs' best passes)", float(np.median(phys)), "x", "info", None),
+             row("Case II loop RTF / physics-only RTF (issue 16 target; median of the runs' ratios)",
+                 ratio if math.isfinite(ratio) else None, "ratio", ">= 0.4",
+                 ratio >= 0.4 if math.isfinite(ratio) else None)]
     # time shares: one more run with the targeted timers installed (and the planner's work counted)
     timers = Timers()
     with timed(timers), planner_work() as work:

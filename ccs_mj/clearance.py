@@ -65,6 +65,15 @@ def point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
 
 
 @numba.njit(cache=True, nogil=True)
+def _points_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances (M,) of the points ``c`` (M, 3) to the one segment ``a``–``b`` (3,)."""
+    out = np.empty(c.shape[0])
+    for i in range(c.shape[0]):
+        out[i] = _segment_distance(c[i, 0], c[i, 1], c[i, 2], a[0], a[1], a[2], b[0], b[1], b[2])
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _min_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     """min over the segments a[j]–b[j] (n, 3) of the distance from the point ``c`` (3,) (NaN propagates)."""
     m = math.inf
@@ -126,10 +135,10 @@ class ShaftMonitor:
 
     def _add_segment(self, a: np.ndarray, b: np.ndarray, t: float, centers: np.ndarray) -> None:
         a, b = a.copy(), b.copy()
-        near = point_segment_distance(self.p0, a, b) <= self.reach
+        near = _points_segment_distance(self.p0, a, b) <= self.reach
         if not near.any():
             return
-        d_now = point_segment_distance(np.asarray(centers, float)[near], a, b)
+        d_now = _points_segment_distance(np.ascontiguousarray(np.asarray(centers, float)[near]), a, b)
         for j, i in enumerate(np.flatnonzero(near)):
             self._seg_a[i].append(a)
             self._seg_b[i].append(b)

@@ -159,12 +159,27 @@ def _paper(quick: bool) -> Any:
     return sc
 
 
+_WARM: list[bool] = []
+
+
+def warm_up() -> None:
+    """Once per process: a 2 s Case II run, so that the compiled kernels (numba; planner, law, tip model,
+    clearances) are compiled or loaded from their disk cache before anything is timed: a one-time
+    cost of a process (README: *Known limitations*), not of a tick."""
+    if not _WARM:
+        from ccs_mj.runner import run_closed_loop
+
+        run_closed_loop(_paper(True), 1, 0, "intraop", np.random.default_rng(0))
+        _WARM.append(True)
+
+
 def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
     """Open-loop insertion (δ = 2 mm, θ = 90°) of 185 mm at v_d = 1 mm/s, 1 kHz physics; median RTF."""
     from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
     from ccs_mj.runner import run_commander
 
     sc = _paper(False)
+    warm_up()
     length = 5.0 if quick else 185.0
     n = repeats or (1 if quick else 3)
     rtf, phys = [], []
@@ -244,6 +259,7 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
     """Case II target 1: median RTF, time shares (one timed run), replan latency; ``runs`` gets the runs."""
     sc = _paper(quick)
     n = 1 if quick else 3
+    warm_up()
     ii = [closed_loop_run(sc, "intraop", 1, seed) for seed in range(n)]
     runs.extend(ii)
     rtf = [r.sim_s / r.wall_s for r in ii]

@@ -124,3 +124,16 @@ def test_a_shaft_contact_is_reported_loudly(swept):
     assert s["collided"] and s["outcome"] == "collided" and s["collision"]["part"] == "shaft"
     assert s["collision"]["depth_mm"] >= 0 and s["collision"]["obstacle"] == 0
     assert outcome_line(s).startswith("outcome: COLLIDED (shaft)")
+
+
+def test_array_min_is_numpy_min_with_nan_and_empty():
+    from ccs_mj.clearance import array_min
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        a = rng.normal(size=int(rng.integers(0, 8)))
+        if a.size and rng.random() < 0.2:
+            a[int(rng.integers(0, a.size))] = np.nan
+        want = float(a.min(initial=np.inf))
+        got = array_min(a)
+        assert (math.isnan(got) and math.isnan(want)) or got == want

@@ -31,6 +31,7 @@ import argparse
 import contextlib
 import cProfile
 import dataclasses
+import functools
 import importlib.util
 import io
 import json
@@ -159,18 +160,14 @@ def _paper(quick: bool) -> Any:
     return sc
 
 
-_WARM: list[bool] = []
-
-
+@functools.cache
 def warm_up() -> None:
     """Once per process: a 2 s Case II run, so that the compiled kernels (numba; planner, law, tip model,
     clearances) are compiled or loaded from their disk cache before anything is timed: a one-time
     cost of a process (README: *Known limitations*), not of a tick."""
-    if not _WARM:
-        from ccs_mj.runner import run_closed_loop
+    from ccs_mj.runner import run_closed_loop
 
-        run_closed_loop(_paper(True), 1, 0, "intraop", np.random.default_rng(0))
-        _WARM.append(True)
+    run_closed_loop(_paper(True), 1, 0, "intraop", np.random.default_rng(0))
 
 
 def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:

@@ -138,7 +138,7 @@ class ShaftMonitor:
         near = _points_segment_distance(self.p0, a, b) <= self.reach
         if not near.any():
             return
-        d_now = _points_segment_distance(np.ascontiguousarray(np.asarray(centers, float)[near]), a, b)
+        d_now = _points_segment_distance(np.asarray(centers, float)[near], a, b)
         for j, i in enumerate(np.flatnonzero(near)):
             self._seg_a[i].append(a)
             self._seg_b[i].append(b)

@@ -155,10 +155,14 @@ def _advance_tip(q: np.ndarray, s0: float, dl0: float, th0: float, s1: float, dl
     a1, b1 = dl1 * math.cos(th1), dl1 * math.sin(th1)
     beta, gamma = q[3], q[4]
     kd = k * ds
+
+    def ang(tau: float) -> tuple[float, float]:  # β, γ at the fraction tau of the tick (exact quadratics)
+        return (beta + kd * (a0 * tau + 0.5 * (a1 - a0) * tau * tau),
+                gamma + kd * (b0 * tau + 0.5 * (b1 - b0) * tau * tau))
+
     px = py = pz = 0.0
     for tau, w in ((0.0, 1.0), (0.5, 4.0), (1.0, 1.0)):
-        bt = beta + kd * (a0 * tau + 0.5 * (a1 - a0) * tau * tau)
-        gt = gamma + kd * (b0 * tau + 0.5 * (b1 - b0) * tau * tau)
+        bt, gt = ang(tau)
         cb = math.cos(bt)
         px += w * math.cos(gt) * cb
         py += w * math.sin(gt) * cb
@@ -166,8 +170,7 @@ def _advance_tip(q: np.ndarray, s0: float, dl0: float, th0: float, s1: float, dl
     f = ds / 6.0
     out = np.empty(7)
     out[0], out[1], out[2] = q[0] + f * px, q[1] + f * py, q[2] + f * pz
-    out[3] = beta + kd * (a0 + 0.5 * (a1 - a0))
-    out[4] = gamma + kd * (b0 + 0.5 * (b1 - b0))
+    out[3], out[4] = ang(1.0)
     out[5], out[6] = a1, b1
     return out
 

@@ -83,14 +83,20 @@ class SafetySupervisor:
 
     def record(self, tip: np.ndarray) -> None:
         """Keep the tip position as shaft when it travelled ``spacing_mm`` (tip from the tick)."""
-        pl = [float(v) for v in tip[:3]] if not isinstance(tip, np.ndarray) else tip[:3].tolist()
+        pl = np.asarray(tip, float)[:3].tolist()
         if self._last is not None and math.dist(pl, self._last) < self.p.spacing_mm:
             return
         self._last = pl
         p = np.array(pl)
         if len(self.p0) and (row_norms(self.p0 - p) <= self.reach).any():
-            self._shaft.append(p.copy())
+            self._shaft.append(p)
             self._shaft_arr = None
+
+    def _shaft_points(self) -> np.ndarray:
+        """The recorded shaft points (n, 3), stacked once per added point."""
+        if self._shaft_arr is None:
+            self._shaft_arr = np.array(self._shaft).reshape(-1, 3)
+        return self._shaft_arr
 
     def clear(self, ahead: np.ndarray, p0: np.ndarray, amplitude: np.ndarray) -> bool:
         """True when no obstacle can come within its required distance of the points ``ahead`` (n, 3)
@@ -104,9 +110,7 @@ class SafetySupervisor:
         """
         if not len(self.required):
             return True
-        if self._shaft and self._shaft_arr is None:
-            self._shaft_arr = np.array(self._shaft)
-        shaft = self._shaft_arr if self._shaft else _NO_POINTS
+        shaft = self._shaft_points()
         if not len(ahead) and not len(shaft):
             return True
         return _clear(np.ascontiguousarray(ahead, float), shaft, np.ascontiguousarray(p0, float),
@@ -131,9 +135,7 @@ class SafetySupervisor:
         """Is a recorded shaft point predicted too close within the horizon's time?"""
         if not self._shaft or not len(self.required):
             return False
-        if self._shaft_arr is None:
-            self._shaft_arr = np.array(self._shaft)
-        pts = self._shaft_arr
+        pts = self._shaft_points()
         lo = np.full(len(pts), t)
         hi = lo + self.p.horizon_mm / self.v_d
         return bool(self._gaps(motion, centers, pts, lo, hi).min() < -self.p.margin_mm)
@@ -153,9 +155,6 @@ class SafetySupervisor:
 
     def pause_expired(self, t: float) -> bool:
         return self.paused_since is not None and t - self.paused_since >= self.p.pause_limit_s
-
-
-_NO_POINTS = np.zeros((0, 3))
 
 
 @numba.njit(cache=True, nogil=True)

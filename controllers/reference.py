@@ -34,7 +34,7 @@ from ccs_mj.controllers.chained import (
 )
 from numba.extending import register_jitable
 
-__all__ = ["ArcReference", "arc_offsets", "arc_offsets_float", "arc_point", "arc_position", "arc_tangent",
+__all__ = ["ArcReference", "arc_offsets", "arc_offsets_one", "arc_point", "arc_position", "arc_tangent",
            "rotate_normal", "reference_chained", "state_on_reference"]
 
 _TOL_UNIT = 1e-6
@@ -84,22 +84,18 @@ def arc_offsets(kappa: float, s: Any, trig: Any = math) -> tuple[Any, Any]:
         safe = np.where(straight, 1.0, kappa)
         a = kappa * s
         return np.where(straight, s, np.sin(a) / safe), np.where(straight, 0.0 * s, 2.0 * np.sin(0.5 * a) ** 2 / safe)
-    if trig is math:
-        return arc_offsets_float(kappa, s)
+    return arc_offsets_one(kappa, s, trig)
+
+
+@register_jitable
+def arc_offsets_one(kappa: float, s: Any, trig: Any = math) -> tuple[Any, Any]:
+    """:func:`arc_offsets` of one curvature κ (a number): ``s`` a float with :mod:`math` (also compiled,
+    as it is, into the kernels of :class:`ArcSampler` and :mod:`ccs_mj.planning.kernels`) or an array
+    with :mod:`numpy`."""
     if kappa == 0.0:
         return s, 0.0 * s
     a = kappa * s
     return trig.sin(a) / kappa, 2.0 * trig.sin(0.5 * a) ** 2 / kappa
-
-
-@register_jitable
-def arc_offsets_float(kappa: float, s: float) -> tuple[float, float]:
-    """:func:`arc_offsets` of one arc on floats with :mod:`math` (also compiled, as it is, into the
-    planner's kernels: :mod:`ccs_mj.planning.kernels`)."""
-    if kappa == 0.0:
-        return s, 0.0 * s
-    a = kappa * s
-    return math.sin(a) / kappa, 2.0 * math.sin(0.5 * a) ** 2 / kappa
 
 
 def arc_position(p: Any, t: Any, n: Any, kappa: float, s: Any, trig: Any = math) -> Any:
@@ -423,7 +419,7 @@ class ArcSampler:
     """(p, p', p'', p''') of an :class:`ArcReference` at arc length σ, compiled (the per-tick path).
 
     Equal to :meth:`ArcReference.sample` to round-off (``tests/test_fast.py``), through the same
-    arc formula (:func:`arc_offsets_float`), without NumPy's per-call overhead on 3-vectors: the
+    arc formula (:func:`arc_offsets_one`), without NumPy's per-call overhead on 3-vectors: the
     reference is packed once into ``seg`` (n, 11), rows [p_i, t_i, n_i, κ_i, σ_i], and ``end`` (7,),
     [end point, end tangent, total length], for the compiled :func:`_sample`. :meth:`track` runs one
     tick of the chained-form law (:func:`ccs_mj.controllers.chained.control_components`) on it.
@@ -482,7 +478,7 @@ def _arc(seg: np.ndarray, sigma: float) -> tuple[int, float, tuple[float, float,
     s = sigma - seg[i, 10]
     kap = seg[i, 9]
     if kap > 0.0:
-        c1, c2 = arc_offsets_float(kap, s)
+        c1, c2 = arc_offsets_one(kap, s)
     else:
         c1, c2 = s, 0.0
     return i, s, (seg[i, 0] + c1 * seg[i, 3] + c2 * seg[i, 6], seg[i, 1] + c1 * seg[i, 4] + c2 * seg[i, 7],

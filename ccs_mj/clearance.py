@@ -64,114 +64,173 @@ def point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
                                b[..., 0], b[..., 1], b[..., 2])
 
 
-@numba.njit(cache=True, nogil=True)
-def _points_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances (M,) of the points ``c`` (M, 3) to the one segment ``a``–``b`` (3,)."""
-    out = np.empty(c.shape[0])
-    for i in range(c.shape[0]):
-        out[i] = _segment_distance(c[i, 0], c[i, 1], c[i, 2], a[0], a[1], a[2], b[0], b[1], b[2])
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _min_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    """min over the segments a[j]–b[j] (n, 3) of the distance from the point ``c`` (3,) (NaN propagates)."""
-    m = math.inf
-    for j in range(a.shape[0]):
-        d = _segment_distance(c[0], c[1], c[2], a[j, 0], a[j, 1], a[j, 2], b[j, 0], b[j, 1], b[j, 2])
-        if d != d:
-            return d
-        m = min(m, d)
-    return m
+# columns of ShaftMonitor._obs, one row per obstacle
+_PX, _PY, _PZ, _REACH, _VMAX, _RADIUS, _D, _T0 = range(8)
+# ShaftMonitor._st: the last shaft point and the constants; ShaftMonitor._ni: counts
+_LX, _LY, _LZ, _NEEDLE_R, _SPACING, _EXACT = range(6)
+_NSEG, _HAS_LAST = 0, 1  # then the candidate count of obstacle i at 2 + i
 
 
 class ShaftMonitor:
     """Tip and shaft clearance of one run, updated tick by tick (see the module docstring).
 
     ``p0`` (M, 3) centres of oscillation, ``radius`` (M,), ``amplitude`` (M,) and ``max_speed``
-    (M,) [mm/s] of the obstacles; ``needle_radius`` [mm].
+    (M,) [mm/s] of the obstacles; ``needle_radius`` [mm]. The state is a few flat arrays (the shaft's
+    segments, each obstacle's candidate segments and bound) that compiled kernels update in place:
+    :meth:`tick` is the loop's one call per tick (extend the shaft, both clearances, their minima).
     """
 
     def __init__(self, p0: np.ndarray, radius: np.ndarray, amplitude: np.ndarray, max_speed: np.ndarray,
                  needle_radius: float, *, spacing_mm: float = 0.1, exact_below_mm: float = EXACT_BELOW_MM) -> None:
-        self.p0 = np.asarray(p0, float).reshape(-1, 3)
-        self.radius = np.asarray(radius, float).reshape(-1)
-        self.reach = self.radius + np.asarray(amplitude, float).reshape(-1) + needle_radius + exact_below_mm
-        self.vmax = np.asarray(max_speed, float).reshape(-1)
+        p0 = np.asarray(p0, float).reshape(-1, 3)
+        self.radius = np.ascontiguousarray(np.asarray(radius, float).reshape(-1))
+        reach = self.radius + np.asarray(amplitude, float).reshape(-1) + needle_radius + exact_below_mm
         self.needle_r = float(needle_radius)
         self.spacing = float(spacing_mm)
         self.exact_below = float(exact_below_mm)
         m = len(self.radius)
-        self._last: np.ndarray | None = None  # last shaft point
-        self._last_l: list[float] = []  # ... as floats (the per-tick distance test)
-        self._seg_a: list[list[np.ndarray]] = [[] for _ in range(m)]  # candidate segments per obstacle
-        self._seg_b: list[list[np.ndarray]] = [[] for _ in range(m)]
-        self._arr: list[tuple[np.ndarray, np.ndarray] | None] = [None] * m  # stacked candidates (cache)
-        # per obstacle, as Python floats (the per-tick bound is scalar arithmetic)
-        self._d = [math.inf] * m  # centre-to-shaft distance at _t0 (or a lower bound then)
-        self._t0 = [0.0] * m
-        self._r, self._v = self.radius.tolist(), self.vmax.tolist()
+        # per obstacle: centre of oscillation, reach, max speed, radius, and the bound: the centre-to-shaft
+        # distance d at t0 (or a lower bound then)
+        self._obs = np.column_stack([p0, reach, np.asarray(max_speed, float).reshape(-1), self.radius,
+                                     np.full(m, math.inf), np.zeros(m)])
+        self._cap = 1024
+        self._seg = np.empty((self._cap, 6))  # the candidate segments a–b, in the order they were laid
+        self._idx = np.zeros((m, self._cap), np.int64)  # per obstacle: the rows of its candidates
+        self._ni = np.zeros(2 + m, np.int64)
+        self._st = np.array([0.0, 0.0, 0.0, self.needle_r, self.spacing, self.exact_below])
+        self._out = np.empty((2, m))  # the last tick() clearances: tip, shaft
+
+    @property
+    def tip_c(self) -> np.ndarray:
+        """(M,) the tip's clearances of the last :meth:`tick` [mm]."""
+        return self._out[0]
+
+    @property
+    def shaft_c(self) -> np.ndarray:
+        """(M,) the shaft's clearances of the last :meth:`tick` [mm]."""
+        return self._out[1]
+
+    def _room(self) -> None:
+        """A free segment row (a kernel lays at most one per call)."""
+        if self._ni[_NSEG] < self._cap:
+            return
+        self._cap *= 2
+        self._seg = np.concatenate([self._seg, np.empty_like(self._seg)])
+        self._idx = np.ascontiguousarray(np.concatenate([self._idx, np.zeros_like(self._idx)], axis=1))
 
     # -- the shaft ------------------------------------------------------------------------------
 
     def advance(self, tip: np.ndarray, t: float, centers: np.ndarray) -> None:
         """The tip moved to ``tip`` by insertion: extend the shaft when it travelled ``spacing``."""
-        p = np.asarray(tip, float)
-        pl = p.tolist()
-        if self._last is None:
-            self._last, self._last_l = p.copy(), pl
-            return
-        if math.dist(pl, self._last_l) < self.spacing:  # floats: the same distance, faster
-            return
-        self._add_segment(self._last, p, t, centers)
-        self._last, self._last_l = p.copy(), pl
+        self._room()
+        _advance(self._obs, self._seg, self._idx, self._ni, self._st, np.asarray(tip, float), t,
+                 np.asarray(centers, float))
 
     def jump(self, before: np.ndarray, after: np.ndarray, t: float, centers: np.ndarray) -> None:
         """A disturbance moved the tip from ``before`` to ``after``: close the shaft at ``before``, restart."""
-        if self._last is not None and math.dist(before, self._last) > 0.0:
-            self._add_segment(self._last, np.asarray(before, float), t, centers)
-        self._last = np.asarray(after, float).copy()
-        self._last_l = self._last.tolist()
-
-    def _add_segment(self, a: np.ndarray, b: np.ndarray, t: float, centers: np.ndarray) -> None:
-        a, b = a.copy(), b.copy()
-        near = _points_segment_distance(self.p0, a, b) <= self.reach
-        if not near.any():
-            return
-        d_now = _points_segment_distance(np.asarray(centers, float)[near], a, b)
-        for j, i in enumerate(np.flatnonzero(near)):
-            self._seg_a[i].append(a)
-            self._seg_b[i].append(b)
-            self._arr[i] = None
-            # the bound at t0 stays valid for the old segments; fold the new one in at its own time
-            old = self._d[i] - self._v[i] * (t - self._t0[i])
-            self._d[i] = min(old, float(d_now[j]))
-            self._t0[i] = t
+        self._room()
+        _jump(self._obs, self._seg, self._idx, self._ni, self._st, np.asarray(before, float),
+              np.asarray(after, float), t, np.asarray(centers, float))
 
     # -- clearances ---------------------------------------------------------------------------
 
     def shaft_clearance(self, t: float, centers: np.ndarray) -> np.ndarray:
         """(M,) clearance of the shaft to each obstacle at ``centers`` (M, 3): exact below ``exact_below_mm``."""
         out = np.empty(len(self.radius))
-        for i in range(len(self.radius)):
-            if not self._seg_a[i]:
-                out[i] = math.inf
-                continue
-            bound = self._d[i] - self._v[i] * (t - self._t0[i]) - self._r[i] - self.needle_r
-            if bound >= self.exact_below:
-                out[i] = bound
-                continue
-            if self._arr[i] is None:
-                self._arr[i] = (np.array(self._seg_a[i]), np.array(self._seg_b[i]))
-            a, b = self._arr[i]
-            d = _min_segment_distance(np.asarray(centers[i], float), a, b)
-            self._d[i], self._t0[i] = d, t
-            out[i] = d - self._r[i] - self.needle_r
+        _shaft_clearance(self._obs, self._seg, self._idx, self._ni, self._st, t, np.asarray(centers, float), out)
         return out
 
     def tip_clearance(self, tip: np.ndarray, centers: np.ndarray) -> np.ndarray:
-        """(M,) clearance of the tip point to each obstacle [mm] (compiled: the per-tick path)."""
-        return _tip_clearance(np.asarray(tip, float), np.asarray(centers, float), self.radius, self.needle_r)
+        """(M,) clearance of the tip point to each obstacle [mm]."""
+        out = np.empty(len(self.radius))
+        _tip_clearance(np.asarray(tip, float), np.asarray(centers, float), self.radius, self.needle_r, out)
+        return out
+
+    def tick(self, tip: np.ndarray, t: float, centers: np.ndarray) -> tuple[float, float]:
+        """One tick of the loop in one call: :meth:`advance` to ``tip`` (float64, position first), then
+        the tip's and the shaft's clearances to the obstacles at ``centers`` (M, 3) into :attr:`tip_c` and
+        :attr:`shaft_c`; returns their minima (inf without obstacles; NaN propagates)."""
+        self._room()
+        return _tick(self._obs, self._seg, self._idx, self._ni, self._st, tip, t, centers, self._out)
+
+
+@numba.njit(cache=True, nogil=True)
+def _lay(obs, seg, idx, ni, a0, a1, a2, b0, b1, b2, t, centers) -> None:
+    """Lay the segment a–b: a candidate of every obstacle it can ever reach, its distance now folded
+    into that obstacle's bound (the bound at t0 stays valid for the older candidates)."""
+    k = ni[_NSEG]
+    laid = False
+    for i in range(obs.shape[0]):
+        if _segment_distance(obs[i, _PX], obs[i, _PY], obs[i, _PZ], a0, a1, a2, b0, b1, b2) > obs[i, _REACH]:
+            continue
+        if not laid:
+            seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3], seg[k, 4], seg[k, 5] = a0, a1, a2, b0, b1, b2
+            ni[_NSEG] += 1
+            laid = True
+        idx[i, ni[2 + i]] = k
+        ni[2 + i] += 1
+        d_now = _segment_distance(centers[i, 0], centers[i, 1], centers[i, 2], a0, a1, a2, b0, b1, b2)
+        old = obs[i, _D] - obs[i, _VMAX] * (t - obs[i, _T0])
+        obs[i, _D] = d_now if d_now < old else old  # Python's min(old, d_now)
+        obs[i, _T0] = t
+
+
+@numba.njit(cache=True, nogil=True)
+def _advance(obs, seg, idx, ni, st, tip, t, centers) -> None:
+    if ni[_HAS_LAST] == 0:
+        st[_LX], st[_LY], st[_LZ] = tip[0], tip[1], tip[2]
+        ni[_HAS_LAST] = 1
+        return
+    dx, dy, dz = tip[0] - st[_LX], tip[1] - st[_LY], tip[2] - st[_LZ]
+    if math.sqrt(dx * dx + dy * dy + dz * dz) < st[_SPACING]:
+        return
+    _lay(obs, seg, idx, ni, st[_LX], st[_LY], st[_LZ], tip[0], tip[1], tip[2], t, centers)
+    st[_LX], st[_LY], st[_LZ] = tip[0], tip[1], tip[2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _jump(obs, seg, idx, ni, st, before, after, t, centers) -> None:
+    if ni[_HAS_LAST] != 0:
+        dx, dy, dz = before[0] - st[_LX], before[1] - st[_LY], before[2] - st[_LZ]
+        if math.sqrt(dx * dx + dy * dy + dz * dz) > 0.0:
+            _lay(obs, seg, idx, ni, st[_LX], st[_LY], st[_LZ], before[0], before[1], before[2], t, centers)
+    st[_LX], st[_LY], st[_LZ] = after[0], after[1], after[2]
+    ni[_HAS_LAST] = 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _shaft_clearance(obs, seg, idx, ni, st, t, centers, out) -> None:
+    """Per obstacle: inf without candidates; the bound d − v_max (t − t0) − r − needle radius while it is
+    ≥ the exact band; else the exact distance to the candidates (which resets the bound)."""
+    needle_r = st[_NEEDLE_R]
+    for i in range(obs.shape[0]):
+        n = ni[2 + i]
+        if n == 0:
+            out[i] = math.inf
+            continue
+        bound = obs[i, _D] - obs[i, _VMAX] * (t - obs[i, _T0]) - obs[i, _RADIUS] - needle_r
+        if bound >= st[_EXACT]:
+            out[i] = bound
+            continue
+        cx, cy, cz = centers[i, 0], centers[i, 1], centers[i, 2]
+        m = math.inf
+        for jj in range(n):
+            j = idx[i, jj]
+            d = _segment_distance(cx, cy, cz, seg[j, 0], seg[j, 1], seg[j, 2], seg[j, 3], seg[j, 4], seg[j, 5])
+            if d != d:
+                m = d
+                break
+            m = min(m, d)
+        obs[i, _D], obs[i, _T0] = m, t
+        out[i] = m - obs[i, _RADIUS] - needle_r
+
+
+@numba.njit(cache=True, nogil=True)
+def _tick(obs, seg, idx, ni, st, tip, t, centers, out) -> tuple[float, float]:
+    _advance(obs, seg, idx, ni, st, tip, t, centers)
+    _tip_clearance(tip, centers, obs[:, _RADIUS], st[_NEEDLE_R], out[0])
+    _shaft_clearance(obs, seg, idx, ni, st, t, centers, out[1])
+    return array_min(out[0]), array_min(out[1])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -187,10 +246,9 @@ def array_min(a: np.ndarray) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _tip_clearance(tip: np.ndarray, centers: np.ndarray, radius: np.ndarray, needle_r: float) -> np.ndarray:
-    """|centre − tip| − radius − needle radius per obstacle (M,), summed x, y, z like :func:`row_norms`."""
-    out = np.empty(centers.shape[0])
+def _tip_clearance(tip: np.ndarray, centers: np.ndarray, radius: np.ndarray, needle_r: float,
+                   out: np.ndarray) -> None:
+    """``out`` (M,) = |centre − tip| − radius − needle radius per obstacle, summed x, y, z like :func:`row_norms`."""
     for i in range(centers.shape[0]):
         dx, dy, dz = centers[i, 0] - tip[0], centers[i, 1] - tip[1], centers[i, 2] - tip[2]
         out[i] = math.sqrt(dx * dx + dy * dy + dz * dz) - radius[i] - needle_r
-    return out

@@ -173,13 +173,19 @@ class _Run:
         self.world = world
         self.meta, self.setup_s = meta, setup_s
         m = len(env.obstacle_radius)
+        # the truth of every tick is known ahead: time, obstacle centres and target (world frame, mm)
+        self.max_ticks = int(round(setup.max_time / setup.control_dt))
+        self.times = np.arange(self.max_ticks + 1) * setup.control_dt
+        self.obstacles_at = env.obstacles.at_many(self.times)
+        self.target_at = env.target.at_many(self.times)[:, 0]
         self.rec = Recorder({"t": (), "tip": (5,), "delta": (2,), "joints": (3,), "joints_ref": (3,),
                              "joint_force": (3,), "disturbance_offset": (3,), "target": (3,),
                              "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": (),
                              **({"tip_measured": (5,), "tip_estimate": (5,)} if setup.sensing.filtered else {}),
                              **({"k_estimate": ()} if setup.sensing.estimate_k else {}),
                              **({} if world is None else {"obstacles_observed": (m, 3), "target_observed": (3,)})},
-                            capacity=int(setup.max_time / setup.control_dt) + 2)
+                            capacity=self.max_ticks + 1,
+                            fixed={"t": self.times, "target": self.target_at, "obstacles": self.obstacles_at})
         self.q = np.array([*setup.entry, 0.0, 0.0])
         self.joints, _ = plant.read_joints(sim)
         self.stop_reason = "max_time"
@@ -297,12 +303,13 @@ def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm:
     return "reached" if target_error_mm <= tolerance_mm else "missed"
 
 
-def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray,
-                   disturbed: bool) -> tuple[float, float]:
+def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray, disturbed: bool,
+                   mins: tuple[float, float] | None = None) -> tuple[float, float]:
     """Record the first contact (clearance ≤ 0) of the tip or the shaft; a tip pushed in by a
     disturbance at its own tick is counted apart, for as long as that contact lasts.
-    Returns the tick's tip and shaft clearances (the minima over the obstacles, inf without any)."""
-    tip_min, shaft_min = array_min(tip_c), array_min(shaft_c)
+    Returns the tick's tip and shaft clearances (the minima over the obstacles, inf without any;
+    ``mins`` when the caller has them)."""
+    tip_min, shaft_min = (array_min(tip_c), array_min(shaft_c)) if mins is None else mins
     run.tip_clearance, run.shaft_clearance = tip_min, shaft_min
     tip_in = tip_min <= 0.0
     if tip_in and (disturbed or run.in_disturbance_contact):
@@ -328,10 +335,9 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     n_sub, dt = setup.steps_per_tick, setup.control_dt
     k = setup.needle_k * setup.tissue.k_scale  # the tissue's true k (the robot's models keep needle_k)
     sensor, ekf, world = run.tracker_sensor, run.ekf, run.world
-    seen: dict[str, np.ndarray] = {}
     nan5 = np.full(5, np.nan)
     radius = env.obstacle_radius
-    max_ticks = int(round(setup.max_time / dt))
+    max_ticks = run.max_ticks
     next_ckpt = checkpoint_every_s
     nan3 = np.full(3, np.nan)
     # 1 mm of slack: at the entry point the tip sits on the workspace boundary
@@ -340,9 +346,7 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     io = plant.tick_io(sim)
     tissue = setup.tissue
     next_dist_depth = dist.depths[0] if dist.depths else math.inf
-    times = np.arange(max_ticks + 1) * dt
-    obs_all = env.obstacles.at_many(times)
-    tgt_all = env.target.at_many(times)[:, 0]
+    obs_all, tgt_all = run.obstacles_at, run.target_at
     moving = bool(env.obstacles.amplitude.any() or env.target.amplitude.any())
     offset_total = np.zeros(3)
     q, joints = run.q, run.joints
@@ -358,7 +362,6 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
             q = run.q = advance_tip(q, j_prev, jl, k)
             if ekf is not None:
                 ekf.predict(t, joints, joints_new)
-        monitor.advance(q[:3], t, obs)
         joints = run.joints = joints_new
         j_prev = jl
         disturbed = False
@@ -368,12 +371,13 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
             next_dist_depth = dist.depths[len(dist.applied)] if len(dist.applied) < len(dist.depths) else math.inf
             if off is not None:
                 before = q[:3].copy()
+                monitor.advance(before, t, obs)
                 q[:3] += off
                 offset_total = offset_total + off
                 monitor.jump(before, q[:3], t, obs)
                 disturbed = True
-        tip_c, shaft_c = monitor.tip_clearance(q, obs), monitor.shaft_clearance(t, obs)
-        tip_min, shaft_min = _check_contact(run, t, tip_c, shaft_c, disturbed)
+        mins = monitor.tick(q, t, obs)  # extends the shaft to the tip, then both clearances
+        tip_min, shaft_min = _check_contact(run, t, monitor.tip_c, monitor.shaft_c, disturbed, mins)
         known, sensed = q, None
         if ekf is not None:
             for sample in sensor.observe(t, q):
@@ -383,20 +387,21 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         if world is not None:  # the robot sees obstacles and target only through imaging
             world.observe(t, np.concatenate([obs, tgt_now[None]]))
             obs_known, tgt_known = world.centres(t), world.target(t)
-            seen = {"obstacles_observed": obs_known, "target_observed": tgt_known}
         else:
             obs_known, tgt_known = obs, tgt_now
         k_est = None if ekf is None else ekf.k_estimate
-        if k_est is not None:
-            seen["k_estimate"] = k_est
         tick = Tick(i, t, known, joints, rates, obs_known, radius, tgt_known, k_est)
         cmd = yield tick
-        sensing = {} if ekf is None else {"tip_measured": nan5 if sensed is None else sensed, "tip_estimate": known[:5]}
-        rec.append(t=t, tip=q[:5], delta=q[5:], joints=joints, joints_ref=cmd.q_ref,
-                   joint_force=sim.data.actuator_force[sim.act_ids], disturbance_offset=offset_total,
-                   target=tgt_now, obstacles=obs, desired=nan3 if cmd.desired is None else cmd.desired,
-                   tip_clearance=tip_min, shaft_clearance=shaft_min,
-                   **sensing, **seen)
+        # the columns of rec.fields, in order (t, target and obstacles are fixed columns)
+        row = (q[:5], q[5:], joints, cmd.q_ref, sim.data.actuator_force[sim.act_ids], offset_total,
+               nan3 if cmd.desired is None else cmd.desired, tip_min, shaft_min)
+        if ekf is not None:
+            row += (nan5 if sensed is None else sensed, known[:5])
+            if k_est is not None:
+                row += (k_est,)
+        if world is not None:
+            row += (obs_known, tgt_known)
+        rec.append(*row)
         if on_tick is not None:
             on_tick(tick, cmd)
         if cmd.stop is not None:

@@ -52,11 +52,12 @@ class OpenLoopProgram:
         self.v_d = v_d
         self.length_mm = length_mm
         self._ends = [float(s.until_mm) for s in steps]
+        self._stylet = [(float(s.delta), math.radians(s.theta_deg)) for s in steps]
 
     def stylet_at(self, s_mm: float) -> tuple[float, float]:
         """(δ [mm], θ [rad]) the program asks for at inserted length ``s_mm``."""
         i = min(bisect.bisect_right(self._ends, s_mm), len(self.steps) - 1)  # = np.searchsorted(side="right")
-        return self.steps[i].delta, math.radians(self.steps[i].theta_deg)
+        return self._stylet[i]
 
     def command(self, tick: Tick) -> Command:
         s_ref = min(self.v_d * tick.t, self.length_mm)

@@ -85,31 +85,47 @@ def atomic_write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 class Recorder:
-    """Preallocated, growable column store for per-tick samples."""
+    """Preallocated, growable column store for per-tick samples.
 
-    def __init__(self, shapes: dict[str, tuple[int, ...]], capacity: int = 1024) -> None:
+    ``shapes`` names every column and its per-row shape, in the log's order. Columns in ``fixed``
+    are known ahead for every row (e.g. time, the obstacles' trajectories: arrays of ≥ the rows that
+    will be recorded) and only cut to the rows recorded; the others are written row by row by
+    :meth:`append`, whose values come in the order of :attr:`fields`.
+    """
+
+    def __init__(self, shapes: dict[str, tuple[int, ...]], capacity: int = 1024,
+                 fixed: dict[str, np.ndarray] | None = None) -> None:
         self._shapes = shapes
+        self._fixed = dict(fixed or {})
+        self.fields = tuple(k for k in shapes if k not in self._fixed)
         self._n = 0
         self._cap = max(16, capacity)
-        self._buf = {k: np.full((self._cap, *s), np.nan) for k, s in shapes.items()}
+        self._buf = {k: np.full((self._cap, *shapes[k]), np.nan) for k in self.fields}
+        self._cols = list(self._buf.values())
 
     def __len__(self) -> int:
         return self._n
 
-    def append(self, **row: Any) -> None:
+    def append(self, *values: Any) -> None:
+        """One row: a value per column of :attr:`fields`, in that order."""
         if self._n == self._cap:
-            self._cap *= 2
-            for k, b in self._buf.items():
-                nb = np.full((self._cap, *self._shapes[k]), np.nan)
-                nb[: self._n] = b[: self._n]
-                self._buf[k] = nb
+            self._grow()
         i = self._n
-        for k, v in row.items():
-            self._buf[k][i] = v
+        for b, v in zip(self._cols, values, strict=True):
+            b[i] = v
         self._n += 1
 
+    def _grow(self) -> None:
+        self._cap *= 2
+        for k, b in self._buf.items():
+            nb = np.full((self._cap, *self._shapes[k]), np.nan)
+            nb[: self._n] = b[: self._n]
+            self._buf[k] = nb
+        self._cols = list(self._buf.values())
+
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: b[: self._n].copy() for k, b in self._buf.items()}
+        n = self._n
+        return {k: (self._fixed[k] if k in self._fixed else self._buf[k])[:n].copy() for k in self._shapes}
 
 
 def load_log(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

@@ -137,3 +137,41 @@ def test_array_min_is_numpy_min_with_nan_and_empty():
         want = float(a.min(initial=np.inf))
         got = array_min(a)
         assert (math.isnan(got) and math.isnan(want)) or got == want
+
+
+def test_tick_equals_a_brute_force_recomputation_over_a_long_wandering_shaft():
+    """``tick`` (extend, then both clearances and their minima in one call) against the distances of
+    every obstacle to every laid segment, recomputed here; past the first segment-store growth
+    (> 1024 segments) and across a disturbance jump."""
+    rng = np.random.default_rng(7)
+    p0 = rng.uniform([0, -6, -6], [160, 6, 6], size=(6, 3))
+    radius = rng.uniform(0.5, 2.0, 6)
+    amp = np.zeros(6)
+    amp[0] = 200.0  # reaches everywhere: every segment is one of its candidates (amplitude only widens the reach)
+    m = ShaftMonitor(p0, radius, amp, np.zeros(6), NEEDLE_R)
+    pts, broken = [np.zeros(3)], set()
+    p = np.zeros(3)
+    for i in range(1600):  # 0.1 mm steps along x with a small random walk across
+        p = p + np.array([0.1, *rng.normal(0, 0.01, 2)])
+        if i == 900:  # a disturbance: the shaft ends at the old point and restarts at the new one
+            after = p + np.array([0.0, 1.5, 0.0])
+            m.advance(p, 0.0, p0)
+            m.jump(p, after, 0.0, p0)
+            pts.append(p)
+            broken.add(len(pts))
+            p = after
+        pts.append(p)
+        q = np.concatenate([p, np.zeros(4)])
+        tip_min, shaft_min = m.tick(q, 0.0, p0)
+        np.testing.assert_array_equal(m.tip_c, m.tip_clearance(q, p0))
+        assert tip_min == m.tip_c.min() and shaft_min == m.shaft_c.min()
+    assert m._cap > 1024  # the store grew
+    a = np.array([pts[j - 1] for j in range(1, len(pts)) if j not in broken])
+    b = np.array([pts[j] for j in range(1, len(pts)) if j not in broken])
+    want = point_segment_distance(p0[:, None, :], a[None], b[None]).min(axis=1) - radius - NEEDLE_R
+    got = m.shaft_clearance(0.0, p0)
+    exact = want < m.exact_below
+    assert exact.any()
+    np.testing.assert_allclose(got[exact], want[exact], atol=1e-12)
+    # above the exact band a bound; inf for an obstacle no segment can ever reach
+    assert np.all((got <= want + 1e-12) | (np.isinf(got) & (want >= m.exact_below)))

@@ -349,6 +349,11 @@ class TickIO:
         self._base_dm = [float(v) for v in sim.base_damping]
         self._tip = int(sim.tip_mocap)
         self._obs = sim.obstacle_mocap
+        ids = [int(i) for i in sim.obstacle_mocap]
+        # consecutive ids (as build_model lays them): write through a view, without a temporary
+        self._obs_view = (self._mocap[ids[0]:ids[-1] + 1]
+                          if ids and ids == list(range(ids[0], ids[0] + len(ids))) else None)
+        self._tgt_view = self._mocap[int(sim.target_mocap)]
         self._tgt = int(sim.target_mocap)
 
     def read(self) -> tuple[list[float], list[float]]:
@@ -384,13 +389,13 @@ class TickIO:
         mp[0], mp[1], mp[2] = tip_mm[0] * s, tip_mm[1] * s, tip_mm[2] * s
 
     def set_obstacles(self, obstacles_mm: np.ndarray) -> None:
-        if self._obs.size:
+        if self._obs_view is not None:
+            np.multiply(obstacles_mm, units.M_PER_MM, out=self._obs_view)
+        elif self._obs.size:
             self._mocap[self._obs] = obstacles_mm * units.M_PER_MM
 
     def set_target(self, target_mm) -> None:
-        s = units.M_PER_MM
-        mp = self._mocap[self._tgt]
-        mp[0], mp[1], mp[2] = target_mm[0] * s, target_mm[1] * s, target_mm[2] * s
+        np.multiply(target_mm, units.M_PER_MM, out=self._tgt_view)
 
     def write(self, q_ref, qd_ref, inserted_mm: float, tip_mm, tissue: TissueParams) -> None:
         """One tick's writes: servo references, tissue load, tip marker."""

@@ -25,7 +25,7 @@ from ccs_mj.render.hud import draw_hud, hud_lines, run_title  # noqa: E402
 from ccs_mj.render.replay import RunReplay, frame_times  # noqa: E402
 from ccs_mj.render.rundata import load_run  # noqa: E402
 from ccs_mj.render.synthetic import write_synthetic_run  # noqa: E402
-from ccs_mj.render.video import FAST_X264, FrameSink, render_run  # noqa: E402
+from ccs_mj.render.video import FrameSink, render_run  # noqa: E402
 
 FPS_TARGET = 60.0
 FPS_TARGET_ISSUE16 = 120.0  # issue 16: render + encode at 640x480 on this CPU (software EGL)
@@ -47,7 +47,7 @@ def _composed_fps(run_dir: Path, tmp: Path, n_frames: int) -> tuple[float, dict[
         comp.frame(int(idx[0]))
         timings.clear()
         comp.timings = timings
-        with FrameSink(tmp / "fps_composed.mp4", "mp4", 30, x264_params=FAST_X264) as sink:
+        with FrameSink(tmp / "fps_composed.mp4", "mp4", 30) as sink:
             t0 = time.perf_counter()
             for i in idx:
                 f = comp.frame(int(i))

@@ -121,6 +121,9 @@ _TIMED: tuple[tuple[str, str, str, str | None], ...] = (
     ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "set_mocap", None),
     ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "joint_forces", None),
     ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "apply_tissue_load", None),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "read", "TickIO"),  # the loop's per-tick I/O
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "write", "TickIO"),
+    ("MuJoCo I/O (refs, mocap, sensors)", "ccs_mj.robot.plant", "write_scene", "TickIO"),
     ("tip model", "ccs_mj.cosim", "advance_tip", None),
     ("controller (chained tracker)", "ccs_mj.tracker", "command", "ChainedTracker"),
     ("planner (intraop replans)", "ccs_mj.planning.protocol", "replan", "RRTStarPlanner"),

@@ -36,9 +36,10 @@ from ccs_mj.render.rundata import RunData, load_run
 FORMATS = ("mp4", "gif", "png")
 GIF_MAX_BYTES = 1 << 30  # GIF frames are kept (RGB) until the palette is built
 _DEFAULT_NAMES = {"mp4": "video.mp4", "gif": "video.gif", "png": "frames"}
-# x264 options of the composed video: diamond motion search, sub-pixel refinement 1, a short
-# look-ahead.  At 1280×720 on 2 cores this encodes ≈ 30 % faster than plain ``veryfast`` for
-# ≈ 8 % larger files (most of a composed frame is the static chart area or a smooth sky).
+# x264 options of every MP4: diamond motion search, sub-pixel refinement 1, a short look-ahead.
+# At 1280×720 on 2 cores this encodes ≈ 30 % faster than plain ``veryfast`` for ≈ 8 % larger
+# files (most of a composed frame is the static chart area or a smooth sky); at 640×480 render +
+# encode runs ≈ 6 % faster for ≈ 5 % larger files.
 FAST_X264 = "me=dia:subme=1:rc-lookahead=10"
 
 
@@ -80,11 +81,12 @@ class FrameSink:
     """Writes frames to ``out`` in ``fmt`` atomically; use as a context manager.
 
     ``append(frame)`` takes H×W×3 uint8 frames of one size.  On a clean exit the temporary
-    output is renamed to ``out``; on an exception it is deleted.
+    output is renamed to ``out``; on an exception it is deleted. MP4: x264 ``preset`` with
+    ``x264_params`` (default :data:`FAST_X264`; None for the preset's own), ``quality`` 0-10.
     """
 
     def __init__(self, out: Path, fmt: str, fps: float, quality: float = 7.0, preset: str = "veryfast",
-                 x264_params: str | None = None) -> None:
+                 x264_params: str | None = FAST_X264) -> None:
         if fmt not in FORMATS:
             raise UserError(f"unknown video format {fmt!r}; choose one of {', '.join(FORMATS)}")
         self.out, self.fmt, self.fps = Path(out), fmt, float(fps)
@@ -313,7 +315,7 @@ def render_run(
         with ComposedReplay(run, (int(width), int(height)), overview_camera=camera, trajectory=trajectory,
                             candidates=candidates, style=style, msaa=msaa, hud=hud, timings=timings,
                             overview_every=overview_every) as comp, \
-                FrameSink(out_path, fmt, fps, x264_params=FAST_X264) as sink:
+                FrameSink(out_path, fmt, fps) as sink:
             for k, i in enumerate(np.atleast_1d(run.index_at(times))):
                 frame = comp.frame(int(i))
                 t0 = time.perf_counter()

@@ -21,11 +21,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from ccs_mj.render.hud import draw_hud, hud_lines, run_title  # noqa: E402
 from ccs_mj.render.replay import RunReplay, frame_times  # noqa: E402
 from ccs_mj.render.rundata import load_run  # noqa: E402
 from ccs_mj.render.synthetic import write_synthetic_run  # noqa: E402
-from ccs_mj.render.video import FrameSink, render_run  # noqa: E402
+from ccs_mj.render.video import FrameSink, iter_frames, render_run  # noqa: E402
 
 FPS_TARGET = 60.0
 FPS_TARGET_ISSUE16 = 120.0  # issue 16: render + encode at 640x480 on this CPU (software EGL)
@@ -49,8 +48,7 @@ def _composed_fps(run_dir: Path, tmp: Path, n_frames: int) -> tuple[float, dict[
         comp.timings = timings
         with FrameSink(tmp / "fps_composed.mp4", "mp4", 30) as sink:
             t0 = time.perf_counter()
-            for i in idx:
-                f = comp.frame(int(i))
+            for f in comp.frames(idx):  # what render_run does: pipelined panels
                 t1 = time.perf_counter()
                 sink.append(f)
                 timings["encode handoff"] = timings.get("encode handoff", 0.0) + time.perf_counter() - t1
@@ -63,19 +61,16 @@ def _fps(run_dir: Path, tmp: Path, n_frames: int, camera: str = "iso", encode: b
     run = load_run(run_dir)
     times = frame_times(float(run.t[0]), float(run.t[-1]), n_frames)
     idx = np.atleast_1d(run.index_at(times))
-    title = run_title(run)
     with RunReplay(run, (640, 480), camera) as rp:
         rp.frame(int(idx[0]))
         if not encode:
             t0 = time.perf_counter()
-            for i in idx:
-                draw_hud(rp.frame(int(i)), hud_lines(run, int(i), title))
+            for _ in iter_frames(rp, times):
+                pass
             return n_frames / (time.perf_counter() - t0)
         with FrameSink(tmp / f"fps_{camera}.mp4", "mp4", 30) as sink:
             t0 = time.perf_counter()
-            for i in idx:
-                f = rp.frame(int(i))
-                draw_hud(f, hud_lines(run, int(i), title))
+            for f in iter_frames(rp, times):  # what render_run does: pipelined frames + HUD
                 sink.append(f)
             # the encoder drains when the sink closes; that is included
         return n_frames / (time.perf_counter() - t0)

@@ -156,6 +156,35 @@ def test_default_output_and_cli(run_dir, capsys):
 
 
 @pytest.mark.render
+@pytest.mark.parametrize("camera", ["follow", "iso"])
+def test_pipelined_frames_equal_one_at_a_time_frames(run, camera):
+    """``frames`` (next scene built and drawn while the caller handles this frame) gives, pixel for
+    pixel, the frames of ``frame`` called one sample at a time; a follow camera keeps its state."""
+    idx = [0, 3, 3, run.n // 2, run.n - 1]
+    # no translucent tracked-trajectory line: a few of its pixels can differ between two renders of
+    # one frame in one process, pipelined or not (Mesa llvmpipe; renders/README.md, "Determinism")
+    with RunReplay(run, (W, H), camera) as a, RunReplay(run, (W, H), camera) as b:
+        one = [a.frame(i) for i in idx]
+        piped = list(b.frames(idx))
+    assert len(piped) == len(idx)
+    for x, y in zip(one, piped, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(one[0], one[-1])
+
+
+@pytest.mark.render
+def test_pipelined_composed_frames_equal_one_at_a_time_frames(run):
+    from ccs_mj.render.layout import ComposedReplay
+
+    idx = [0, 2, run.n // 3, run.n // 2, run.n - 1]
+    with ComposedReplay(run, (480, 270), overview_every=2) as a, ComposedReplay(run, (480, 270), overview_every=2) as b:
+        one = [a.frame(i) for i in idx]
+        piped = list(b.frames(idx))
+    for x, y in zip(one, piped, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.render
 def test_candidates_and_trajectory_drawn(run, tmp_path):
     """Candidate lines change the picture; NaN padding is accepted."""
     cand = np.full((3, 50, 3), np.nan)

@@ -20,6 +20,7 @@ maps world points [mm] to pixels of the composed frame (close-up panel by defaul
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -120,13 +121,31 @@ class ComposedReplay:
 
     def frame(self, i: int) -> np.ndarray:
         """The composed frame of sample ``i`` (a new H×W×3 uint8 array)."""
+        return self._compose(i, lambda: self.closeup.frame(i), lambda: self.overview.frame(i))
+
+    def frames(self, indices: Iterable[int]) -> Iterator[np.ndarray]:
+        """The composed frames of the samples ``indices``, pixel for pixel those of :meth:`frame`, each
+        panel pipelined (:meth:`RunReplay.frames <ccs_mj.render.replay.RunReplay.frames>`: while a frame
+        is handled, the panels' scenes and :meth:`project_mm` are already the next sample's)."""
+        idx = [int(i) for i in indices]
+        due = [k for k in range(len(idx)) if self._overview_due(k)]
+        close = self.closeup.frames(idx)
+        over = self.overview.frames([idx[k] for k in due])
+        for i in idx:
+            yield self._compose(i, lambda: next(close), lambda: next(over))
+
+    def _overview_due(self, ahead: int = 0) -> bool:
+        """Whether the overview is rendered at the call ``ahead`` calls from now."""
+        return (self._overview_img is None and ahead == 0) or (self._calls + ahead) % self.overview_every == 0
+
+    def _compose(self, i: int, closeup: Callable[[], np.ndarray], overview: Callable[[], np.ndarray]) -> np.ndarray:
         L = self.layout
         out = np.empty((L.height, L.width, 3), dtype=np.uint8)
         t0 = time.perf_counter()
-        _view(out, L.closeup)[...] = self.closeup.frame(i)
+        _view(out, L.closeup)[...] = closeup()
         t0 = self._tick("closeup", t0)
-        if self._overview_img is None or self._calls % self.overview_every == 0:
-            self._overview_img = self.overview.frame(i)
+        if self._overview_due():
+            self._overview_img = overview()
         self._calls += 1
         _view(out, L.overview)[...] = self._overview_img
         t0 = self._tick("overview", t0)

@@ -50,6 +50,17 @@ def _bilinear_skybox(model: mujoco.MjModel, con: mujoco.MjrContext) -> None:
         pass
 
 
+def _flush() -> None:
+    """``glFlush``: start the rasterisation of what was drawn (best effort: without PyOpenGL the
+    pixels are only drawn when they are read, the same pixels later)."""
+    try:
+        from OpenGL import GL
+
+        GL.glFlush()
+    except Exception:  # pragma: no cover - PyOpenGL missing
+        pass
+
+
 class OffscreenRenderer:
     """Offscreen renderer of an ``MjModel`` into ``uint8`` RGB arrays of ``height × width × 3``.
 
@@ -173,10 +184,25 @@ class OffscreenRenderer:
     # pixels
     def render(self) -> np.ndarray:
         """Render the current scene; returns a new ``height × width × 3`` uint8 array (top row first)."""
+        self.submit()
+        return self.read()
+
+    def submit(self) -> None:
+        """Issue the GL drawing of the current scene and flush it: a software GL rasterises it in its
+        own threads from here on, while the caller goes on (e.g. builds the next scene: the scene is
+        read here, not by :meth:`read`)."""
         if self._con is None:
             raise RuntimeError("render() after close()")
         self._ctx.make_current()
         mujoco.mjr_render(self._rect, self.scene, self._con)
+        _flush()
+
+    def read(self) -> np.ndarray:
+        """The pixels of the last :meth:`submit` (waits for them): a new ``height × width × 3`` uint8
+        array, top row first."""
+        if self._con is None:
+            raise RuntimeError("render() after close()")
+        self._ctx.make_current()
         mujoco.mjr_readPixels(self._buf, None, self._rect, self._con)
         return self._buf[::-1].copy()
 

@@ -12,6 +12,7 @@ insertion, z up) except where a name ends in ``_m``; MuJoCo itself runs in metre
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Iterator
 
 import mujoco
 import numpy as np
@@ -242,11 +243,34 @@ class RunReplay:
 
     def frame(self, i: int) -> np.ndarray:
         """Render sample ``i`` (H×W×3 uint8, no HUD)."""
+        self._prepare(i)
+        return self.renderer.render()
+
+    def frames(self, indices: Iterable[int]) -> Iterator[np.ndarray]:
+        """The frames of the samples ``indices``, pixel for pixel those of :meth:`frame`, pipelined:
+        the next sample's scene is built while software GL rasterises this one, and the next frame is
+        drawn while the caller handles this one (HUD, encoder). So while a frame is handled, the
+        scene (and :meth:`project_mm`) is already the next sample's: project with :meth:`frame`."""
+        idx = [int(i) for i in indices]
+        r = self.renderer
+        if idx:
+            self._prepare(idx[0])
+            r.submit()
+        for k in range(len(idx)):
+            more = k + 1 < len(idx)
+            if more:
+                self._prepare(idx[k + 1])
+            f = r.read()
+            if more:
+                r.submit()
+            yield f
+
+    def _prepare(self, i: int) -> None:
+        """The scene of sample ``i``: pose, camera, decorations."""
         self.pose(i)
         self._grow_target()
         self.renderer.update(self.sim.data, self.camera(i))
         self.decorate(i)
-        return self.renderer.render()
 
     def _grow_target(self) -> None:
         if self._target_geom < 0:

@@ -219,10 +219,10 @@ class FrameSink:
 def iter_frames(replay: RunReplay, times_s: np.ndarray, hud: bool = True) -> Iterator[np.ndarray]:
     """Rendered frames (H×W×3 uint8) of ``replay`` at the given simulated times [s]."""
     title = run_title(replay.run) if hud else None
-    for i in np.atleast_1d(replay.run.index_at(times_s)):
-        frame = replay.frame(int(i))
+    idx = [int(i) for i in np.atleast_1d(replay.run.index_at(times_s))]
+    for i, frame in zip(idx, replay.frames(idx), strict=True):
         if hud:
-            draw_hud(frame, hud_lines(replay.run, int(i), title))
+            draw_hud(frame, hud_lines(replay.run, i, title))
         yield frame
 
 
@@ -316,8 +316,7 @@ def render_run(
                             candidates=candidates, style=style, msaa=msaa, hud=hud, timings=timings,
                             overview_every=overview_every) as comp, \
                 FrameSink(out_path, fmt, fps) as sink:
-            for k, i in enumerate(np.atleast_1d(run.index_at(times))):
-                frame = comp.frame(int(i))
+            for k, frame in enumerate(comp.frames(np.atleast_1d(run.index_at(times)))):
                 t0 = time.perf_counter()
                 sink.append(frame)
                 if timings is not None:

@@ -171,8 +171,9 @@ def _check(code: int, err: str, *fragments: str) -> None:
     assert "Traceback" not in err, err
     assert err.strip(), "no message"
     assert "\n\n" not in err.strip(), f"more than one paragraph: {err}"
+    flat = " ".join(err.split())  # the message is wrapped to the terminal: where depends on path lengths
     for f in fragments:
-        assert f in err, f"{f!r} not in {err!r}"
+        assert " ".join(f.split()) in flat, f"{f!r} not in {err!r}"
 
 
 @pytest.mark.parametrize("mutate, fragment", [c[1:] for c in SCENARIOS], ids=[c[0] for c in SCENARIOS])

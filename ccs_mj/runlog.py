@@ -99,7 +99,9 @@ class Recorder:
         self._fixed = dict(fixed or {})
         self.fields = tuple(k for k in shapes if k not in self._fixed)
         self._n = 0
-        self._cap = max(16, capacity)
+        # rows the fixed columns cover (the store never holds more)
+        self._rows = min((len(v) for v in self._fixed.values()), default=None)
+        self._cap = max(16, capacity) if self._rows is None else max(1, min(capacity, self._rows))
         self._buf = {k: np.full((self._cap, *shapes[k]), np.nan) for k in self.fields}
         self._cols = list(self._buf.values())
 
@@ -116,7 +118,9 @@ class Recorder:
         self._n += 1
 
     def _grow(self) -> None:
-        self._cap *= 2
+        if self._rows is not None and self._n >= self._rows:
+            raise ValueError(f"row {self._n} is past the {self._rows} rows of the fixed columns")
+        self._cap = 2 * self._cap if self._rows is None else min(2 * self._cap, self._rows)
         for k, b in self._buf.items():
             nb = np.full((self._cap, *self._shapes[k]), np.nan)
             nb[: self._n] = b[: self._n]

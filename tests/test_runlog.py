@@ -27,3 +27,12 @@ def test_a_row_with_a_missing_value_is_refused():
     rec = Recorder({"x": (2,), "c": ()})
     with pytest.raises(ValueError):
         rec.append(np.zeros(2))
+
+
+def test_no_row_past_the_fixed_columns():
+    rec = Recorder({"t": (), "c": ()}, capacity=64, fixed={"t": np.arange(20.0)})
+    for i in range(20):
+        rec.append(float(i))
+    with pytest.raises(ValueError, match="fixed columns"):
+        rec.append(20.0)
+    np.testing.assert_array_equal(rec.arrays()["t"], np.arange(20.0))

@@ -49,6 +49,9 @@ from typing import Any
 
 import numpy as np
 
+# runs behind each loop/physics ratio: its median is that of the runs' ratios, and on a shared VM a
+# burst of other load during one run moves a median of 3 noticeably more than one of 5
+RATIO_RUNS = 5
 SECTIONS = ("openloop", "closedloop", "planner", "render", "table2", "env")
 OPTIONAL_SECTIONS = ("sweep", "suite")  # long (minutes to tens of minutes): only with --only
 Row = dict[str, Any]
@@ -181,7 +184,7 @@ def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
     sc = _paper(False)
     warm_up()
     length = 5.0 if quick else 185.0
-    n = repeats or (1 if quick else 3)
+    n = repeats or (1 if quick else RATIO_RUNS)
     rtf, phys = [], []
     for rep in range(n):
         prog = OpenLoopProgram((ProgramStep(math.inf, 2.0, 90.0),), sc.needle.speed, length)
@@ -258,7 +261,7 @@ def closed_loop_run(sc: Any, case: str, target: int, seed: int) -> RunTiming:
 def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False) -> tuple[list[Row], str]:
     """Case II target 1: median RTF, time shares (one timed run), replan latency; ``runs`` gets the runs."""
     sc = _paper(quick)
-    n = 1 if quick else 3
+    n = 1 if quick else RATIO_RUNS
     warm_up()
     ii = [closed_loop_run(sc, "intraop", 1, seed) for seed in range(n)]
     runs.extend(ii)

@@ -2,7 +2,7 @@
 
 Run ``python benchmarks/bench_planner.py [--quick]``; ``run(quick)`` returns rows
 {name, value, unit, target, holds} for ``ccs-mj bench``.
-Targets: static plan with 200 trees < 1 s (issue 16: <= 0.25 s); intraoperative replan (3 trees)
+Targets: static plan with 200 trees <= 0.25 s; intraoperative replan (3 trees)
 median < 5 ms, p99 < 20 ms, both for the plain replans along a planned path and for the motion-aware ones
 (Case II conditions: eq. 23 motion, time-aware clearance, failed replans keep the old plan).
 """
@@ -44,7 +44,7 @@ def _parallel_rows(sc, quick: bool) -> list[dict]:
     cores, one = float(np.median(times["cores"])), float(np.median(times["one"]))
     n = available_cores()
     return [
-        {"name": f"static plan, 200 trees, parallel_trees on {n} cores (issue 16 target)", "value": cores,
+        {"name": f"static plan, 200 trees, parallel_trees on {n} cores", "value": cores,
          "unit": "s", "target": "<= 0.25 s", "holds": cores <= 0.25},
         {"name": "  the same trees in one process (as in a sweep worker)", "value": one, "unit": "s",
          "target": "info", "holds": None},
@@ -68,8 +68,6 @@ def run(quick: bool = False) -> list[dict]:
         conv_nodes += [t.nodes for t in rc.trajectories if t.valid]
     med = float(np.median(static_times))
     rows.append({"name": "static plan, 200 trees (median over targets)", "value": med, "unit": "s",
-                 "target": "< 1 s", "holds": med < 1.0})
-    rows.append({"name": "static plan, 200 trees (issue 16 target)", "value": med, "unit": "s",
                  "target": "<= 0.25 s", "holds": med <= 0.25})
     rows.append({"name": "static planning rate", "value": 200 / med, "unit": "trees/s", "target": "> 200",
                  "holds": 200 / med > 200})

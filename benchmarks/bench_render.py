@@ -27,7 +27,7 @@ from ccs_mj.render.synthetic import write_synthetic_run  # noqa: E402
 from ccs_mj.render.video import FrameSink, iter_frames, render_run  # noqa: E402
 
 FPS_TARGET = 60.0
-FPS_TARGET_ISSUE16 = 120.0  # issue 16: render + encode at 640x480 on this CPU (software EGL)
+FPS_TARGET_ISO = 120.0  # render + encode of the iso camera at 640x480 on this CPU (software EGL)
 VIDEO_TARGET_S = 15.0
 COMPOSED_FPS_TARGET = 45.0
 COMPOSED_VIDEO_TARGET_S = 20.0
@@ -99,12 +99,10 @@ def run(quick: bool = False, run_dir: Path | str | None = None) -> list[dict]:
         for cam in (("iso",) if quick else ("iso", "follow")):
             # median of 3: the software renderer's rate varies by ~10 % from one pass to the next
             fps = float(np.median([_fps(rd, tmp, 120 if quick else 300, cam) for _ in range(1 if quick else 3)]))
+            goal = FPS_TARGET_ISO if cam == "iso" else FPS_TARGET
             rows.append({"name": f"render+encode 640x480 ({cam} camera, median of {1 if quick else 3})", "value": fps,
                          "unit": "frames/s",
-                         "target": f">= {FPS_TARGET:.0f}", "holds": fps >= FPS_TARGET})
-            if cam == "iso":
-                rows.append({"name": "render+encode 640x480 iso (issue 16 target)", "value": fps, "unit": "frames/s",
-                             "target": f">= {FPS_TARGET_ISSUE16:.0f}", "holds": fps >= FPS_TARGET_ISSUE16})
+                         "target": f">= {goal:.0f}", "holds": fps >= goal})
         fps = _fps(rd, tmp, 120 if quick else 300, "iso", encode=False)
         rows.append({"name": "render only (no encode), 640x480 iso", "value": fps, "unit": "frames/s",
                      "target": "(info)", "holds": True})

@@ -2,7 +2,7 @@
 
 ``run(quick)`` returns rows for ``ccs-mj bench --only suite`` (not in the default bench: the full
 suite takes minutes): the wall time of the 100-scene Case II suite (target < 10 min on 2 cores),
-the replan latency over every replan of every run (median < 5 ms, p99 < 20 ms; issue 16: p99 <= 10 ms), and the outcomes
+the replan latency over every replan of every run (median < 5 ms, p99 <= 10 ms), and the outcomes
 (no collision; every run reached or aborted_unsafe). Quick: 4 scenes, extrapolated.
 Scenes: ``ccs-mj suite generate --level medium --count N --seed 0``.
 """
@@ -56,9 +56,7 @@ def run(quick: bool = False, count: int | None = None, workers: int = 2) -> list
              per100 < 600.0),
         _row(f"suite replan latency median ({times.size} replans)", float(np.median(times)), "ms", "< 5 ms",
              float(np.median(times)) < 5.0),
-        _row("suite replan latency p99", float(np.percentile(times, 99)), "ms", "< 20 ms",
-             float(np.percentile(times, 99)) < 20.0),
-        _row("suite replan p99 (issue 16 target)", float(np.percentile(times, 99)), "ms", "<= 10 ms",
+        _row("suite replan latency p99", float(np.percentile(times, 99)), "ms", "<= 10 ms",
              float(np.percentile(times, 99)) <= 10.0),
         _row("suite runs reached or aborted_unsafe", 100.0 * safe / n, "%", "100 %", safe == n),
         _row("suite runs collided (tip or shaft)", float(collided), "count", "0", collided == 0),

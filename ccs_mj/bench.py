@@ -200,7 +200,7 @@ def bench_open_loop(quick: bool, repeats: int | None = None) -> list[Row]:
                 med, "x", ">= 100x", med >= 100),
             row("  physics-only RTF of the same ticks (the run's joint references, mj_step only; median of the "
                 "runs' best passes)", float(np.median(phys)), "x", "info", None),
-            row("open-loop RTF / physics-only RTF (issue 16 target; median of the runs' ratios)", ratio, "ratio",
+            row("open-loop RTF / physics-only RTF (median of the runs' ratios)", ratio, "ratio",
                 ">= 0.6", ratio >= 0.6)]
 
 
@@ -275,7 +275,7 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
     ratio = float(np.median(np.array(rtf_loop) / np.array(phys)))  # each run against its own ticks
     rows += [row("  physics-only RTF of the same ticks (the runs' joint references, mj_step only; median of the "
                  "runs' best passes)", float(np.median(phys)), "x", "info", None),
-             row("Case II loop RTF / physics-only RTF (issue 16 target; median of the runs' ratios)",
+             row("Case II loop RTF / physics-only RTF (median of the runs' ratios)",
                  ratio if math.isfinite(ratio) else None, "ratio", ">= 0.4",
                  ratio >= 0.4 if math.isfinite(ratio) else None)]
     # time shares: one more run with the targeted timers installed (and the planner's work counted)
@@ -298,10 +298,10 @@ def bench_closed_loop(quick: bool, runs: list[RunTiming], profile: bool = False)
                              float(t.max()))
         rows += [row(f"Case II replan latency median ({t.size} replans)", med, "ms", "< 5 ms", med < 5),
                  row("Case II replan latency p95", p95, "ms", "info", None),
-                 row("Case II replan latency p99", p99, "ms", "< 20 ms", p99 < 20),
+                 row("Case II replan latency p99", p99, "ms", "<= 5 ms", p99 <= 5),
                  row("Case II replan latency max", mx, "ms", "info", None)]
-    p99 = float(np.percentile(t, 99)) if t.size else None
-    rows.append(row("Case II replan p99 (issue 16 target)", p99, "ms", "<= 5 ms", None if p99 is None else p99 <= 5))
+    else:  # the row stays in the table (a quick run may make no replan)
+        rows.append(row("Case II replan latency p99", None, "ms", "<= 5 ms", None))
     rows += work_rows(work, "Case II (target 1, seed 0)")
     report = profile_report(sc, [r for r in rows if r["name"].startswith("  share:")]) if profile else ""
     return rows, report

@@ -1,4 +1,4 @@
-"""``ccs-mj experiment sensing``: what realistic sensing and a mismatched tissue cost (issue 13).
+"""``ccs-mj experiment sensing``: what realistic sensing and a mismatched tissue cost.
 
 The shipped sweep ``sensing`` (``ccs_mj/sweeps/sensing.toml``): tip-tracker noise 0/0.1/0.2/0.5 mm ×
 tissue ``k_scale`` 0.8/1.0/1.2 × Case I/II × seeds, on the paper scene seen through

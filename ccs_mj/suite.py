@@ -1,4 +1,4 @@
-"""``ccs-mj suite generate``: seeded random scenes as ordinary scenario TOML files (issue 12, item 6).
+"""``ccs-mj suite generate``: seeded random scenes as ordinary scenario TOML files.
 
 A suite is a folder of scenario files ``<level>-<i:03d>.toml`` and a ``suite.json`` (level, count,
 seed, generator version, the level's ranges, the files). Every scene uses the paper's needle,

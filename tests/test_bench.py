@@ -32,7 +32,7 @@ def test_bench_quick_writes_valid_json(tmp_path: Path, capsys: pytest.CaptureFix
         assert r["holds"] in (True, False, None)
     names = " ".join(r["name"] for r in doc["rows"])
     for part in ("open-loop RTF", "Case II RTF", "share: physics", "table2 estimate",
-                 "Case II replan p99 (issue 16 target)", "motion-validity checks per replan",
+                 "Case II replan latency p99", "motion-validity checks per replan",
                  "tree iterations per replan"):
         assert part in names
     prof = (tmp_path / "profile.txt").read_text()

@@ -83,7 +83,7 @@ def test_case2_reaches_the_moving_target(paper):
     s = res.summary
     assert s["stop_reason"] == "target_depth"
     assert s["target_error_mm"] < 0.5
-    assert s["min_clearance_mm"]["tip"] > 0.5  # motion-aware planning (the shaft: issue #12)
+    assert s["min_clearance_mm"]["tip"] > 0.5  # motion-aware planning
     assert s["replans"] > 100
     assert s["replan_failures"] < s["replans"]
     assert len(res.log["replan_t"]) == s["replans"]

@@ -1,4 +1,4 @@
-"""A corpus of malformed scenarios and bad command lines (issue 14, section 1).
+"""A corpus of malformed scenarios and bad command lines.
 
 Every case goes through ``ccs_mj.cli.main([...])`` as a user would type it and must end with exit
 status 2 and a one-paragraph message on stderr that names the file or the argument, with no

@@ -2,7 +2,7 @@
 
 ``tests/data/static_plan_pin.json`` holds, for two (target, seed) pairs of the paper scenario, every
 one of the 200 preoperative trees' iterations, nodes, rewires and cost (None = no solution) and the
-selected tree, as planned by the code before the speed-ups of issue 16 (same random stream, so the
+selected tree, as planned by the code before its speed-ups (same random stream, so the
 same trees). Costs are compared to 1e-9 (another CPU may round a last bit differently); the
 integers exactly.
 """

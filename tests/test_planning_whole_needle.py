@@ -1,4 +1,4 @@
-"""Whole-needle clearance (issue 12 item 2) and replans from a start inside the clearance margin
+"""Whole-needle clearance and replans from a start inside the clearance margin
 (the escape rule, item 4): closed-form cases, the validator against the independent checker in
 both modes, and the default ("tip") results pinned to the code before these options existed."""
 

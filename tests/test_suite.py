@@ -1,4 +1,4 @@
-"""The scenario suite (issue 12, item 6): seeded generation, level ranges, the CLI, the experiment and its table."""
+"""The scenario suite: seeded generation, level ranges, the CLI, the experiment and its table."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Each camera's video gets its own file name (issue 15): single-camera videos never overwrite each other
+"""Each camera's video gets its own file name: single-camera videos never overwrite each other
 or the composed ``video.mp4``."""
 
 from __future__ import annotations

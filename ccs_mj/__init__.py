@@ -51,4 +51,5 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+    # the public API only: not the imported helpers (Any, annotations) nor submodules imported so far
+    return sorted(__all__)

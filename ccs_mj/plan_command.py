@@ -12,10 +12,11 @@ import numpy as np
 from ccs_mj import planner_experiments as ex
 from ccs_mj.assembly import problem_from_scenario
 from ccs_mj.errors import seed_arg
+from ccs_mj.overrides import add_set_argument
 from ccs_mj.planning.result import Status
 from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
-from ccs_mj.scenario import ScenarioError, load
+from ccs_mj.scenario import ScenarioError, load, with_settings
 
 
 def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,6 +26,7 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--planner", choices=["proposed", "conventional"], default="proposed")
     parser.add_argument("--trees", type=int, default=None, help="ValidTreeNum (default: scenario's trees_static)")
     parser.add_argument("--seed", type=seed_arg, default=0)
+    add_set_argument(parser)
     parser.add_argument("--out", default=None,
                         help="output directory (default renders/plan-<scenario>-t<target>-s<seed>)")
 
@@ -37,7 +39,7 @@ def _fail(msg: str, code: int = 2) -> int:
 def cmd_plan(args: argparse.Namespace) -> int:
     """Plan statically, write OUT/plan.json atomically, print a one-line summary; 0 iff a solution."""
     try:
-        sc = load(args.scenario)
+        sc = with_settings(load(args.scenario), getattr(args, "set", None))
         prob = problem_from_scenario(sc, args.target)
         params = sc.planner
         if args.trees is not None and args.trees < 1:

@@ -33,6 +33,7 @@ from ccs_mj.cosim import Command, Commander, RunResult, Tick, run_cosim
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.errors import UserError, seed_arg
 from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
+from ccs_mj.overrides import add_set_argument
 from ccs_mj.plugins import check_plugins, plugin_meta
 from ccs_mj.provenance import provenance
 from ccs_mj.runlog import atomic_write_json
@@ -58,6 +59,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="open-loop insertion length in mm (default: the target's depth)")
     p.add_argument("--static", action="store_true", help="freeze obstacles and target (no eq. 23 motion)")
     p.add_argument("--no-disturbance", action="store_true", help="disable the lateral tip offsets")
+    add_set_argument(p)
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default: renders/<scenario>-<case>-t<target>-s<seed>/)")
     p.add_argument("--no-video", action="store_true", help="do not render video.mp4")
@@ -99,8 +101,8 @@ def open_loop_program(sc: S.Scenario, target: int, spec: str | None, length: flo
         raise UserError(str(exc)) from None
 
 
-def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_loop: str | None = None,
-        length: float | None = None, static: bool = False, disturbances: bool = True,
+def run(sc: S.Scenario | str | Path, target: int = 1, seed: int = 0, case: str = "intraop", *,
+        open_loop: str | None = None, length: float | None = None, static: bool = False, disturbances: bool = True,
         out_dir: Path | None = None, options: dict[str, Any] | None = None,
         on_tick: Callable[[Tick, Command], None] | None = None) -> RunResult:
     """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given).
@@ -108,7 +110,9 @@ def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_
     ``options`` (e.g. the command line's) are recorded in the summary's ``provenance`` block;
     ``on_tick(tick, command)`` is called every control tick (e.g. ``LiveViewer.on_tick``).
 
-    ``sc`` is a :class:`~ccs_mj.scenario.Scenario`, a built-in scenario name or a path to a TOML file.
+    ``sc`` is a :class:`~ccs_mj.scenario.Scenario`, a built-in scenario name or a path to a TOML file;
+    ``target`` is 1-based, ``case`` one of ``intraop`` (Case II), ``preop`` (Case I), ``open-loop``:
+    ``run("paper")`` is the paper's Case II on its first target with seed 0.
     An ``out_dir`` from an earlier run loses that run's outputs first (its ``trajectories.json`` and
     videos must not sit beside the new log)."""
     if not isinstance(sc, S.Scenario):
@@ -229,7 +233,7 @@ def with_plugin_options(sc: S.Scenario, planner_class: str | None, controller_cl
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    sc = S.load(args.scenario)
+    sc = S.with_settings(S.load(args.scenario), args.set)
     case = args.case or ("open-loop" if args.open_loop else "intraop")
     if args.open_loop and case != "open-loop":
         raise UserError(f"--open-loop contradicts --case {case}")

@@ -16,7 +16,7 @@ import copy
 import importlib.resources
 import math
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from dataclasses import replace as _dc_replace
 from pathlib import Path
@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj import overrides as keys
 from ccs_mj.controllers.pd import JOINT_NAMES, PDGains
 from ccs_mj.environment import Disturbance, Motion
 from ccs_mj.errors import ScenarioError
@@ -35,7 +36,7 @@ from ccs_mj.tracker import TrackerParams
 
 __all__ = ["Disturbance", "Entry", "Motion", "Needle", "Obstacle", "PluginSpec", "Plugins", "ProgramStep", "Scenario",
            "ScenarioError", "Sim", "Target", "Workspace", "builtin_scenarios", "from_dict", "load", "replace",
-           "resolve"]
+           "resolve", "with_settings"]
 
 
 # --- value objects ----------------------------------------------------------------------
@@ -164,27 +165,29 @@ class Scenario:
     def with_sim(self, **kw: Any) -> Scenario:
         return _dc_replace(self, sim=_dc_replace(self.sim, **kw))
 
-    def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
+    def with_overrides(self, overrides: dict[str, Any], where: str | None = None) -> Scenario:
         """A copy with dotted keys of the TOML document set (``{"needle.k": 2e-3, "sim.max_time": 60}``),
         validated exactly as a file would be (:func:`from_dict` on the edited raw document): the way to
-        edit a scenario in code. ``dataclasses.replace`` on the value objects is not validated."""
-        raw = copy.deepcopy(self.raw)
-        for dotted, value in overrides.items():
-            *path, last = str(dotted).split(".")
-            node = raw
-            for part in path:
-                if "[" in part and part.endswith("]"):
-                    arr, idx = part[:-1].split("[")
-                    seq = node.get(arr)
-                    if not isinstance(seq, list) or not idx.isdigit() or int(idx) >= len(seq):
-                        raise ScenarioError(f"{self.source}: override '{dotted}': no element {part} to set")
-                    node = seq[int(idx)]
-                else:
-                    node = node.setdefault(part, {})
-                if not isinstance(node, dict):
-                    raise ScenarioError(f"{self.source}: override '{dotted}': '{part}' is not a table")
-            node[last] = value
-        return from_dict(raw, source=f"{self.source} (edited in code)", name=self.name, base_dir=self.base_dir)
+        edit a scenario in code. ``dataclasses.replace`` on the value objects is not validated.
+
+        The grammar and the checks are :mod:`ccs_mj.overrides`' (those of ``--set`` and sweep files): a
+        ScenarioError names the key and suggests the right one; ``where`` starts its message (default:
+        the scenario's file)."""
+        source = f"{self.source} (edited in code)" if where is None else f"{self.source} (with {where})"
+
+        def build(raw: dict) -> Scenario:
+            return from_dict(raw, source=source, name=self.name, base_dir=self.base_dir)
+
+        _, sc = keys.apply_checked(self.raw, overrides, build, self.name,
+                                   f"{self.source}: override" if where is None else f"{where}:")
+        return sc
+
+
+def with_settings(sc: Scenario, settings: Sequence[str] | None, option: str = "--set") -> Scenario:
+    """``sc`` with the command line's ``KEY=VALUE`` settings (``--set needle.k=2.5e-3``) applied and
+    validated (:meth:`Scenario.with_overrides`); ``sc`` itself when there are none."""
+    over = keys.parse_assignments(settings, option)
+    return sc.with_overrides(over, where=option) if over else sc
 
 
 def replace(sc: Scenario, **overrides: Any) -> Scenario:

@@ -47,7 +47,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj.planning", 3), ("ccs_mj.ompl_peer", 3),
     ("ccs_mj.robot", 4), ("ccs_mj.cosim", 4), ("ccs_mj.open_loop", 4), ("ccs_mj.tracker", 4),
     ("ccs_mj.world_model", 4), ("ccs_mj.supervisor", 4),
-    ("ccs_mj.scenario", 5), ("ccs_mj.scenarios", 5),
+    ("ccs_mj.scenario", 5), ("ccs_mj.scenarios", 5), ("ccs_mj.overrides", 5),
     ("ccs_mj.assembly", 6), ("ccs_mj.runner", 6), ("ccs_mj.experiments", 6), ("ccs_mj.plan_command", 6),
     ("ccs_mj.planner_experiments", 6), ("ccs_mj.tuning", 6), ("ccs_mj.bench", 6), ("ccs_mj.render", 6),
     ("ccs_mj.sweep", 6), ("ccs_mj.suite", 6), ("ccs_mj.suite_experiment", 6), ("ccs_mj.sensing_experiment", 6),

@@ -25,6 +25,11 @@ def run(sweep: Any, executor: Any = None, out_dir: Any = None, **kwargs: Any) ->
     return _run(sweep, executor, out_dir, **kwargs)
 
 
+def __dir__() -> list[str]:
+    # the public API only, not the submodules that importing the package's parts attaches to it
+    return sorted(__all__)
+
+
 def read(out_dir: Any) -> Any:
     """The results table of a sweep folder (pandas DataFrame), including unconsolidated rows."""
     from ccs_mj.sweep.table import read as _read

@@ -1,10 +1,9 @@
-"""Overrides of scenario keys by dotted name, and their combination into parameter sets.
+"""Overrides of scenario keys by dotted name in sweep files, and their combination into parameter sets.
 
-A dotted name addresses one value of a scenario's TOML document: ``needle.k``,
-``controller.k2``, ``joints.stylet_rotation.kp``, ``obstacles[0].radius``,
-``targets[1].motion.amplitude``. Parts are TOML keys; ``[i]`` indexes an array of tables
-(0-based, as the scenario's own messages count). Missing tables on the way are created
-(``controller.k2`` on a scenario without ``[controller]``); list indices must exist.
+The grammar of a dotted name (``needle.k``, ``obstacles[0].radius``, ``targets[1].motion.amplitude``)
+and its check with "did you mean" suggestions are the scenario layer's (:mod:`ccs_mj.overrides`,
+shared with ``ccs-mj run --set`` and ``Scenario.with_overrides``); this module adds the sweep's side:
+the swept values and their combination.
 
 Combination: ``grid`` is the cartesian product of the value lists in file order (the last
 name varies fastest); ``zip`` takes the i-th value of every list (all lists the same length).
@@ -12,20 +11,19 @@ name varies fastest); ``zip`` takes the i-th value of every list (all lists the 
 
 from __future__ import annotations
 
-import copy
-import difflib
 import itertools
-import re
 from dataclasses import dataclass
 from typing import Any
 
-from ccs_mj.sweep.project import ScenarioError, UserError, planner_param_names, scenario_from_dict
+from ccs_mj.sweep.project import UserError, scenario_from_dict, scenario_keys
 
-_PART = re.compile(r"^([A-Za-z_][A-Za-z0-9_\-]*)((?:\[\d+\])*)$")
-_INDEX = re.compile(r"\[(\d+)\]")
 MODES = ("grid", "zip")
 
-Step = str | int  # a table key or a list index
+Step = scenario_keys.Step
+parse_path = scenario_keys.parse_path
+format_path = scenario_keys.format_path
+apply = scenario_keys.apply
+set_in_place = scenario_keys.set_in_place
 
 
 @dataclass(frozen=True)
@@ -34,56 +32,6 @@ class Override:
 
     name: str
     values: tuple[Any, ...]
-
-
-def parse_path(name: str) -> tuple[Step, ...]:
-    """``"obstacles[0].radius"`` → ``("obstacles", 0, "radius")``; ValueError on bad syntax."""
-    steps: list[Step] = []
-    for part in name.split("."):
-        m = _PART.match(part)
-        if not m:
-            raise ValueError(f"'{name}' is not a dotted scenario key (write e.g. needle.k, obstacles[0].radius)")
-        steps.append(m.group(1))
-        steps.extend(int(i) for i in _INDEX.findall(m.group(2)))
-    return tuple(steps)
-
-
-def format_path(steps: tuple[Step, ...]) -> str:
-    out = ""
-    for s in steps:
-        out += f"[{s}]" if isinstance(s, int) else (f".{s}" if out else s)
-    return out
-
-
-def apply(raw: dict, name: str, value: Any) -> dict:
-    """A deep copy of scenario document ``raw`` with ``name`` set to ``value``; ValueError if unreachable."""
-    out = copy.deepcopy(raw)
-    set_in_place(out, name, value)
-    return out
-
-
-def set_in_place(doc: dict, name: str, value: Any) -> None:
-    steps = parse_path(name)
-    node: Any = doc
-    for i, step in enumerate(steps):
-        last = i == len(steps) - 1
-        where = format_path(steps[:i]) or "the top level"
-        if isinstance(step, int):
-            if not isinstance(node, list):
-                raise ValueError(f"'{where}' is not an array of tables, so '{name}' cannot index it")
-            if step >= len(node):
-                raise ValueError(f"'{where}' has {len(node)} entries (indices 0..{len(node) - 1}), "
-                                 f"so '{name}' does not exist")
-        elif not isinstance(node, dict):
-            raise ValueError(f"'{where}' is a value ({node!r}), not a table, so '{name}' cannot be set")
-        if last:
-            node[step] = copy.deepcopy(value)
-        else:
-            nxt = node[step] if isinstance(step, int) else node.get(step)
-            if nxt is None:
-                nxt = [] if isinstance(steps[i + 1], int) else {}
-                node[step] = nxt
-            node = nxt
 
 
 def combine(overrides: tuple[Override, ...], mode: str) -> list[dict[str, Any]]:
@@ -103,57 +51,27 @@ def combine(overrides: tuple[Override, ...], mode: str) -> list[dict[str, Any]]:
 
 # --- validation with suggestions ------------------------------------------------------------------
 
-_WORDS = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-_NOT_KEYS = {"known", "allowed", "expected", "one", "of", "or", "and", "got"}
-_PROBE = "zz_sweep_probe"
-
-
-def known_keys(raw: dict, parent: tuple[Step, ...]) -> set[str]:
-    """Keys the scenario loader accepts in table ``parent`` of document ``raw``.
-
-    Learnt by letting the loader refuse a probe key there (its message lists the allowed
-    keys), plus the keys the document already has at that place.
-    """
-    words: set[str] = set()
-    try:
-        check_scenario(apply(raw, format_path((*parent, _PROBE)), 0), "<probe>", "probe")
-    except ScenarioError as exc:
-        groups = re.findall(r"\(([^()]*)\)", str(exc))
-        if groups:
-            words |= {w for w in _WORDS.findall(groups[-1]) if w.lower() not in _NOT_KEYS}
-    except ValueError:
-        pass
-    node: Any = raw
-    for s in parent:
-        try:
-            node = node[s]
-        except (KeyError, IndexError, TypeError):
-            node = None
-            break
-    if isinstance(node, dict):
-        words |= {str(k) for k in node}
-    if parent == ("planner",):
-        words |= set(planner_param_names())
-    return words - {_PROBE}
-
-
-def first_unknown(name: str, raw: dict) -> tuple[str | None, set[str]] | None:
-    """For the first part of ``name`` the scenario does not know: (suggested dotted name, valid keys there)."""
-    steps = parse_path(name)
-    for depth, step in enumerate(steps):
-        if isinstance(step, int):
-            continue
-        vocab = known_keys(raw, steps[:depth])
-        if not vocab or step in vocab:
-            continue
-        close = difflib.get_close_matches(step, sorted(vocab), n=1, cutoff=0.6)
-        return (format_path((*steps[:depth], close[0], *steps[depth + 1:])) if close else None), vocab
-    return None
-
 
 def check_scenario(raw: dict, source: str, name: str) -> Any:
     """``from_dict`` with its ScenarioError passed through (the caller words the sweep error)."""
     return scenario_from_dict(raw, source, name)
+
+
+def _builder(source: str, name: str) -> scenario_keys.Build:
+    return lambda raw: check_scenario(raw, source, name)
+
+
+def known_keys(raw: dict, parent: tuple[Step, ...]) -> set[str]:
+    """Keys the scenario loader accepts in table ``parent`` of document ``raw``."""
+    return scenario_keys.known_keys(raw, parent, _builder("<probe>", "probe"))
+
+
+def first_unknown(name: str, raw: dict) -> tuple[str | None, set[str]] | None:
+    """For the first part of ``name`` the scenario does not know: (suggested dotted name, valid keys there)."""
+    return scenario_keys.first_unknown(name, raw, _builder("<probe>", "probe"))
+
+
+_FIX = {"value": ". Fix the value in the sweep file.", "path": ". Fix the key."}
 
 
 def validate_override(sweep_source: str, table: str, base_raw: dict, base_source: str, base_name: str,
@@ -164,21 +82,7 @@ def validate_override(sweep_source: str, table: str, base_raw: dict, base_source
     an unknown key gets a "did you mean" from the keys valid for its section.
     """
     where = f"{sweep_source}: [{table}]"
-    try:
-        parse_path(name)
-    except ValueError as exc:
-        raise UserError(f"{where} {exc}") from None
     for value in values:
-        try:
-            check_scenario(apply(base_raw, name, value), base_source, base_name)
-        except ScenarioError as exc:
-            msg = str(exc)
-            bad = first_unknown(name, base_raw) if "unknown" in msg else None
-            if bad is not None:
-                fix = f"did you mean '{bad[0]}'?" if bad[0] else f"the keys there are {', '.join(sorted(bad[1]))}"
-                raise UserError(f"{where} unknown scenario key '{name}': {fix} "
-                                f"(scenario '{base_name}' says: {msg})") from None
-            raise UserError(f"{where} '{name}' = {value!r} is not a valid value for scenario '{base_name}': "
-                            f"{msg}. Fix the value in the sweep file.") from None
-        except ValueError as exc:  # from apply(): the path does not lead to a value
-            raise UserError(f"{where} '{name}': {exc} in scenario '{base_name}'. Fix the key.") from None
+        bad = scenario_keys.problem(base_raw, name, value, _builder(base_source, base_name), base_name)
+        if bad is not None:
+            raise UserError(f"{where} {bad[1]}{_FIX.get(bad[0], '')}")

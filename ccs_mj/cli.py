@@ -103,8 +103,20 @@ def build_parser() -> argparse.ArgumentParser:
                                formatter_class=DefaultsFormatter)
         add(p)
         p.set_defaults(_callable=run)
-    sc = sub.add_parser("scenarios", help="list the built-in scenarios")
-    sc.set_defaults(_callable=_cmd_scenarios)
+    sc = sub.add_parser("scenarios", help="list the built-in scenarios; show or export one",
+                        description="list the built-in scenarios (no argument); 'show NAME' prints one, "
+                                    "'export NAME FILE' writes it out to start your own from (or name it in "
+                                    "base = \"NAME\"). Only reads the files: nothing in them is run.",
+                        formatter_class=DefaultsFormatter)
+    sc.set_defaults(_callable=_cmd_scenarios, scenarios_action=None)
+    sc_sub = sc.add_subparsers(dest="scenarios_action", metavar="ACTION")
+    show = sc_sub.add_parser("show", help="print a built-in scenario's TOML text", formatter_class=DefaultsFormatter)
+    show.add_argument("name", help="built-in scenario name (see 'ccs-mj scenarios')")
+    export = sc_sub.add_parser("export", help="write a built-in scenario's TOML text to FILE",
+                               formatter_class=DefaultsFormatter)
+    export.add_argument("name", help="built-in scenario name (see 'ccs-mj scenarios')")
+    export.add_argument("file", type=Path, help="the .toml file to write")
+    export.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     _harmonise(parser)
     return parser
 
@@ -167,10 +179,32 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from ccs_mj.scenario import builtin_scenarios
+    """List, show or export the built-in scenarios: reads their text only (no plugin is imported or run)."""
+    from ccs_mj.scenario import builtin_scenarios, builtin_text
 
-    for name in builtin_scenarios():
-        print(name)
+    action = getattr(args, "scenarios_action", None)
+    if action is None:
+        for name in builtin_scenarios():
+            print(name)
+        return 0
+    text = builtin_text(args.name)
+    if action == "show":
+        sys.stdout.write(text if text.endswith("\n") else text + "\n")
+        return 0
+    out = Path(args.file)
+    if out.is_dir():
+        raise UserError(f"{out} is a folder: give the file to write, e.g. {out / (args.name + '.toml')}")
+    if (out.exists() or out.is_symlink()) and not args.force:
+        raise UserError(f"{out} exists: choose another file, or add --force to overwrite it")
+    if out.parent.exists() and not out.parent.is_dir():
+        raise UserError(f"{out}: {out.parent} is a file, not a folder: give a path in a folder")
+    from ccs_mj.runlog import atomic_write_bytes
+
+    try:
+        atomic_write_bytes(out, text.encode("utf-8"))
+    except OSError as exc:
+        raise UserError(f"{out} cannot be written ({exc.strerror}): choose a folder you can write to") from None
+    print(f"wrote {out} (built-in scenario '{args.name}'); load it with --scenario {out}")
     return 0
 
 

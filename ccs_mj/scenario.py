@@ -35,8 +35,8 @@ from ccs_mj.tissue import TissueParams
 from ccs_mj.tracker import TrackerParams
 
 __all__ = ["Disturbance", "Entry", "Motion", "Needle", "Obstacle", "PluginSpec", "Plugins", "ProgramStep", "Scenario",
-           "ScenarioError", "Sim", "Target", "Workspace", "builtin_scenarios", "from_dict", "load", "replace",
-           "resolve", "with_settings"]
+           "ScenarioError", "Sim", "Target", "Workspace", "builtin_scenarios", "builtin_text", "from_dict", "load",
+           "merge", "replace", "resolve", "with_settings"]
 
 
 # --- value objects ----------------------------------------------------------------------
@@ -312,9 +312,26 @@ def resolve(name_or_path: str | Path) -> Path:
     return Path(str(cand))
 
 
+def builtin_text(name: str) -> str:
+    """The TOML text of built-in scenario ``name`` (``ccs-mj scenarios show``); ScenarioError if unknown.
+
+    Reads the file only: nothing in it is validated, imported or run."""
+    names = builtin_scenarios()
+    if name not in names:
+        hint = _closest(str(name), set(names))
+        raise ScenarioError(f"unknown built-in scenario '{name}': " + (f"did you mean '{hint}'? " if hint else "")
+                            + f"the built-in scenarios are {', '.join(names)}")
+    return (importlib.resources.files("ccs_mj.scenarios") / f"{name}.toml").read_text(encoding="utf-8")
+
+
 def load(name_or_path: str | Path) -> Scenario:
-    """Load and validate a scenario (built-in name or path)."""
+    """Load and validate a scenario (built-in name or path); a ``base = "..."`` is resolved (:func:`from_dict`)."""
     path = resolve(name_or_path)
+    return from_dict(_read_document(path), source=str(path), name=path.stem)
+
+
+def _read_document(path: Path) -> dict:
+    """The parsed TOML document of scenario file ``path``; ScenarioError naming the file."""
     try:
         text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -326,7 +343,60 @@ def load(name_or_path: str | Path) -> Scenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return from_dict(raw, source=str(path), name=path.stem)
+    return raw
+
+
+# --- base = "...": a scenario that starts from another ------------------------------------------------
+
+MAX_BASE_DEPTH = 8  # files in a chain of bases (a scenario, its base, the base's base, ...)
+_NOT_INHERITED = ("name", "description")  # they describe the base, not the scenario built on it
+
+
+def merge(base: dict, changes: dict) -> dict:
+    """``base`` with ``changes`` laid over it: tables merge key by key (recursively); every other value,
+    a list of tables (``targets``, ``obstacles``, ``sim.program``) included, replaces the base's."""
+    out = copy.deepcopy(base)
+    for k, v in changes.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
+    return out
+
+
+def _base_file(ref: Any, source: str, folder: Path) -> Path:
+    """The file ``base = ref`` names: a path (it ends in .toml or has a /) relative to ``folder``, else a built-in."""
+    if not isinstance(ref, str) or not ref.strip():
+        raise ScenarioError(f"{source}: [base] must be a built-in scenario name (e.g. base = \"paper\") or a path "
+                            f"to a .toml file relative to this file, got {ref!r}")
+    if ref.endswith(".toml") or "/" in ref or "\\" in ref:
+        p = Path(ref).expanduser()
+        p = p if p.is_absolute() else folder / p
+        if not p.is_file():
+            raise ScenarioError(f"{source}: [base] '{ref}' is not a file ({p}); a relative base is looked up in "
+                                "the folder of the file that names it")
+        return p
+    names = builtin_scenarios()
+    if ref not in names:
+        hint = _closest(ref, set(names))
+        raise ScenarioError(f"{source}: [base] '{ref}' is not a built-in scenario" + (f"; did you mean '{hint}'?"
+                            if hint else "") + f" (built-in: {', '.join(names)}; a file is named with its .toml)")
+    return Path(str(importlib.resources.files("ccs_mj.scenarios") / f"{ref}.toml"))
+
+
+def _with_base(raw: dict, source: str, folder: Path, chain: tuple[str, ...]) -> dict:
+    """``raw`` laid over the document its ``base`` names (that one's own base first); ``chain``: the files so far."""
+    path = _base_file(raw["base"], source, folder)
+    key = str(path.resolve())
+    names = [Path(c).name for c in (*chain, key)]
+    if key in chain:
+        raise ScenarioError(f"{source}: [base] '{raw['base']}' makes a cycle ({' -> '.join(names)}): a scenario "
+                            "cannot start from itself; remove one of these base keys")
+    if len(chain) >= MAX_BASE_DEPTH:
+        raise ScenarioError(f"{source}: [base] chain {' -> '.join(names)} is deeper than {MAX_BASE_DEPTH} files: "
+                            "start from a scenario nearer the root (or copy its keys)")
+    parent = _read_document(path)
+    if "base" in parent:
+        parent = _with_base(parent, str(path), path.parent, (*chain, key))
+    parent = {k: v for k, v in parent.items() if k not in _NOT_INHERITED}
+    return merge(parent, {k: v for k, v in raw.items() if k != "base"})
 
 
 def _base_dir(source: str) -> str | None:
@@ -358,10 +428,19 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
               base_dir: str | Path | None = None) -> Scenario:
     """Validate a parsed TOML document into a :class:`Scenario`.
 
+    ``base = "paper"`` (a built-in name) or ``base = "other.toml"`` (a path relative to the file's folder)
+    starts the document from that scenario: the document's tables are merged over the base's, key by key,
+    and any other value (lists of tables such as ``targets`` and ``obstacles`` too) replaces the base's
+    (:func:`merge`); the base's ``name`` and ``description`` are not inherited. ``.raw`` is the merged
+    document, without ``base``.
+
     ``base_dir``: where a plugin's ``"file.py:Attr"`` path is looked up first (default: the folder of
     ``source`` when it is a file)."""
     ctx = _Ctx(source)
     base = _base_dir(source) if base_dir is None else str(base_dir)
+    if isinstance(raw, dict) and "base" in raw:  # resolved here: .raw is whole (sweeps, scenario.json need no file)
+        here = Path(source).resolve() if Path(source).is_file() else None
+        raw = _with_base(raw, source, here.parent if here else Path.cwd(), (str(here),) if here else ())
     _table(ctx, "top level", raw, _SECTIONS)
     name = raw.get("name", name)
     if not isinstance(name, str) or not name:

@@ -338,12 +338,11 @@ def _flatten(source: str, table: str, d: dict, prefix: str = "") -> dict[str, An
     out: dict[str, Any] = {}
     for k, v in d.items():
         name = f"{prefix}.{k}" if prefix else str(k)
-        if isinstance(v, dict):
-            out.update(_flatten(source, table, v, name))
-        elif name in out:
-            raise _fail(source, table, f"'{name}' is given twice")
-        else:
-            out[name] = v
+        for sub, value in (_flatten(source, table, v, name) if isinstance(v, dict) else {name: v}).items():
+            if sub in out:  # e.g. "needle.k" = [...] beside needle.k = [...] (or a [table.needle] with k)
+                raise _fail(source, table, f"'{sub}' is given twice, once as the quoted key \"{sub}\" and once "
+                            f"as a table of dotted parts ({sub} or [{table}.{sub.rpartition('.')[0]}]): keep one")
+            out[sub] = value
     return out
 
 

@@ -40,7 +40,7 @@ from ccs_mj.planning.problem import Problem
 from ccs_mj.planning.protocol import Planner
 from ccs_mj.planning.result import PlanResult
 from ccs_mj.robot import plant
-from ccs_mj.runlog import Recorder, atomic_write_json, atomic_write_npz
+from ccs_mj.runlog import Recorder, atomic_write_json, write_log
 from ccs_mj.sensing import SensingParams, TipTracker
 from ccs_mj.tissue import TissueParams
 from ccs_mj.world_model import ObservedWorld
@@ -149,10 +149,20 @@ class CosimSetup:
 
 @dataclass
 class RunResult:
+    """One run: its ``summary`` (``summary.json``'s content), its ``log`` (``log.npz``'s arrays, one row per
+    control tick), the folder they were written to (None: kept in memory) and commander extras."""
+
     summary: dict[str, Any]
     log: dict[str, np.ndarray]
     out_dir: Path | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def frame(self) -> Any:
+        """The log as a :class:`pandas.DataFrame`, one row per tick, units in ``.attrs["units"]``; nothing is
+        written (:func:`ccs_mj.runlog.log_frame`)."""
+        from ccs_mj.runlog import log_frame
+
+        return log_frame(self)
 
 
 def build_plant(setup: CosimSetup, env: Environment) -> plant.SimModel:
@@ -253,7 +263,7 @@ class _Run:
         log = self.log()
         s = self.summary(log, done)
         if out_dir is not None:
-            atomic_write_npz(Path(out_dir) / "log.npz", log)
+            write_log(Path(out_dir) / "log.npz", log)
             atomic_write_json(Path(out_dir) / "summary.json", s)
         return RunResult(s, log, out_dir)
 

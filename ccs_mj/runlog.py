@@ -84,6 +84,23 @@ def atomic_write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
         _LOG_DIGEST[_dir_key(path)] = hashlib.sha256(data).hexdigest()
 
 
+UNITS_KEY = "units"  # the entry of log.npz holding the arrays' units (JSON text), not a time series
+
+
+def log_units(log: dict[str, np.ndarray]) -> dict[str, str | list[str]]:
+    """The units of ``log``'s arrays (:data:`ccs_mj.units.LOG_UNITS`), for the keys it has and the table knows."""
+    from ccs_mj.units import LOG_UNITS
+
+    return {k: (u if isinstance(u, str) else list(u)) for k, u in LOG_UNITS.items() if k in log}
+
+
+def write_log(path: Path, log: dict[str, np.ndarray]) -> None:
+    """Write a run's ``log.npz`` atomically, with its units beside the arrays: the entry ``units`` is a 0-d
+    string array of JSON ``{array key: unit or [unit per component]}`` (readers skip it: :func:`load_log`)."""
+    meta = np.array(json.dumps(log_units(log), ensure_ascii=False, sort_keys=True))
+    atomic_write_npz(path, {**log, UNITS_KEY: meta})
+
+
 class Recorder:
     """Preallocated, growable column store for per-tick samples.
 
@@ -133,7 +150,28 @@ class Recorder:
 
 
 def load_log(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Read ``log.npz`` and ``summary.json`` of a run directory."""
+    """Read ``log.npz`` and ``summary.json`` of a run directory (the log's arrays without its ``units``
+    entry: :func:`load_log_units`); logs written before units were recorded read the same."""
+    log, summary, _ = _load(run_dir)
+    return log, summary
+
+
+def load_log_units(run_dir: Path) -> dict[str, Any]:
+    """The units ``log.npz`` records for its arrays (``{key: unit or [units]}``); those of the code's table
+    (:data:`ccs_mj.units.LOG_UNITS`) for a log written before units were recorded."""
+    log, _, units = _load(run_dir)
+    return units if units is not None else log_units(log)
+
+
+def _units_entry(value: np.ndarray) -> dict[str, Any] | None:
+    try:
+        units = json.loads(str(value.item())) if value.ndim == 0 else None
+    except (ValueError, TypeError):
+        return None
+    return units if isinstance(units, dict) else None
+
+
+def _load(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any], dict[str, Any] | None]:
     run_dir = Path(run_dir)
     log_path, sum_path = run_dir / "log.npz", run_dir / "summary.json"
     if not log_path.is_file():
@@ -148,6 +186,7 @@ def load_log(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
 
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             log = {k: z[k] for k in z.files}
+        units = _units_entry(log.pop(UNITS_KEY)) if UNITS_KEY in log else None
     except Exception as exc:  # empty, truncated, not a zip, a pickled object, a bad member
         raise UserError(f"{log_path} is not a readable run log ({type(exc).__name__}: {exc}); it is empty, "
                         "truncated or corrupted: rerun 'ccs-mj run' into this folder") from None
@@ -165,18 +204,33 @@ def load_log(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         if want is not None and want != hashlib.sha256(data).hexdigest():
             raise UserError(f"{log_path} and {sum_path} are from different moments (the run was interrupted "
                             "between the two writes): delete summary.json to use the log alone, or rerun")
-    return log, summary
+    return log, summary, units
 
 
-def log_frame(run_dir: Path) -> Any:
-    """``log.npz`` of a run directory as one :class:`pandas.DataFrame`, one row per control tick.
+# DataFrame column names of the components of a 2-D array, where its width does not say them (below).
+LOG_COLUMNS: dict[str, tuple[str, ...]] = {
+    "delta": ("delta_in", "delta_off"),  # measured stylet offsets δ_in, δ_off [mm]
+    "joints": ("joints_s", "joints_delta", "joints_theta"),
+    "joints_ref": ("joints_ref_s", "joints_ref_delta", "joints_ref_theta"),
+    # the actuators of the three joints: cannula translation [N], stylet translation [N], stylet rotation [N·m]
+    "joint_force": ("joint_force_cannula", "joint_force_stylet", "joint_torque_stylet"),
+}
+_WIDTH_NAMES = {3: ("x", "y", "z"), 5: ("x", "y", "z", "beta", "gamma"),
+                7: ("x", "y", "z", "beta", "gamma", "delta_in", "delta_off")}
 
-    1-D arrays of the tick count keep their name; (N, 3) arrays become named columns (``tip`` →
-    ``tip_x, tip_y, tip_z``; a 5-wide ``tip`` also ``tip_beta, tip_gamma``; ``joints`` →
-    ``joints_s, joints_delta, joints_theta``); (N, M, 3) arrays (the obstacles) become
-    ``obstacles_0_x … obstacles_{M-1}_z``; other widths are numbered (``name_0 …``). Arrays of
-    another length (events such as ``replan_t``) are left out. Needs pandas (``pip install
-    'ccs-mj[sweep]'``).
+
+def log_frame(run: Any) -> Any:
+    """A run's log as one :class:`pandas.DataFrame`, one row per control tick, without writing anything.
+
+    ``run`` is a run directory (its ``log.npz``), a :class:`~ccs_mj.cosim.RunResult` (``result.frame()``)
+    or a log dict. 1-D arrays of the tick count keep their name; (N, k) arrays become named columns:
+    ``tip`` → ``tip_x, tip_y, tip_z, tip_beta, tip_gamma``, ``joints`` → ``joints_s, joints_delta,
+    joints_theta``, ``delta`` → ``delta_in, delta_off``, ``joint_force`` → ``joint_force_cannula,
+    joint_force_stylet, joint_torque_stylet`` (:data:`LOG_COLUMNS`), other 3-wide ones ``_x, _y, _z``;
+    (N, M, 3) arrays (the obstacles) become ``obstacles_0_x … obstacles_{M-1}_z``; other widths are
+    numbered (``name_0 …``). Arrays of another length (events such as ``replan_t``) are left out.
+    ``df.attrs["units"]`` maps each column to its unit (``"mm"``, ``"rad"``, ``"N·m"``…; the log's own
+    record of them when it has one). Needs pandas (``pip install 'ccs-mj[sweep]'``).
     """
     try:
         import pandas as pd
@@ -184,24 +238,42 @@ def log_frame(run_dir: Path) -> Any:
         from ccs_mj.errors import UserError
 
         raise UserError("log_frame needs pandas, which is not installed: pip install 'ccs-mj[sweep]'") from None
-    log, _ = load_log(run_dir)
-    n = len(log["t"]) if "t" in log else max((len(v) for v in log.values() if v.ndim), default=0)
-    names = {3: ("x", "y", "z"), 5: ("x", "y", "z", "beta", "gamma"), 7: ("x", "y", "z", "beta", "gamma",
-                                                                            "delta_in", "delta_off")}
+    if isinstance(run, dict):
+        log, units = run, log_units(run)
+    elif isinstance(getattr(run, "log", None), dict):  # a RunResult (or anything holding a log)
+        log, units = run.log, log_units(run.log)
+    else:
+        log, _, units = _load(run)
+        units = units if units is not None else log_units(log)
+    n = len(log["t"]) if "t" in log else max((len(v) for v in log.values() if np.ndim(v)), default=0)
     cols: dict[str, np.ndarray] = {}
+    col_units: dict[str, str] = {}
+
+    def add(name: str, values: np.ndarray, unit: Any) -> None:
+        cols[name] = values
+        if isinstance(unit, str):
+            col_units[name] = unit
+
     for key, a in log.items():
+        a = np.asarray(a)
         if a.ndim == 0 or len(a) != n:
             continue
+        unit = units.get(key)
+        per = list(unit) if isinstance(unit, list | tuple) else None
         if a.ndim == 1:
-            cols[key] = a
+            add(key, a, unit)
         elif a.ndim == 2:
-            sub = ("s", "delta", "theta") if key in ("joints", "joints_ref") else names.get(a.shape[1],
-                                                                              tuple(map(str, range(a.shape[1]))))
-            for j, suffix in enumerate(sub):
-                cols[f"{key}_{suffix}"] = a[:, j]
+            names = LOG_COLUMNS.get(key)
+            if names is None or len(names) != a.shape[1]:
+                sub = _WIDTH_NAMES.get(a.shape[1], tuple(map(str, range(a.shape[1]))))
+                names = tuple(f"{key}_{x}" for x in sub)
+            for j, name in enumerate(names):
+                add(name, a[:, j], per[j] if per is not None and j < len(per) else unit)
         elif a.ndim == 3:
-            sub = names.get(a.shape[2], tuple(map(str, range(a.shape[2]))))
+            sub = _WIDTH_NAMES.get(a.shape[2], tuple(map(str, range(a.shape[2]))))
             for m in range(a.shape[1]):
                 for j, suffix in enumerate(sub):
-                    cols[f"{key}_{m}_{suffix}"] = a[:, m, j]
-    return pd.DataFrame(cols)
+                    add(f"{key}_{m}_{suffix}", a[:, m, j], per[j] if per is not None and j < len(per) else unit)
+    df = pd.DataFrame(cols)
+    df.attrs["units"] = col_units
+    return df

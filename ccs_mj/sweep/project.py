@@ -15,11 +15,12 @@ from ccs_mj import overrides as scenario_keys  # the dotted-key grammar and chec
 from ccs_mj.errors import UserError, exception_line
 from ccs_mj.provenance import CODE_VERSION_ENV, code_version, git_revision, package_version
 from ccs_mj.scenario import ScenarioError
+from ccs_mj.units import unit_of
 
 __all__ = ["UserError", "ScenarioError", "scenario_keys", "exception_line", "scenario_from_dict", "load_scenario_file",
            "resolve_scenario", "builtin_scenarios", "run_case", "plan_case", "check_plugins", "atomic_write_bytes",
            "atomic_write_json", "package_version", "git_revision", "code_version", "CODE_VERSION_ENV",
-           "package_data_dir"]
+           "package_data_dir", "unit_of"]
 
 
 # --- scenarios ------------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ccs_mj.sweep.project import UserError, atomic_write_bytes, atomic_write_json
+from ccs_mj.sweep.project import UserError, atomic_write_bytes, atomic_write_json, unit_of
 from ccs_mj.sweep.rows import column_order
 
 PANDAS_MISSING = ("sweeps need pandas and pyarrow for their results table, which are not installed: "
@@ -134,8 +134,9 @@ class ResultsStore:
             cols.update(dict.fromkeys(self.rows[k]))
         names = column_order(list(cols), self.parameters)
         recs = [[self.rows[k].get(c) for c in names] for k in keys]
-        df = pd.DataFrame.from_records(recs, columns=names)
-        return _arrow_safe(df)
+        df = _arrow_safe(pd.DataFrame.from_records(recs, columns=names))
+        df.attrs["units"] = column_units(names)
+        return df
 
     def flush(self, order: list[str] | None = None) -> None:
         """Consolidate into results.parquet and results.csv (atomically); fold in the part files."""
@@ -143,15 +144,33 @@ class ResultsStore:
             return
         t0 = time.perf_counter()
         df = self.frame(order)
-        buf = io.BytesIO()
-        df.to_parquet(buf, index=False)
-        atomic_write_bytes(self.parquet_path, buf.getvalue())
+        atomic_write_bytes(self.parquet_path, parquet_bytes(df))
         atomic_write_bytes(self.dir / "results.csv", df.to_csv(index=False).encode())
         for p in self._pending_parts:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(p)
         self._pending_parts = []
         self.last_flush_s = time.perf_counter() - t0
+
+
+def column_units(columns: list[str]) -> dict[str, str]:
+    """Column → unit of the columns whose unit is known (:func:`ccs_mj.units.unit_of`: scenario keys such as
+    ``needle.k`` [mm^-2], summary fields such as ``target_error_mm`` [mm] or ``replan_ms.p95`` [ms])."""
+    return {c: u for c in columns if (u := unit_of(c)) is not None}
+
+
+def parquet_bytes(df: Any) -> bytes:
+    """``df`` as Parquet, each column's unit in its field metadata (``{b"unit": b"mm"}``)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    units = column_units([str(c) for c in df.columns])
+    schema = pa.schema([f.with_metadata({b"unit": units[f.name].encode()}) if f.name in units else f
+                        for f in table.schema], metadata=table.schema.metadata)
+    buf = io.BytesIO()
+    pq.write_table(table.cast(schema), buf)
+    return buf.getvalue()
 
 
 def _arrow_safe(df: Any) -> Any:

@@ -348,7 +348,7 @@ def _read_document(path: Path) -> dict:
 
 # --- base = "...": a scenario that starts from another ------------------------------------------------
 
-MAX_BASE_DEPTH = 8  # files in a chain of bases (a scenario, its base, the base's base, ...)
+MAX_BASE_DEPTH = 8  # bases in a chain (a scenario's base, the base's base, ...)
 _NOT_INHERITED = ("name", "description")  # they describe the base, not the scenario built on it
 
 
@@ -389,8 +389,8 @@ def _with_base(raw: dict, source: str, folder: Path, chain: tuple[str, ...]) -> 
     if key in chain:
         raise ScenarioError(f"{source}: [base] '{raw['base']}' makes a cycle ({' -> '.join(names)}): a scenario "
                             "cannot start from itself; remove one of these base keys")
-    if len(chain) >= MAX_BASE_DEPTH:
-        raise ScenarioError(f"{source}: [base] chain {' -> '.join(names)} is deeper than {MAX_BASE_DEPTH} files: "
+    if len(chain) > MAX_BASE_DEPTH:
+        raise ScenarioError(f"{source}: [base] chain {' -> '.join(names)} is deeper than {MAX_BASE_DEPTH} bases: "
                             "start from a scenario nearer the root (or copy its keys)")
     parent = _read_document(path)
     if "base" in parent:

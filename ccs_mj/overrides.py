@@ -198,6 +198,9 @@ def problem(raw: dict, name: str, value: Any, build: Build, scenario: str) -> tu
     the message says "did you mean …" or lists the keys valid there), ``"path"`` (an index or a
     table that is not there) or ``"value"`` (the loader refuses the value: its message).
     """
+    if str(name).split(".")[0].split("[")[0] == "base":
+        return "key", (f"'{name}': base names the scenario a file starts from, it is not a key to set: choose "
+                       "the scenario itself (--scenario NAME, scenario = \"NAME\" in a sweep)")
     try:
         doc = apply(raw, name, value)
     except ValueError as exc:

@@ -83,6 +83,11 @@ def test_settings_change_only_their_keys() -> None:
     assert S.with_settings(sc, None) is sc and S.with_settings(sc, []) is sc
 
 
+def test_base_is_not_a_key_to_set() -> None:
+    with pytest.raises(ScenarioError, match="--scenario"):
+        S.with_settings(S.load("paper"), ["base=paper-sensed"])
+
+
 def test_a_combination_of_valid_settings_is_checked_together() -> None:
     with pytest.raises(ScenarioError, match="together") as info:
         S.with_settings(S.load("paper"), ["needle.delta_min=5.0", "needle.delta_max=4.0"])

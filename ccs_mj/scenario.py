@@ -391,11 +391,26 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
     tissue = _delegated(ctx, "tissue", raw.get("tissue", {}), TissueParams.from_dict,
                         {f.name for f in fields(TissueParams)})
     sensing = _delegated(ctx, "sensing", raw.get("sensing", {}), SensingParams.from_dict)
+    planner, controller = with_disturbance_margin(planner, controller, dist)
 
     return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
                     targets=targets, obstacles=obstacles, disturbance=dist, sim=sim,
                     planner=planner, controller=controller, joints=joints, tissue=tissue, sensing=sensing,
                     plugins=plugins, raw=raw, base_dir=base)
+
+
+def with_disturbance_margin(planner: PlannerParams, controller: TrackerParams,
+                            dist: Disturbance) -> tuple[PlannerParams, TrackerParams]:
+    """With ``[planner] disturbance_margin = true``: the planner's ``clearance_margin_mm`` and the
+    supervisor's ``margin_mm`` grow by the scene's declared disturbance magnitude [mm], so that a tip
+    jump of that size from anywhere on a plan (or on the supervised path ahead) stays clear of every
+    obstacle; the preoperative plan, every replan and the supervisor's look-ahead use them. Without
+    the option (or without disturbances) both are returned unchanged (the paper's margins)."""
+    if not planner.disturbance_margin or dist.magnitude <= 0.0 or not dist.depths:
+        return planner, controller
+    planner = _dc_replace(planner, clearance_margin_mm=planner.clearance_margin_mm + dist.magnitude)
+    sup = _dc_replace(controller.supervisor, margin_mm=controller.supervisor.margin_mm + dist.magnitude)
+    return planner, _dc_replace(controller, supervisor=sup)
 
 
 def _parse_needle(ctx: _Ctx, raw: dict) -> Needle:

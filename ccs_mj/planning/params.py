@@ -40,6 +40,10 @@ class PlannerParams:
     sample_margin_mm: float = 30.0  # lateral widening of the sampling box around root and goal
     replan_interval_mm: float = 1.0  # intraoperative update resolution
     escape_mm: float = 10.0  # path length from a start inside the clearance margin over which it may stay inside
+    # plan and supervise with a margin that covers the scene's declared tip disturbances: the scenario
+    # loader adds [disturbance] magnitude to clearance_margin_mm and to the supervisor's margin_mm
+    # (ccs_mj.scenario.with_disturbance_margin); false keeps the paper's 1 mm
+    disturbance_margin: bool = False
     # preoperative trees each from their own generator (spawned from the run's), grown on the
     # machine's cores: another random stream than the paper reproduction's one shared generator
     parallel_trees: bool = False

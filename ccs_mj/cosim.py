@@ -203,7 +203,8 @@ class _Run:
             rng = sensor_rng if sensor_rng is not None else np.random.default_rng()
             self.tracker_sensor = TipTracker(setup.sensing, setup.control_dt, rng)
             self.ekf = TipEKF(self.q, setup.needle_k, setup.sensing.measurement_sigma,
-                              estimate_k=setup.sensing.estimate_k)
+                              estimate_k=setup.sensing.estimate_k,
+                              jump_false_alarm=setup.sensing.tip_jump_false_alarm)
         self.t = 0.0
         self.wall0 = time.perf_counter()
 
@@ -211,6 +212,8 @@ class _Run:
         """The log so far: the recorded columns, the obstacle radii and the commander's arrays."""
         log = self.rec.arrays()
         log["obstacle_radius"] = self.env.obstacle_radius.copy()
+        if self.ekf is not None:
+            log["tip_jump_t"] = np.array([j.t_s for j in self.ekf.jumps], float)
         extra = getattr(self.commander, "log_arrays", None)
         if extra is not None:
             log.update(extra())
@@ -241,6 +244,7 @@ class _Run:
             "estimation_error_mm": _estimation_error(log),
             "observation_error_mm": _observation_error(log),
             "k_estimate": _k_estimate(log, self.setup.needle_k * self.setup.tissue.k_scale),
+            "tip_jumps": None if self.ekf is None else _tip_jumps(self.ekf, log),
             "mujoco_warnings": plant.warnings(self.sim),
         }
         report = getattr(self.commander, "report", None)
@@ -271,6 +275,18 @@ def _estimation_error(log: dict[str, np.ndarray]) -> dict[str, float]:
     if "tip_estimate" not in log or not len(log["t"]):
         return _error_stats(np.zeros(0))
     return _error_stats(np.linalg.norm(log["tip_estimate"][:, :3] - log["tip"][:, :3], axis=1))
+
+
+def _tip_jumps(ekf: TipEKF, log: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The tip filter's detected jumps: count, detection and estimated onset times [s], the inserted
+    length at detection [mm], the estimated jump sizes [mm], and the test's false-alarm rate per sample."""
+    t = log["t"]
+    at = [float(log["joints"][min(int(np.searchsorted(t, j.t_s - 1e-9)), len(t) - 1), 0]) if len(t) else math.nan
+          for j in ekf.jumps]
+    return {"detected": len(ekf.jumps), "t_s": [j.t_s for j in ekf.jumps],
+            "onset_t_s": [j.onset_t_s for j in ekf.jumps], "inserted_mm": at,
+            "size_mm": [float(np.linalg.norm(j.jump_mm)) for j in ekf.jumps],
+            "false_alarm_per_sample": ekf.jump_false_alarm}
 
 
 def _k_estimate(log: dict[str, np.ndarray], k_true: float) -> dict[str, float | None] | None:

@@ -38,6 +38,9 @@ class SensingParams:
     obstacle_latency_ms: float = 0.0  # imaging delay of a frame
     warmup_s: float | None = None  # imaging before the insertion (None: the longest motion period)
     estimate_k: bool = False  # estimate the tissue's steering coefficient online (the tip filter's 6th state)
+    # the tip filter's jump test (ccs_mj.estimation): its false-alarm probability per tracker sample
+    # (1e-7: one false detection per 10⁷ samples, 69 h at 40 Hz); 0 turns the test off
+    tip_jump_false_alarm: float = 1e-7
 
     @property
     def perfect(self) -> bool:
@@ -81,6 +84,9 @@ class SensingParams:
             raise ValueError("a sensing value is out of range (noise ≤ 50 mm, ≤ 45°, latency ≤ 10 s)")
         if not 0 < p.obstacle_rate_hz <= 1000:
             raise ValueError(f"'obstacle_rate_hz' must be in (0, 1000] Hz, got {p.obstacle_rate_hz!r}")
+        if not p.tip_jump_false_alarm < 0.1:
+            raise ValueError(f"'tip_jump_false_alarm' is a probability per sample: use a value in [0, 0.1) "
+                             f"(default 1e-7; 0 turns the jump test off), got {p.tip_jump_false_alarm!r}")
         if p.obstacle_noise_mm > 50 or p.obstacle_latency_ms > 10_000:
             raise ValueError("an imaging value is out of range (obstacle_noise_mm ≤ 50, obstacle_latency_ms ≤ 10000)")
         if p.warmup_s is not None and not p.warmup_s <= 3600:

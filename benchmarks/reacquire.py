@@ -11,7 +11,7 @@ default). Each run's own seed draws the same plans' generator, disturbance direc
 motion in the three; only the tip estimate differs. Prints a markdown table: target errors, their
 difference from perfect sensing, the detections (inserted length at detection minus the
 disturbance's depth: the detection delay in mm of insertion) and the filter's largest estimation
-error after the last disturbance. Units: mm.
+error from 1 mm of insertion after the last disturbance to the end. Units: mm.
 """
 
 from __future__ import annotations
@@ -58,17 +58,17 @@ def row(sc: S.Scenario, target: int, seed: int) -> dict[str, Any]:
         jumps = s["tip_jumps"]
         out[f"{name}_detected"] = jumps["detected"]
         out[f"{name}_delay_mm"] = [min((m - d for m in jumps["inserted_mm"] if m >= d), default=None) for d in depths]
-        last = np.flatnonzero(log["joints"][:, 0] >= depths[-1])
+        after = log["joints"][:, 0] >= depths[-1] + 1.0
         err = np.linalg.norm(log["tip_estimate"][:, :3] - log["tip"][:, :3], axis=1)
-        out[f"{name}_est_error_after_last_mm"] = float(err[last[0] + 1:].max()) if len(last) > 1 else None
+        out[f"{name}_est_error_after_last_mm"] = float(err[after].max()) if after.any() else None
     return out
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     """The markdown table of ``rows``."""
     lines = ["| seed | perfect sensing: error | tracker, no jump test: error (Δ) | tracker + jump test: error (Δ) "
-             "| detections | detection delay mm (per disturbance) | max estimate error after the last jump, "
-             "no test / test |", "|---|---|---|---|---|---|---|"]
+             "| detections | detection delay mm (per disturbance) | estimate error from 1 mm after the last jump "
+             "(max), no test / test |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         p = r["perfect_error_mm"]
         delays = ", ".join("–" if d is None else f"{d:.2f}" for d in r["test_delay_mm"])

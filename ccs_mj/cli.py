@@ -13,11 +13,11 @@ import math
 import os
 import signal
 import sys
-import textwrap
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ccs_mj.errors import ScenarioError, UserError
+from ccs_mj.names import printable
 
 # (module, function adding arguments, function running) — imported lazily so that a
 # missing optional extra only affects its own subcommand.
@@ -174,9 +174,11 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fail(msg: str) -> int:
-    print("ccs-mj: error: " + textwrap.fill(str(msg), width=100, subsequent_indent="  "), file=sys.stderr)
-    return 2
+def _fail(msg: str, status: int = 2) -> int:
+    """One message on stderr, not wrapped (a path, a key and a fix stay on one line, copyable and greppable:
+    the terminal wraps), with any control character from data shown escaped."""
+    print("ccs-mj: error: " + printable(str(msg), keep_newlines=True), file=sys.stderr)
+    return status
 
 
 def main(argv: Sequence[str] | None = None) -> int:

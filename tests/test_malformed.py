@@ -171,9 +171,10 @@ def _check(code: int, err: str, *fragments: str) -> None:
     assert "Traceback" not in err, err
     assert err.strip(), "no message"
     assert "\n\n" not in err.strip(), f"more than one paragraph: {err}"
-    flat = " ".join(err.split())  # the message is wrapped to the terminal: where depends on path lengths
+    lines = [ln for ln in err.splitlines() if ": error: " in ln]  # after argparse's usage lines, if any
+    assert len(lines) == 1, f"not one message line: {err}"  # not wrapped: the terminal wraps
     for f in fragments:
-        assert " ".join(f.split()) in flat, f"{f!r} not in {err!r}"
+        assert f in lines[0], f"{f!r} not in {err!r}"
 
 
 @pytest.mark.parametrize("mutate, fragment", [c[1:] for c in SCENARIOS], ids=[c[0] for c in SCENARIOS])

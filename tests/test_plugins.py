@@ -246,16 +246,15 @@ def test_a_bad_plugin_is_refused_before_the_simulation(scene, capsys, section, c
     err = capsys.readouterr().err
     assert rc == 2
     assert "Traceback" not in err
-    flat = " ".join(err.split())
-    assert re.search(rf"\[{section}(\.|\] )class", flat) and "scene.toml" in flat  # the file and the key
-    assert message in flat
+    assert re.search(rf"\[{section}(\.|\] )class", err) and "scene.toml" in err  # the file and the key
+    assert message in err
     assert not (out / "log.npz").exists()  # nothing was simulated
 
 
 def test_a_controller_returning_garbage_stops_the_run_with_a_message(scene, capsys):
     rc = main(["run", "--scenario", str(_scenario(scene, "controller", "bad.py:BadCommand")), "--case", "preop",
                "--no-video", "--out", str(scene / "out")])
-    err = " ".join(capsys.readouterr().err.split())
+    err = capsys.readouterr().err
     assert rc == 2 and "Traceback" not in err
     assert "[controller] class = \"bad.py:BadCommand\"" in err and "q_ref" in err and "tick 0" in err
 
@@ -282,7 +281,7 @@ def test_a_sweep_with_a_bad_class_is_refused_before_any_job(scene, capsys):
                      '"planner.options" = [{}, {}]\n')
     out = scene / "out"
     assert main(["sweep", str(sweep), "--workers", "1", "--out", str(out), "--progress", "off"]) == 2
-    err = " ".join(capsys.readouterr().err.split())
+    err = capsys.readouterr().err
     assert "sw.toml" in err and "bad.py:NoReplan" in err and "has no method replan()" in err
     assert "Traceback" not in err
     assert not (out / "results.parquet").exists()

@@ -136,7 +136,7 @@ def test_cli_generate_and_its_errors(tmp_path: Path, capsys: pytest.CaptureFixtu
                       (["--level", "easy", "--count", "0"], "--count must be an integer >= 1"),
                       (["--level", "easy", "--count", "2", "--out", str(tmp_path / "file")], "is an existing file")):
         assert main(["suite", "generate", *argv]) == 2
-        err = " ".join(capsys.readouterr().err.split())
+        err = capsys.readouterr().err
         assert msg in err and "Traceback" not in err
     assert main(["suite"]) == 2
     assert "needs an action" in capsys.readouterr().err
@@ -267,7 +267,7 @@ def test_experiment_refuses_bad_input(tmp_path: Path, capsys: pytest.CaptureFixt
              (["experiment", "suite", str(folder), "--feasibility-trees", "-1"], "--feasibility-trees"))
     for argv, msg in cases:
         assert main([*argv, "--out", str(tmp_path / "o"), "--workers", "1", "--progress", "off"]) == 2, argv
-        err = " ".join(capsys.readouterr().err.split())  # the CLI wraps its messages
+        err = capsys.readouterr().err
         assert msg in err and "Traceback" not in err, err
     assert not (tmp_path / "o" / "results.parquet").exists()
 

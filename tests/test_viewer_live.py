@@ -57,8 +57,8 @@ def test_run_viewer_without_display_fails_before_the_simulation(tmp_path, monkey
     t0 = time.perf_counter()
     assert main(["run", "--viewer", "--no-video", "--out", str(tmp_path / "r")]) == 2
     assert time.perf_counter() - t0 < 5.0  # a run of the paper scenario takes longer
-    err = " ".join(capsys.readouterr().err.split())
-    assert " ".join(NO_DISPLAY.split()) in err and "Traceback" not in err
+    err = capsys.readouterr().err
+    assert NO_DISPLAY in err and "Traceback" not in err
     assert not (tmp_path / "r").exists()  # nothing was simulated or written
 
 

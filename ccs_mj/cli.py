@@ -110,18 +110,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def check_out_dir(out: Path, option: str = "--out") -> None:
-    """Refuse an output folder that cannot be created or written, before any work is done."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{option} {out} is an existing file, not a folder: give a folder path (it is created "
-                        "if missing)")
-    parent = out
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if parent.exists() and not parent.is_dir():
-        raise UserError(f"{option} {out} lies under {parent}, which is a file: give a folder path")
-    if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
-        raise UserError(f"{option} {out}: {parent} is not writable: choose a folder you can write to")
+    """Refuse an output folder that cannot be created or written, before any work is done
+    (:func:`ccs_mj.run_folder.check_out_path`)."""
+    from ccs_mj.run_folder import check_out_path
+
+    check_out_path(Path(out), option)
 
 
 def _check_run(args: argparse.Namespace) -> None:
@@ -150,6 +143,10 @@ def _check_run(args: argparse.Namespace) -> None:
         raise UserError(f"--camera {args.camera!r} is unknown: use one of {', '.join(CAMERAS)}")
     if args.out is not None:
         check_out_dir(args.out)
+    if not getattr(args, "no_video", True):
+        from ccs_mj.render.video import check_video_needs
+
+        check_video_needs("mp4")  # the encoder and a GL context, before the simulation, not after it
 
 
 def _check_out_folder(args: argparse.Namespace) -> None:
@@ -174,7 +171,23 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fail(msg: str, status: int = 2) -> int:
+#: exit statuses: 0 done, 2 the command could not do its work (bad input, or an environment error such as a
+#: full disk; the message says the fix), 130 interrupted (Ctrl-C or SIGTERM; partial outputs are kept)
+EXIT_ERROR, EXIT_INTERRUPTED = 2, 130
+
+
+def _os_error_line(exc: OSError) -> str:
+    import errno
+
+    where = f" {exc.filename}" if exc.filename else ""
+    fix = {errno.ENOSPC: "free some space or choose another --out", errno.EDQUOT: "free some space (disk quota) or "
+           "choose another --out", errno.EROFS: "the file system is read-only: choose another --out",
+           errno.EACCES: "check the folder's permissions or choose another --out"}.get(exc.errno or 0,
+                                                                                       "check the path and the disk")
+    return f"could not write{where}: {exc.strerror or exc}: {fix}"
+
+
+def _fail(msg: str, status: int = EXIT_ERROR) -> int:
     """One message on stderr, not wrapped (a path, a key and a fix stay on one line, copyable and greppable:
     the terminal wraps), with any control character from data shown escaped."""
     print("ccs-mj: error: " + printable(str(msg), keep_newlines=True), file=sys.stderr)
@@ -215,8 +228,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args) or 0)
     except (ScenarioError, UserError, FileNotFoundError) as exc:
         return _fail(str(exc))
+    except OSError as exc:  # the environment: a full disk, an I/O error, a folder made read-only meanwhile
+        return _fail(_os_error_line(exc))
     except KeyboardInterrupt:
-        return _fail("interrupted; outputs written so far are kept (a partial log says \"complete\": false)")
+        return _fail("interrupted; outputs written so far are kept (a partial log says \"complete\": false, "
+                     "outcome \"interrupted\")", status=EXIT_INTERRUPTED)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

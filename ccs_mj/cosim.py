@@ -295,11 +295,12 @@ def _observation_error(log: dict[str, np.ndarray]) -> dict[str, dict[str, float]
 
 
 def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm: float, tolerance_mm: float) -> str:
-    """``collided``, ``aborted_unsafe``, ``reached`` (ended within the target tolerance) or ``missed``."""
+    """``collided``, ``aborted_unsafe``, ``interrupted`` (the run did not finish: Ctrl-C, SIGTERM, an error),
+    ``reached`` (ended within the target tolerance) or ``missed``."""
     if collision is not None:
         return "collided"
-    if stop_reason == "aborted_unsafe":
-        return "aborted_unsafe"
+    if stop_reason in ("aborted_unsafe", "interrupted"):
+        return stop_reason
     return "reached" if target_error_mm <= tolerance_mm else "missed"
 
 

@@ -12,7 +12,8 @@ Cases:
 from __future__ import annotations
 
 import argparse
-import sys
+import contextlib
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -32,9 +33,11 @@ from ccs_mj.assembly import (
 from ccs_mj.cosim import Command, Commander, RunResult, Tick, run_cosim
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.errors import UserError, seed_arg
+from ccs_mj.names import printable, safe_component, short_hash
 from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
 from ccs_mj.plugins import check_plugins, plugin_meta
-from ccs_mj.provenance import provenance
+from ccs_mj.provenance import provenance, scenario_digest
+from ccs_mj.run_folder import out_dir_arg, run_folder
 from ccs_mj.runlog import atomic_write_json
 from ccs_mj.tracker import trajectories_json
 from ccs_mj.world_model import ObservedWorld
@@ -42,8 +45,19 @@ from ccs_mj.world_model import ObservedWorld
 CASES = ("intraop", "preop", "open-loop")
 
 
-def default_out(scenario: str, case: str, target: int, seed: int) -> Path:
-    return Path("renders") / f"{scenario}-{case}-t{target}-s{seed}"
+def default_out(scenario: str, case: str, target: int, seed: int, *, static: bool = False,
+                disturbances: bool = True, rest: dict[str, Any] | None = None) -> Path:
+    """``renders/<scenario>-<case>-t<target>-s<seed>[-static][-nodist][-HASH]``: readable parts for the
+    scenario's name (made a safe folder name), the case, target, seed, ``--static`` and
+    ``--no-disturbance``, and a short hash of the ``rest`` that changes the run (the scenario file's path,
+    ``--open-loop``, ``--length``, overrides, plugin classes; entries that are None or empty are left
+    out). Every default run is ``renders/paper-intraop-t1-s0``."""
+    name = f"{safe_component(scenario)}-{case}-t{target}-s{seed}"
+    name += "-static" * bool(static) + "-nodist" * (not disturbances)
+    rest = {k: v for k, v in (rest or {}).items() if v not in (None, "", [], ())}
+    if rest:
+        name += "-" + short_hash(json.dumps(rest, sort_keys=True, default=str))
+    return Path("renders") / name
 
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
@@ -58,8 +72,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="open-loop insertion length in mm (default: the target's depth)")
     p.add_argument("--static", action="store_true", help="freeze obstacles and target (no eq. 23 motion)")
     p.add_argument("--no-disturbance", action="store_true", help="disable the lateral tip offsets")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output directory (default: renders/<scenario>-<case>-t<target>-s<seed>/)")
+    p.add_argument("--out", type=out_dir_arg, default=None,
+                   help="output directory (default: renders/<scenario>-<case>-t<target>-s<seed>[-static][-nodist]"
+                        "[-HASH]/, HASH of the other options that change the run; docs/outputs.md)")
     p.add_argument("--no-video", action="store_true", help="do not render video.mp4")
     p.add_argument("--camera", default="iso", help="camera of the video (iso, side, top, follow)")
     p.add_argument("--planner-class", metavar="MODULE:CLASS", default=None,
@@ -109,8 +124,10 @@ def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_
     ``on_tick(tick, command)`` is called every control tick (e.g. ``LiveViewer.on_tick``).
 
     ``sc`` is a :class:`~ccs_mj.scenario.Scenario`, a built-in scenario name or a path to a TOML file.
-    An ``out_dir`` from an earlier run loses that run's outputs first (its ``trajectories.json`` and
-    videos must not sit beside the new log)."""
+    ``out_dir`` follows :mod:`ccs_mj.run_folder`: the same run again replaces the files its run marker
+    lists (its ``trajectories.json`` and videos must not sit beside the new log); a folder holding another
+    run, or files this tool did not write under the names of its outputs, is refused; nothing else in
+    the folder is touched."""
     if not isinstance(sc, S.Scenario):
         sc = S.load(sc)
     if case not in CASES:
@@ -118,27 +135,24 @@ def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_
     sc.target(target)
     if case != "open-loop":
         check_plugins(sc)  # a bad [planner]/[controller] class is refused before anything runs
-    if out_dir is not None:
-        clear_run_outputs(Path(out_dir))  # validates the index with a clear message
     rng = np.random.default_rng(seed)
     if case == "open-loop":
         cmd = open_loop_program(sc, target, open_loop, length)
-        return run_commander(sc, target, cmd, rng, seed=seed, case=case, static=static, disturbances=disturbances,
-                             out_dir=out_dir, options=options, on_tick=on_tick)
-    return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances, out_dir=out_dir,
-                           options=options, on_tick=on_tick)
+    identity = {"scenario": sc.name, "source": sc.source, "scenario_hash": scenario_digest(sc.name, sc.raw),
+                "case": case, "target": target, "seed": seed, "static": static, "disturbances": disturbances,
+                "open_loop": open_loop, "length": length}
+    with contextlib.ExitStack() as stack:
+        if out_dir is not None:  # the folder's earlier outputs of this same run go; another run's are refused
+            stack.enter_context(run_folder(Path(out_dir), identity, RUN_OUTPUTS))
+        if case == "open-loop":
+            return run_commander(sc, target, cmd, rng, seed=seed, case=case, static=static,
+                                 disturbances=disturbances, out_dir=out_dir, options=options, on_tick=on_tick)
+        return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances,
+                               out_dir=out_dir, options=options, on_tick=on_tick)
 
 
+#: the files a run writes into its folder (a video is added by the render that writes it)
 RUN_OUTPUTS = ("log.npz", "summary.json", "trajectories.json", "trajectories.npz", "scenario.json")
-
-
-def clear_run_outputs(out_dir: Path) -> None:
-    """Remove an earlier run's outputs from ``out_dir`` (log, summary, trajectories, videos)."""
-    if not out_dir.is_dir():
-        return
-    for p in [*(out_dir / n for n in RUN_OUTPUTS), *out_dir.glob("video*.mp4"), *out_dir.glob("video*.gif")]:
-        if p.is_file():
-            p.unlink()
 
 
 def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.random.Generator, *,
@@ -228,6 +242,27 @@ def with_plugin_options(sc: S.Scenario, planner_class: str | None, controller_cl
         raise UserError(f"{opt}: {exc}") from None
 
 
+def scenario_ref(name_or_path: str | Path) -> str | None:
+    """None for a built-in scenario given by its name, else the scenario file's absolute path (as
+    :func:`ccs_mj.scenario.resolve` tells the two apart)."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return str(p.resolve())
+    return None
+
+
+def run_identity(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The options of ``ccs-mj run`` that change the run: (readable, rest), the parts of its default
+    folder name. ``--set`` overrides are read when the command has them."""
+    case = args.case or ("open-loop" if args.open_loop else "intraop")
+    readable = {"case": case, "target": args.target, "seed": args.seed, "static": bool(args.static),
+                "disturbances": not args.no_disturbance}
+    rest = {"scenario_file": scenario_ref(args.scenario), "open_loop": args.open_loop, "length": args.length,
+            "set": [str(x) for x in (getattr(args, "set", None) or [])], "planner_class": args.planner_class,
+            "controller_class": args.controller_class}
+    return readable, rest
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     sc = S.load(args.scenario)
     case = args.case or ("open-loop" if args.open_loop else "intraop")
@@ -237,13 +272,22 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError("--planner-class / --controller-class apply to the closed-loop cases (preop, intraop); "
                         "an open-loop insertion follows its stylet program: drop them or choose --case")
     sc = with_plugin_options(sc, args.planner_class, args.controller_class)
-    out = args.out or default_out(sc.name, case, args.target, args.seed)
+    readable, rest = run_identity(args)
+    out = args.out or default_out(sc.name, case, args.target, args.seed, static=args.static,
+                                  disturbances=not args.no_disturbance, rest=rest)
+    outputs = RUN_OUTPUTS if args.no_video else (*RUN_OUTPUTS, "video.mp4")
+    with run_folder(out, {"scenario": sc.name, **readable, **rest}, outputs):
+        return _run_into(args, sc, case, out)
+
+
+def _run_into(args: argparse.Namespace, sc: S.Scenario, case: str, out: Path) -> int:
     viewer = None
     if getattr(args, "viewer", False):  # opened (or refused) before the simulation starts
         from ccs_mj.render.rundata import scene_run
         from ccs_mj.render.viewer import LiveViewer
 
-        viewer = LiveViewer(scene_run(sc, args.target), title=f"{sc.name}  {case}  target {args.target}  (live)")
+        viewer = LiveViewer(scene_run(sc, args.target),
+                            title=f"{printable(sc.name)}  {case}  target {args.target}  (live)")
     options = {"command": "run", **{k: v if isinstance(v, (bool, int, float, str, type(None))) else str(v)
                                     for k, v in vars(args).items() if not k.startswith("_")}}
     try:
@@ -269,12 +313,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(line)
     print(outcome_line(s))
     if not args.no_video:
-        try:
-            from ccs_mj.render.video import render_run
-        except ImportError as exc:
-            print(f"ccs-mj: video skipped ({exc}); install with pip install -e '.[video]'", file=sys.stderr)
-        else:
-            path = render_run(out, camera=args.camera)
-            print(f"video: {path}")
-    print(f"wrote {out / 'summary.json'} and {out / 'log.npz'}")
+        from ccs_mj.render.video import render_run
+
+        path = render_run(out, camera=args.camera)
+        print(f"video: {printable(path)}")
+    print(f"wrote {printable(out / 'summary.json')} and {printable(out / 'log.npz')}")
     return 0

@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj", 1),
     ("ccs_mj.errors", 1), ("ccs_mj.units", 1), ("ccs_mj.runlog", 1), ("ccs_mj.models", 1), ("ccs_mj.provenance", 1),
-    ("ccs_mj.workers", 1), ("ccs_mj.names", 1),
+    ("ccs_mj.workers", 1), ("ccs_mj.names", 1), ("ccs_mj.run_folder", 1),
     ("ccs_mj.plotting", 1),
     ("ccs_mj.controllers", 2), ("ccs_mj.kinematics", 2), ("ccs_mj.tissue", 2), ("ccs_mj.environment", 2),
     ("ccs_mj.kinematic_loop", 2), ("ccs_mj.clearance", 2), ("ccs_mj.sensing", 2), ("ccs_mj.estimation", 2),

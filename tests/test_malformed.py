@@ -364,12 +364,18 @@ def test_import_ccs_mj_does_not_import_mujoco():
 
 
 def test_rerun_into_an_old_folder_removes_the_old_runs_files(tmp_path, capsys):
+    from ccs_mj.run_folder import record
+
     out = tmp_path / "run"
-    out.mkdir()
-    for stale in ("trajectories.json", "video.mp4", "video-follow.mp4"):
+    argv = ["run", "--open-loop", "3,0", "--length", "5", "--no-video", "--out", str(out)]
+    assert main(argv) == 0
+    for stale in ("video.mp4", "video-follow.mp4"):  # as 'ccs-mj render' writes them into a run folder
         (out / stale).write_text("old run")
-    assert main(["run", "--open-loop", "3,0", "--length", "5", "--no-video", "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["log.npz", "scenario.json", "summary.json"]
+        record(out, stale)
+    (out / "video-holiday.mp4").write_text("the user's own")
+    assert main(argv) == 0
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
+        "log.npz", "scenario.json", "summary.json", "video-holiday.mp4"]
     from ccs_mj.runlog import load_log, log_frame
 
     log, summary = load_log(out)
@@ -393,12 +399,13 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path):
         time.sleep(0.2)  # until the first checkpoint: the simulation runs, the handler is installed
     proc.send_signal(signal.SIGTERM)
     err = proc.communicate(timeout=60)[1]
-    assert proc.returncode == 2, err
+    assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     from ccs_mj.runlog import load_log
 
     log, summary = load_log(out)
     assert summary["complete"] is False and len(log["t"]) > 0
+    assert summary["outcome"] == "interrupted" and summary["stop_reason"] == "interrupted"
 
 
 def _subcommands() -> list[list[str]]:

@@ -32,6 +32,7 @@ from ccs_mj.render.hud import draw_hud, hud_lines, run_title
 from ccs_mj.render.paths import Tracked, load_trajectories
 from ccs_mj.render.replay import RunReplay, frame_times, n_frames_for
 from ccs_mj.render.rundata import RunData, load_run
+from ccs_mj.run_folder import record
 
 FORMATS = ("mp4", "gif", "png")
 GIF_MAX_BYTES = 1 << 30  # GIF frames are kept (RGB) until the palette is built
@@ -109,7 +110,7 @@ class FrameSink:
                 import imageio.v2 as iio
                 import imageio_ffmpeg  # noqa: F401
             except ImportError as exc:
-                raise UserError("MP4 output needs imageio-ffmpeg: pip install 'ccs-mj[video]' "
+                raise UserError("MP4 output needs imageio-ffmpeg: pip install imageio-ffmpeg "
                                 f"(or use --format gif/png) ({exc})") from exc
             self._writer = iio.get_writer(
                 str(self._tmp), format="FFMPEG", mode="I", fps=self.fps, codec="libx264", quality=quality,
@@ -322,10 +323,34 @@ def render_run(
                 if timings is not None:
                     timings["sink"] = timings.get("sink", 0.0) + time.perf_counter() - t0
                 bar.update(k + 1)
-        return out_path
-    with RunReplay(run, (width, height), camera, trajectory=trajectory, candidates=candidates,
-                   style=style, msaa=msaa) as replay, FrameSink(out_path, fmt, fps) as sink:
-        for k, frame in enumerate(iter_frames(replay, times, hud=hud)):
-            sink.append(frame)
-            bar.update(k + 1)
+    else:
+        with RunReplay(run, (width, height), camera, trajectory=trajectory, candidates=candidates,
+                       style=style, msaa=msaa) as replay, FrameSink(out_path, fmt, fps) as sink:
+            for k, frame in enumerate(iter_frames(replay, times, hud=hud)):
+                sink.append(frame)
+                bar.update(k + 1)
+    if out_path.is_file():
+        record(out_path.parent, out_path.name)  # a run folder's marker lists it: the same run again replaces it
     return out_path
+
+
+def check_video_needs(fmt: str = "mp4") -> None:
+    """Refuse now, with the fix, a video that could not be written at the end of a run: MP4 needs
+    imageio-ffmpeg and its ffmpeg program; every format needs an offscreen OpenGL context."""
+    if fmt == "mp4":
+        try:
+            import imageio_ffmpeg
+        except ImportError as exc:
+            raise UserError(f"MP4 output needs imageio-ffmpeg, which cannot be imported ({exc}): reinstall ccs-mj "
+                            "(pip install ccs-mj installs it) or pip install imageio-ffmpeg, or run with "
+                            "--no-video") from None
+        try:
+            imageio_ffmpeg.get_ffmpeg_exe()
+        except RuntimeError as exc:
+            raise UserError(f"MP4 output needs an ffmpeg program, which imageio-ffmpeg cannot find ({exc}): "
+                            "reinstall imageio-ffmpeg (its wheels include one), set IMAGEIO_FFMPEG_EXE to an ffmpeg "
+                            "binary, or run with --no-video") from None
+    from ccs_mj.render.gl import create_context
+
+    ctx, _ = create_context(16, 16)
+    ctx.free()

@@ -12,6 +12,7 @@ import numpy as np
 from ccs_mj import planner_experiments as ex
 from ccs_mj.assembly import problem_from_scenario
 from ccs_mj.errors import seed_arg
+from ccs_mj.names import printable, safe_component
 from ccs_mj.planning.result import Status
 from ccs_mj.planning.rrtstar import plan_static
 from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
@@ -30,7 +31,7 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _fail(msg: str, code: int = 2) -> int:
-    print(f"error: {msg}", file=sys.stderr)
+    print(f"error: {printable(msg, keep_newlines=True)}", file=sys.stderr)
     return code
 
 
@@ -45,7 +46,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         res = plan_static(prob, params, np.random.default_rng(args.seed), variant=args.planner, trees=args.trees)
     except ScenarioError as exc:
         return _fail(str(exc))
-    out = Path(args.out or f"renders/plan-{sc.name}-t{args.target}-s{args.seed}")
+    out = Path(args.out or f"renders/plan-{safe_component(sc.name)}-t{args.target}-s{args.seed}")
     data = res.to_json()
     data.update({"scenario": sc.name, "target": args.target, "planner": args.planner, "seed": args.seed})
     atomic_write_json(out / "plan.json", data)
@@ -56,7 +57,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
                      "Check that the target is reachable with the needle's curvature range and the angle limit, "
                      "and not enclosed by obstacles; more --trees or a larger max_iterations may help. "
                      f"Details in {out / 'plan.json'}.", 1)
-    print(f"plan {sc.name} target {args.target} [{args.planner}, seed {args.seed}]: {res.status.value}, "
+    print(f"plan {printable(sc.name)} target {args.target} [{args.planner}, seed {args.seed}]: {res.status.value}, "
           f"{sum(t.valid for t in res.trajectories)}/{len(res.trajectories)} valid, best #{res.best} "
           f"cost {best.cost:.3f}, {best.nodes} nodes, {best.length:.1f} mm, {res.time_s:.3f} s -> {out / 'plan.json'}")
     return 0

@@ -70,6 +70,16 @@ def check_out_path(out: Path, option: str = "--out") -> None:
     if real == Path(real.anchor):
         raise UserError(f"{option} {shown} is the root of the file system: give a folder of its own for the "
                         "outputs (it is created if missing), e.g. renders/my-run")
+    limit, base = _NAME_MAX, Path(out.anchor or ".")
+    for part in out.parts[1:] if out.anchor else out.parts:  # the deepest existing folder along it says the limit
+        if len(os.fsencode(part)) > _NAME_MAX or not os.path.isdir(base / part):
+            break
+        base = base / part
+    limit = _name_max(base)
+    for part in out.parts:
+        if len(os.fsencode(part)) > limit:
+            raise UserError(f"{option} {shown}: the component '{printable(part[:40])}…' is {len(os.fsencode(part))} "
+                            f"bytes long, more than the {limit} this file system allows: give a shorter name")
     # a symbolic link anywhere along the path that leads nowhere: dangling, or a loop
     for p in (out, *out.parents):
         if p.is_symlink() and not p.exists():
@@ -82,11 +92,6 @@ def check_out_path(out: Path, option: str = "--out") -> None:
     parent = out
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
-    limit = _name_max(parent if parent.is_dir() else Path("."))
-    for part in out.parts:
-        if len(os.fsencode(part)) > limit:
-            raise UserError(f"{option} {shown}: the component '{printable(part[:40])}…' is {len(os.fsencode(part))} "
-                            f"bytes long, more than the {limit} this file system allows: give a shorter name")
     if out.exists() and not out.is_dir():
         raise UserError(f"{option} {shown} is an existing file, not a folder: give a folder path (it is created "
                         "if missing)")

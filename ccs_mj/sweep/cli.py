@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ccs_mj.names import printable, safe_component
 from ccs_mj.sweep import spec
 from ccs_mj.sweep.project import UserError, atomic_write_bytes
 from ccs_mj.workers import available_cores
@@ -65,12 +66,12 @@ def _dry_run(sw: spec.Sweep, out: Path, args: argparse.Namespace) -> int:
     jobs = expand(sw)
     rows = load_rows(out)[0] if out.is_dir() else {}
     todo, kept, stale = select(jobs, rows, code_version(), args.keep_old, args.retry_errors)
-    names = ", ".join(b.name for b in sw.scenarios)
-    print(f"sweep {sw.name} ({sw.kind}): {len(jobs)} jobs over scenario(s) {names}; {len(todo)} to run, {kept} "
-          f"kept in {out}" + (f", {stale} of another code version" if stale else ""))
+    names = ", ".join(printable(b.name) for b in sw.scenarios)
+    print(f"sweep {printable(sw.name)} ({sw.kind}): {len(jobs)} jobs over scenario(s) {names}; {len(todo)} to run, "
+          f"{kept} kept in {out}" + (f", {stale} of another code version" if stale else ""))
     for j in todo[:10]:
         params = ", ".join(f"{k}={v!r}" for k, v in j.params)
-        print(f"  job {j.job}: {j.scenario.name} {j.case} target {j.target} seed {j.seed}"
+        print(f"  job {j.job}: {printable(j.scenario.name)} {j.case} target {j.target} seed {j.seed}"
               + (f" {j.variant} repeat {j.repeat}" if j.kind == "plan" else "") + (f" [{params}]" if params else ""))
     if len(todo) > 10:
         print(f"  ... {len(todo) - 10} more")
@@ -86,7 +87,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise UserError(f"--workers applies to the local pool or --dask local; with --dask {args.dask} the "
                         "cluster's workers decide (start them with 'dask worker ... --nthreads 1')")
     sw = spec.load(args.sweep)
-    out = args.out or Path("renders") / f"sweep-{sw.name}"
+    out = args.out or Path("renders") / f"sweep-{safe_component(sw.name)}"
     if args.dry_run:
         return _dry_run(sw, out, args)
     workers = default_workers() if args.workers is None else args.workers

@@ -1,8 +1,8 @@
 """The ``ccs-mj`` command line (also ``python -m ccs_mj``).
 
 Subcommands: ``run``, ``plan``, ``experiment NAME``, ``render``, ``figure``, ``tune-pd``,
-``sweep``, ``bench``, ``scenarios``. Each is implemented in the module that owns the concept; this
-file only parses arguments and turns expected errors into one-paragraph messages.
+``sweep``, ``bench``, ``suite``, ``warmup``, ``scenarios``. Each is implemented in the module that owns the
+concept; this file only parses arguments and turns expected errors into one-paragraph messages.
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "bench": ("ccs_mj.bench", "add_bench_arguments", "cmd_bench",
               "measure the speed of every stage and print a table"),
     "suite": ("ccs_mj.suite", "add_suite_arguments", "cmd_suite", "generate a scenario suite (seeded random scenes)"),
+    "warmup": ("ccs_mj.warmup", "add_warmup_arguments", "cmd_warmup",
+               "compile the numba kernels once per install, ahead of the first run"),
 }
 
 

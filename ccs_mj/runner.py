@@ -35,9 +35,11 @@ from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.errors import UserError, seed_arg
 from ccs_mj.names import printable, safe_component, short_hash
 from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
+from ccs_mj.planning.kernel_cache import announce
 from ccs_mj.plugins import check_plugins, plugin_meta
 from ccs_mj.provenance import provenance, scenario_digest
 from ccs_mj.run_folder import out_dir_arg, run_folder
+from ccs_mj.run_progress import InsertionProgress
 from ccs_mj.runlog import atomic_write_json
 from ccs_mj.tracker import trajectories_json
 from ccs_mj.world_model import ObservedWorld
@@ -82,6 +84,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                         "scenario's [planner] class; docs/plugins.md)")
     p.add_argument("--controller-class", metavar="MODULE:CLASS", default=None,
                    help="your controller by import path (sets [controller] class; closed-loop cases only)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress (the simulation's bar on a terminal, the video's, the kernels' compile line)")
     p.add_argument("--viewer", action="store_true",
                    help="show the run live in MuJoCo's viewer (needs a display; space pauses; the window stays "
                         "open at the end until closed)")
@@ -290,15 +294,30 @@ def _run_into(args: argparse.Namespace, sc: S.Scenario, case: str, out: Path) ->
                             title=f"{printable(sc.name)}  {case}  target {args.target}  (live)")
     options = {"command": "run", **{k: v if isinstance(v, (bool, int, float, str, type(None))) else str(v)
                                     for k, v in vars(args).items() if not k.startswith("_")}}
+    quiet = bool(getattr(args, "quiet", False))
+    if not quiet:
+        announce()  # one line when the kernels are not compiled yet (the first run of an install)
+    depth = args.length if args.length is not None else float(sc.target(args.target).position[0]
+                                                              - sc.entry.position[0])
+    progress = InsertionProgress(depth, label=case, enabled=False if quiet else None)
+    hooks = [h for h in (progress.on_tick if progress.enabled else None,
+                         None if viewer is None else viewer.on_tick) if h is not None]
+
+    def on_tick(tick: Tick, command: Command) -> None:
+        for h in hooks:
+            h(tick, command)
+
     try:
         res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
                   static=args.static, disturbances=not args.no_disturbance, out_dir=out, options=options,
-                  on_tick=None if viewer is None else viewer.on_tick)
+                  on_tick=(hooks[0] if len(hooks) == 1 else on_tick) if hooks else None)
+        progress.close()
         if viewer is not None:
             if viewer.running:
                 print("viewer: the run is over; close the window to go on", flush=True)
             viewer.finish(f"finished: {outcome_line(res.summary)}")
     finally:
+        progress.close()
         if viewer is not None:
             viewer.close()
     s = res.summary
@@ -315,7 +334,7 @@ def _run_into(args: argparse.Namespace, sc: S.Scenario, case: str, out: Path) ->
     if not args.no_video:
         from ccs_mj.render.video import render_run
 
-        path = render_run(out, camera=args.camera)
+        path = render_run(out, camera=args.camera, progress=False if quiet else None)
         print(f"video: {printable(path)}")
     print(f"wrote {printable(out / 'summary.json')} and {printable(out / 'log.npz')}")
     return 0

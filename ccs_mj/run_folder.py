@@ -198,7 +198,9 @@ def run_folder(folder: Path, identity: dict[str, Any], outputs: Iterable[str]) -
         finally:
             marker["status"] = status
             marker["files"] = sorted({p.name for p in _own_files(folder, marker["files"])})
-            with contextlib.suppress(OSError):  # a full disk: the running marker still lists every output
+            # after an error (a full disk), a failed update is not a second error: the running marker
+            # still lists every output
+            with contextlib.suppress(*(() if status == "complete" else (OSError,))):
                 if marker["files"]:
                     _write_marker(folder, marker)
                 else:  # refused before anything was written: the folder is left as it was found

@@ -195,7 +195,7 @@ def test_a_second_run_into_a_locked_folder_exits_2(tmp_path, capsys):
 # --- a full disk, an interruption --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("nth", [1, 2, 3])
+@pytest.mark.parametrize("nth", [1, 2, 3, 4, 5])  # the marker, scenario.json, log, summary, marker
 def test_a_full_disk_is_one_line_and_leaves_no_half_written_pair(tmp_path, capsys, monkeypatch, nth):
     import ccs_mj.runlog as runlog
 

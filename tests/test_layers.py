@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj", 1),
     ("ccs_mj.errors", 1), ("ccs_mj.units", 1), ("ccs_mj.runlog", 1), ("ccs_mj.models", 1), ("ccs_mj.provenance", 1),
-    ("ccs_mj.workers", 1),
+    ("ccs_mj.workers", 1), ("ccs_mj.names", 1), ("ccs_mj.run_folder", 1),
     ("ccs_mj.plotting", 1),
     ("ccs_mj.controllers", 2), ("ccs_mj.kinematics", 2), ("ccs_mj.tissue", 2), ("ccs_mj.environment", 2),
     ("ccs_mj.kinematic_loop", 2), ("ccs_mj.clearance", 2), ("ccs_mj.sensing", 2), ("ccs_mj.estimation", 2),
@@ -51,7 +51,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj.assembly", 6), ("ccs_mj.runner", 6), ("ccs_mj.experiments", 6), ("ccs_mj.plan_command", 6),
     ("ccs_mj.planner_experiments", 6), ("ccs_mj.tuning", 6), ("ccs_mj.bench", 6), ("ccs_mj.render", 6),
     ("ccs_mj.sweep", 6), ("ccs_mj.suite", 6), ("ccs_mj.suite_experiment", 6), ("ccs_mj.sensing_experiment", 6),
-    ("ccs_mj.gym", 6), ("ccs_mj.plugins", 6),
+    ("ccs_mj.gym", 6), ("ccs_mj.plugins", 6), ("ccs_mj.warmup", 6), ("ccs_mj.run_progress", 6),
     ("ccs_mj.cli", 7), ("ccs_mj.__main__", 7),
 )
 FACADE, FACADE_LAYER = "ccs_mj", 7  # the package __init__'s lazy exports import from the top (see docstring)

@@ -470,11 +470,11 @@ def test_run_accepts_a_scenario_name():
     assert res.summary["scenario"] == "paper"
 
 
-def test_tune_pd_without_scenario_tests_the_gains_the_runs_use():
+def test_tune_pd_start_scenario_tests_the_gains_the_runs_use():
     from ccs_mj.cli import build_parser
     from ccs_mj.tuning.command import _starting_point
 
-    args = build_parser().parse_args(["tune-pd"])
+    args = build_parser().parse_args(["tune-pd", "--start", "scenario"])
     gains, tissue, dt = _starting_point(args)
     sc = S.load("paper")
     assert gains == sc.joints and dt == sc.sim.physics_dt and tissue == sc.tissue

@@ -206,3 +206,80 @@ def test_cli_writes_outputs_and_reports_user_errors(tmp_path, capsys):
     assert main(["tune-pd", "--depth", "500", "--out", str(out)]) == 2
     assert "outside the cannula range" in capsys.readouterr().err
     assert main(["tune-pd", "--replay", str(tmp_path / "missing"), "--out", str(out)]) == 2
+
+
+# ---------------------------------------------------------------- the documented command reproduces paper.toml
+
+PAPER_GAINS_COMMAND = ["tune-pd", "--auto", "--depth", "100", "--seed", "0", "--kp-max", "4", "--kd-max", "4"]
+"""The command docs/tuning.md gives for paper.toml's gains (``--start model`` is the default)."""
+
+
+def test_the_documented_command_reproduces_paper_toml_gains_to_the_stored_digits(tmp_path, capsys):
+    import json
+    from importlib import resources
+
+    out = tmp_path / "tp"
+    # no sweep and no plot: neither enters the optimisation, they only add to the report
+    assert main([*PAPER_GAINS_COMMAND, "--no-sweep", "--no-plot", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Kp upper bound" in text and "(--start model)" in text
+    written = tomllib.loads((out / "joints.toml").read_text())["joints"]
+    stored = tomllib.loads(resources.files("ccs_mj.scenarios").joinpath("paper.toml").read_text())["joints"]
+    assert written == stored  # the exact numbers paper.toml stores, nothing rounded differently
+    doc = json.loads((out / "tuning.json").read_text())
+    assert doc["start"] == "model"
+    assert [t["before"] for t in doc["tuning"]] == [dataclasses.asdict(PDGains().joint(j)) for j in range(3)]
+    assert [t["bounds_hit"] for t in doc["tuning"]] == [["Kp upper"]] * 3
+
+
+def test_start_scenario_starts_from_the_scenarios_joints_and_model_is_the_default():
+    from ccs_mj.cli import build_parser
+    from ccs_mj.tuning.command import _starting_point
+
+    model, _, _ = _starting_point(build_parser().parse_args(["tune-pd"]))
+    assert model == PDGains()
+    sc, tissue, dt = _starting_point(build_parser().parse_args(["tune-pd", "--start", "scenario"]))
+    paper = scenario.load("paper")
+    assert sc == paper.joints != PDGains() and tissue == paper.tissue and dt == paper.sim.physics_dt
+
+
+def test_bounds_hit_names_the_gain_and_the_side():
+    from ccs_mj.tuning.command import Evaluation, JointTuning, bounds_hit
+
+    ev = Evaluation(1.0, 1.0, 1.0, True, 1.0, 1.0, 0.0, 0.0, True)
+    obj = Objective(kp_range=(0.01, 4.0), kd_range=(0.03, 4.0))
+
+    def jt(kp: float, kd: float) -> JointTuning:
+        return JointTuning("x", JointGains(10.0, 2.0), JointGains(kp, kd), ev, ev, 1, 0.0, "converged")
+
+    assert bounds_hit(jt(40.0, 3.0), obj) == ("Kp upper",)
+    assert bounds_hit(jt(20.0, 8.0), obj) == ("Kd upper",)
+    assert bounds_hit(jt(0.1, 0.06), obj) == ("Kp lower", "Kd lower")
+    assert bounds_hit(jt(20.0, 3.0), obj) == ()
+
+
+def test_plot_is_a_150_dpi_png_and_a_pdf_with_gains_in_units_and_the_axis_on_the_response(tmp_path):
+    from PIL import Image
+
+    from ccs_mj.tuning.command import plot_responses, report_joint, response_window_s
+
+    plan = TestPlan(sweep=False)
+    rig = Rig(PDGains(), Conditions())
+    reps = [report_joint(rig, 1, plan)]
+    png = plot_responses(tmp_path / "pd.png", reps)
+    with Image.open(png) as im:
+        assert min(im.info["dpi"]) >= 149.9
+    assert (tmp_path / "pd.pdf").read_bytes()[:5] == b"%PDF-"
+    st = reps[0].responses[0]
+    y = (st.q[:, 1] - st.q[0, 1]) / (st.ref[-1, 1] - st.q[0, 1])
+    end = response_window_s([(st.t, y)], float(st.t[-1]))
+    # 1.5x the 2 % settling time, well inside the 1 s record
+    assert end == pytest.approx(1.5 * reps[0].step.settling_time_s, abs=2e-3) and end < 0.5 * st.t[-1]
+
+
+def test_settle_window_is_where_the_response_stays_in_its_band():
+    from ccs_mj.tuning.command import settle_window_s
+
+    t = np.linspace(0.0, 1.0, 1001)
+    y = 1.0 - np.exp(-t / 0.05)  # 2 % at t = 0.05 ln 50 = 0.1956 s
+    assert settle_window_s(t, y) == pytest.approx(0.05 * math.log(50.0), abs=2e-3)

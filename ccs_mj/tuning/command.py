@@ -285,6 +285,21 @@ def auto_tune(gains: pd.PDGains | None = None, conditions: Conditions | None = N
     return TuningResult(gains, rig.gains, recs, seed, objective)
 
 
+def bounds_hit(jt: JointTuning, objective: Objective) -> tuple[str, ...]:
+    """Which search bounds the tuned gains of one joint sit on: e.g. ``("Kp upper",)``.
+
+    A gain is on a bound when it is within 0.1 % of ``start x factor`` (the factors of ``objective``).
+    """
+    hit = []
+    for name, g0, g1, (lo, hi) in (("Kp", jt.before.kp, jt.after.kp, objective.kp_range),
+                                   ("Kd", jt.before.kd, jt.after.kd, objective.kd_range)):
+        if g1 >= (1.0 - 1e-3) * g0 * hi:
+            hit.append(f"{name} upper")
+        elif g1 <= (1.0 + 1e-3) * g0 * lo:
+            hit.append(f"{name} lower")
+    return tuple(hit)
+
+
 def report_joint(rig: Rig, joint: int, plan: TestPlan, gains: pd.PDGains | None = None) -> JointReport:
     """Run all tests of ``plan`` on one joint (with ``gains`` if given) and collect the metrics."""
     if gains is not None:
@@ -311,6 +326,26 @@ def joints_toml(gains: pd.PDGains, joints: Sequence[int] = (0, 1, 2), header: st
         g = gains.joint(j)
         lines += ["", f"[joints.{JOINT_NAMES[j]}]", f"kp = {float(f'{g.kp:.6g}')!r}", f"kd = {float(f'{g.kd:.6g}')!r}"]
     return "\n".join(lines) + "\n"
+
+
+GAIN_UNITS = (("N/m", "N·s/m"), ("N/m", "N·s/m"), ("N·m/rad", "N·m·s/rad"))
+"""Units of (Kp, Kd) per joint (SI), as the plot and joints.toml state them."""
+
+
+def settle_window_s(t: np.ndarray, y: np.ndarray, band: float = 0.02) -> float:
+    """Time [s] after which ``y`` stays within ``band`` of its final value (relative, or of its range
+    when the final value is 0): where a plot of the response can end."""
+    final = float(y[-1])
+    tol = band * (abs(final) if final != 0.0 else float(np.ptp(y)) or 1.0)
+    out = np.flatnonzero(np.abs(y - final) > tol)
+    return float(t[0]) if out.size == 0 else float(t[min(out[-1] + 1, len(t) - 1)])
+
+
+def response_window_s(curves: Sequence[tuple[np.ndarray, np.ndarray]], record_s: float) -> float:
+    """End of a time axis [s] that shows every curve ``(t, y)`` until it has settled (1.5x the slowest
+    2 % settling time), never beyond the record."""
+    slowest = max(settle_window_s(t, y) for t, y in curves)
+    return min(record_s, max(1.5 * slowest, 0.02 * record_s))
 
 
 def _u(joint: int) -> tuple[str, float]:
@@ -343,8 +378,10 @@ def format_table(before: Sequence[JointReport], after: Sequence[JointReport] | N
 
 
 def plot_responses(path: Path, before: Sequence[JointReport], after: Sequence[JointReport] | None = None,
-                   title: str = "", dpi: int = 80) -> Path:
-    """PNG of the step response, tracking error and sweep magnitude, before (grey) / after (blue)."""
+                   title: str = "", dpi: int = 150) -> Path:
+    """PNG (at ``dpi``) and PDF beside it (same name, ``.pdf``) of the step response, tracking error and
+    sweep magnitude, before (grey) / after (blue); the time axes end where the responses have settled
+    (:func:`response_window_s`)."""
     try:
         import matplotlib
 
@@ -365,38 +402,47 @@ def plot_responses(path: Path, before: Sequence[JointReport], after: Sequence[Jo
     for i in range(n):
         j = JOINT_NAMES.index(before[i].joint)
         unit, k = _u(j)
+        ukp, ukd = GAIN_UNITS[j]
         ax_s, ax_t, ax_f = axes[i]
+        steps: list[tuple[np.ndarray, np.ndarray]] = []
+        errors: list[tuple[np.ndarray, np.ndarray]] = []
         for label, reps, col, ls in sets:
             r = reps[i]
             st = r.responses[0]
             y = (st.q[:, j] - st.q[0, j]) / (st.ref[-1, j] - st.q[0, j])
             ax_s.plot(st.t * 1e3, y, color=col, ls=ls,
-                      label=f"{label}: kp={r.gains.kp:.4g}, kd={r.gains.kd:.4g}, OS {100 * r.step.overshoot:.1f} %")
+                      label=f"{label}: Kp {r.gains.kp:.4g} {ukp}, Kd {r.gains.kd:.4g} {ukd}, "
+                            f"OS {100 * r.step.overshoot:.1f} %")
             tr = r.responses[2] if r.replay is not None and len(r.responses) > 2 else r.responses[1]
             ax_t.plot(tr.t, tr.error * k, color=col, ls=ls, label=f"{label} ({tr.kind})")
             if r.sweep is not None:
                 ax_f.semilogx(r.sweep.frequencies_hz, 20 * np.log10(np.maximum(r.sweep.magnitude, 1e-9)),
                               color=col, ls=ls, marker=".", label=f"{label}: BW {r.sweep.bandwidth_hz:.1f} Hz")
+            steps.append((st.t, y))
+            errors.append((tr.t, tr.error))
         ax_s.axhline(1.0, color="k", lw=0.5)
-        ax_s.set(xlim=(0, min(1000, st.t[-1] * 1e3)), ylabel=f"{before[i].joint}\nstep (norm.)")
-        ax_t.set(ylabel=f"error [{unit}]")
+        ax_s.set(xlim=(0, 1e3 * response_window_s(steps, float(steps[0][0][-1]))),
+                 ylabel=f"{before[i].joint}\nstep (norm.)")
+        ax_t.set(xlim=(0, response_window_s(errors, float(errors[0][0][-1]))), ylabel=f"error [{unit}]")
         ax_f.axhline(-3.0, color="k", lw=0.5, ls=":")
         ax_f.set(ylabel="|q/q_ref| [dB]")
-        for ax in axes[i]:
+        for ax, loc in zip(axes[i], ("center right", "lower right", "lower left"), strict=True):
             ax.grid(alpha=0.3)
             if ax.get_legend_handles_labels()[0]:
-                ax.legend(fontsize=7)
+                ax.legend(fontsize=7, loc=loc)
     axes[-1][0].set_xlabel("t [ms]")
     axes[-1][1].set_xlabel("t [s]")
     axes[-1][2].set_xlabel("f [Hz]")
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    path = Path(path)
+    for fmt, kw in (("png", {"dpi": dpi}), ("pdf", {})):
+        buf = io.BytesIO()
+        fig.savefig(buf, format=fmt, **kw)
+        atomic_write_bytes(path.with_suffix("." + fmt), buf.getvalue())
     plt.close(fig)
-    atomic_write_bytes(Path(path), buf.getvalue())
-    return Path(path)
+    return path
 
 
 # ---------------------------------------------------------------------------- CLI
@@ -419,9 +465,14 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--replay-window", type=float, default=20.0, metavar="S",
                    help="replay at most this many seconds of the log (default 20; 0 = all)")
     p.add_argument("--scenario", metavar="NAME_OR_PATH", default="paper",
-                   help="take starting gains [joints], [tissue] and physics_dt from this scenario (default: paper, "
-                        "the gains the runs use)")
-    p.add_argument("--gains", metavar="TOML", help="starting gains from a file with a [joints] table")
+                   help="take [tissue] and physics_dt (and, with --start scenario, the starting gains [joints]) "
+                        "from this scenario")
+    p.add_argument("--start", choices=("model", "scenario"), default="model",
+                   help="starting gains: 'model' = the model's own gains (omega_n 60 rad/s, zeta 1 on each joint's "
+                        "inertia, models/README.md), from which paper.toml's gains were tuned; 'scenario' = the "
+                        "scenario's [joints] (the gains its runs use)")
+    p.add_argument("--gains", metavar="TOML", help="starting gains from a file with a [joints] table "
+                                                     "(its joints replace those of --start)")
     p.add_argument("--no-tissue", action="store_true", help="test without the tissue load")
     p.add_argument("--auto", action="store_true", help="tune (Kp, Kd) per joint automatically")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of the tuning's random initial simplex (default 0)")
@@ -435,16 +486,19 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"upper search bound of Kd, factor of the starting Kd (default {KD_RANGE[1]:g})")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help=f"output directory ({DEFAULT_OUT})")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
-    p.add_argument("--dpi", type=int, default=80, help="PNG resolution (default 80)")
+    p.add_argument("--dpi", type=int, default=150, help="PNG resolution [dots per inch]")
 
 
 def _starting_point(args: argparse.Namespace) -> tuple[pd.PDGains, TissueParams | None, float]:
     gains, tissue, dt = pd.PDGains(), TissueParams(), 0.001
+    if args.start == "scenario" and not args.scenario:
+        raise UserError("--start scenario needs --scenario NAME_OR_PATH (the scenario whose [joints] to start from)")
     if args.scenario:
         from ccs_mj import scenario as scn
 
         sc = scn.load(args.scenario)
-        gains = sc.joints
+        if args.start == "scenario":
+            gains = sc.joints
         tissue = sc.tissue
         dt = sc.sim.physics_dt
     if args.gains:
@@ -507,30 +561,35 @@ def cmd_tune(args: argparse.Namespace) -> int:
         "plan": {"step": list(plan.step), "ramp": list(plan.ramp), "ramp_duration_s": plan.ramp_duration_s,
                  "replay": None if replay is None else replay.source},
         "units": "positions mm (slides) / rad (rotation); efforts N / N*m; times s; gains SI",
-        "objective": dataclasses.asdict(objective), "seed": args.seed,
+        "objective": dataclasses.asdict(objective), "seed": args.seed, "start": args.start,
         "before": [r.to_dict() for r in before], "after": None if after is None else [r.to_dict() for r in after],
         "tuning": None if result is None else [jt.to_dict() for jt in result.joints],
     }
     final = result.after if result is not None else gains
     if result is not None:
-        at_bound = [jt.joint for jt in result.joints
-                    if jt.after.kp >= 0.999 * jt.before.kp * objective.kp_range[1]
-                    or jt.after.kd >= 0.999 * jt.before.kd * objective.kd_range[1]]
-        if at_bound:
-            print(f"\nnote: {', '.join(at_bound)} ended on the upper search bound (--kp-max {args.kp_max:g}, "
-                  f"--kd-max {args.kd_max:g}): the objective is limited only by saturation and the box; "
-                  "cap the gains to what the real drive/sensor noise allows")
-    if result is not None:
-        print("\nobjective J (before -> after):  " + ",  ".join(
-            f"{jt.joint} {jt.eval_before.cost:.3f} -> {jt.eval_after.cost:.3f} ({jt.evaluations} evals, {jt.stopped})"
-            for jt in result.joints))
+        (kp_lo, kp_hi), (kd_lo, kd_hi) = objective.kp_range, objective.kd_range
+        print(f"\nsearch box: Kp x [{kp_lo:g}, {kp_hi:g}], Kd x [{kd_lo:g}, {kd_hi:g}] of the starting gains "
+              f"(--start {args.start})")
+        for jt in result.joints:
+            hit = bounds_hit(jt, objective)
+            print(f"  {jt.joint:<20} Kp x {jt.after.kp / jt.before.kp:.4g}, Kd x {jt.after.kd / jt.before.kd:.4g}: "
+                  + (f"on the {' and '.join(hit)} bound" if hit else "inside the box")
+                  + f"; J {jt.eval_before.cost:.3f} -> {jt.eval_after.cost:.3f} ({jt.evaluations} evals, {jt.stopped})")
+        if any(bounds_hit(jt, objective) for jt in result.joints):
+            print("note: a gain on an upper bound means the objective is limited only by saturation and the box "
+                  "(the model has no sensor noise or drive bandwidth); --kp-max/--kd-max cap the gains to what "
+                  "the real drives allow")
+        for rec, jt in zip(doc["tuning"], result.joints, strict=True):
+            rec["bounds_hit"] = list(bounds_hit(jt, objective))
     atomic_write_json(out / "tuning.json", doc)
     hdr = (f"PD gains {'tuned by ccs-mj tune-pd --auto' if result else 'tested by ccs-mj tune-pd'} at depth "
-           f"{args.depth:g} mm (seed {args.seed}, max_evals {args.max_evals})")
+           f"{args.depth:g} mm (--start {args.start}, seed {args.seed}, max_evals {args.max_evals}, "
+           f"kp-max {args.kp_max:g}, kd-max {args.kd_max:g})")
     atomic_write_bytes(out / "joints.toml", joints_toml(final, joints, hdr).encode())
     written = [out / "tuning.json", out / "joints.toml"]
     if not args.no_plot:
-        written.append(plot_responses(out / "pd_tuning.png", before, after,
-                                      f"PD step/tracking/sweep at depth {args.depth:g} mm", args.dpi))
+        png = plot_responses(out / "pd_tuning.png", before, after,
+                             f"PD step/tracking/sweep at depth {args.depth:g} mm", args.dpi)
+        written += [png, png.with_suffix(".pdf")]
     print("\nwrote " + ", ".join(map(str, written)))
     return 0

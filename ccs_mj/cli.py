@@ -1,8 +1,8 @@
 """The ``ccs-mj`` command line (also ``python -m ccs_mj``).
 
-Subcommands: ``run``, ``plan``, ``experiment NAME``, ``render``, ``figure``, ``tune-pd``,
-``sweep``, ``bench``, ``scenarios``. Each is implemented in the module that owns the concept; this
-file only parses arguments and turns expected errors into one-paragraph messages.
+Subcommands: see ``_COMMANDS`` (and ``experiment NAME``, ``scenarios``). Each is implemented in the
+module that owns the concept; this file only parses arguments and turns expected errors into
+one-paragraph messages.
 """
 
 from __future__ import annotations
@@ -54,12 +54,25 @@ def _experiments() -> dict[str, tuple[Callable, Callable]]:
 
 
 class DefaultsFormatter(argparse.HelpFormatter):
-    """Every option's help shows its default, "(default: …)", unless the help text already says it."""
+    """Every option's help shows its default, "(default: …)", unless the help text already says it.
+
+    A flag (``store_true``, ``store_false``, ``store_const``) shows none: giving it is the non-default
+    (``--no-hud`` defaults to showing the HUD, not to "True"); a ``--x/--no-x`` pair names the form
+    that is the default.
+    """
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if ("default" in text.lower() or action.default in (None, False, argparse.SUPPRESS)
-                or not action.option_strings or f"({action.default})" in text):
+        default = action.default
+        if (not action.option_strings or default is None or default is argparse.SUPPRESS
+                or "default" in text.lower() or (isinstance(default, list | tuple) and not default)):
+            return text
+        if isinstance(action, argparse.BooleanOptionalAction):
+            long = next(o for o in action.option_strings if o.startswith("--") and not o.startswith("--no-"))
+            return f"{text} (default: {long if default else '--no-' + long[2:]})"
+        if action.nargs == 0:  # a flag
+            return text
+        if f"({default})" in text:
             return text
         return text + " (default: %(default)s)"
 
@@ -81,10 +94,16 @@ def _harmonise(parser: argparse.ArgumentParser) -> None:
             action.help = f"local worker processes (default: the cores available, {action.default})"
 
 
+DESCRIPTION = ("Co-simulation of a CCS bevel-tip needle robot in MuJoCo: plan, run and render needle "
+               "insertions, reproduce the paper's experiments, sweep and benchmark them.")
+EPILOG = ("'ccs-mj COMMAND --help' shows a command's options. Start with 'ccs-mj run' (the paper scenario's "
+          "Case II insertion, with its video) and 'ccs-mj render RUN_DIR'.")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ccs_mj import __version__
 
-    parser = argparse.ArgumentParser(prog="ccs-mj", description=__doc__.splitlines()[0],
+    parser = argparse.ArgumentParser(prog="ccs-mj", description=DESCRIPTION, epilog=EPILOG,
                                      formatter_class=DefaultsFormatter)
     parser.add_argument("--version", action="version", version=f"ccs-mj {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -95,15 +114,20 @@ def build_parser() -> argparse.ArgumentParser:
         except ImportError as exc:
             p.set_defaults(_unavailable=f"'{name}' is unavailable: {exc}")
         p.set_defaults(_module=mod, _func=_run)
-    exp = sub.add_parser("experiment", help="reproduce the paper's experiments", formatter_class=DefaultsFormatter)
+    exp = sub.add_parser("experiment", help="reproduce the paper's experiments",
+                         description="reproduce the paper's experiments (and this project's own); "
+                                     "'ccs-mj experiment NAME --help' shows one's options",
+                         formatter_class=DefaultsFormatter)
     exp_sub = exp.add_subparsers(dest="experiment", metavar="NAME")
     for name, (add, run) in _experiments().items():
-        doc = (run.__doc__ or "").strip().splitlines()[0].replace("%", "%%") if run.__doc__ else None
-        p = exp_sub.add_parser(name, help=doc,
+        doc = (run.__doc__ or "").strip().splitlines()[0] if run.__doc__ else None
+        p = exp_sub.add_parser(name, help=doc and doc.replace("%", "%%"), description=doc,
                                formatter_class=DefaultsFormatter)
         add(p)
         p.set_defaults(_callable=run)
-    sc = sub.add_parser("scenarios", help="list the built-in scenarios")
+    sc = sub.add_parser("scenarios", help="list the built-in scenarios",
+                        description="list the built-in scenarios (names for --scenario)",
+                        formatter_class=DefaultsFormatter)
     sc.set_defaults(_callable=_cmd_scenarios)
     _harmonise(parser)
     return parser

@@ -201,14 +201,15 @@ def plot_table2(result: dict[str, Any]) -> Any:
 
 
 def add_table2_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--seed", type=seed_arg, default=0)
+    p.add_argument("--scenario", default="paper", help="built-in scenario name or path to a .toml")
+    p.add_argument("--repeats", type=int, default=3, help="runs per case and target, seeds SEED, SEED+1, ...")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the first repeat")
     from ccs_mj.sweep.cli import default_workers
 
     p.add_argument("--workers", type=int, default=None,
                    help=f"local worker processes (default: the cores available, {default_workers()})")
-    p.add_argument("--out", type=Path, default=Path("renders/experiment-table2"))
+    p.add_argument("--out", type=Path, default=Path("renders/experiment-table2"),
+                   help="results folder; its sweep/ subfolder lets a rerun resume")
     p.add_argument("--save-runs", action="store_true", help="also write every run's log under OUT")
     p.add_argument("--safety", choices=("tip", "whole-needle"), default="tip",
                    help="tip: the paper's semantics (default); whole-needle: plans keep the shaft clear, "

@@ -22,9 +22,10 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``ccs-mj plan``."""
     parser.add_argument("--scenario", default="paper", help="built-in scenario name or path to a .toml")
     parser.add_argument("--target", type=int, default=1, help="1-based target index")
-    parser.add_argument("--planner", choices=["proposed", "conventional"], default="proposed")
+    parser.add_argument("--planner", choices=["proposed", "conventional"], default="proposed",
+                        help="the paper's proposed planner or the conventional RRT* it is compared with")
     parser.add_argument("--trees", type=int, default=None, help="ValidTreeNum (default: scenario's trees_static)")
-    parser.add_argument("--seed", type=seed_arg, default=0)
+    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the planner's random generator")
     parser.add_argument("--out", default=None,
                         help="output directory (default renders/plan-<scenario>-t<target>-s<seed>)")
 
@@ -63,17 +64,23 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 _DEFAULT_REPEATS = {"planners": 5, "max-iteration": 3, "goal-bias": 3}
+_EXPERIMENT_HELP = {
+    "planners": "Proposed vs conventional planner: success, nodes, time (paper §5.2, Fig. 6).",
+    "max-iteration": "Success, time and iterations against maxIteration (paper §5.2, Fig. 7).",
+    "goal-bias": "Success, time and iterations against the goal bias P_threshold (paper §5.2, Fig. 7).",
+}
 
 
 def _experiment(name: str) -> tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]:
     def add(parser: argparse.ArgumentParser) -> None:
         from ccs_mj.sweep.cli import default_workers
 
-        parser.add_argument("--scenario", default="paper")
-        parser.add_argument("--target", type=int, default=1)
-        parser.add_argument("--repeats", type=int, default=_DEFAULT_REPEATS[name])
+        parser.add_argument("--scenario", default="paper", help="built-in scenario name or path to a .toml")
+        parser.add_argument("--target", type=int, default=1, help="1-based target index")
+        parser.add_argument("--repeats", type=int, default=_DEFAULT_REPEATS[name],
+                            help="repeats of each setting (different seeds)")
         parser.add_argument("--trees", type=int, default=100, help="trajectories per repeat")
-        parser.add_argument("--seed", type=seed_arg, default=0)
+        parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the first repeat")
         parser.add_argument("--workers", type=int, default=None,
                             help=f"local worker processes (default: the cores available, {default_workers()})")
         parser.add_argument("--dask", metavar="ADDRESS", default=None,
@@ -105,6 +112,7 @@ def _experiment(name: str) -> tuple[Callable[[argparse.ArgumentParser], None], C
         print(msg or f"wrote {out / 'results.json'}, {out / 'results.md'}, {out / (name + '.png')}")
         return 0
 
+    run.__doc__ = _EXPERIMENT_HELP[name]
     return add, run
 
 

@@ -7,6 +7,7 @@ traceback. README ("Using it") counts the cases: keep the two in step (``test_co
 
 from __future__ import annotations
 
+import argparse
 import copy
 import json
 import os
@@ -432,10 +433,66 @@ def test_every_help_shows_its_defaults(cmd, capsys):
 
     fmt = DefaultsFormatter("ccs-mj")
     for a in parser._actions:
-        if a.option_strings and a.help and a.default not in (None, False) and a.dest != "help":
+        flag = a.nargs == 0 and not isinstance(a, argparse.BooleanOptionalAction)  # giving it is the non-default
+        if (a.option_strings and a.help and a.default is not None and a.default is not False and a.default != []
+                and a.dest != "help" and not flag):
             h = fmt._get_help_string(a)
             assert "default" in h.lower() or f"({a.default})" in h, (cmd, a.option_strings, h)
     assert "usage:" in text
+
+
+@pytest.mark.parametrize("cmd", [[], *_subcommands()], ids=lambda c: " ".join(c) or "ccs-mj")
+def test_every_help_reads_as_plain_text_with_true_defaults(cmd, capsys, monkeypatch):
+    """What a user reads: no reStructuredText markup, no "(default: True)" on a flag that is off by
+    default (or on a --no-x flag), a help text for every option, a description for every command."""
+    from ccs_mj.cli import build_parser
+
+    monkeypatch.setenv("COLUMNS", "100")
+    with pytest.raises(SystemExit) as ei:
+        main([*cmd, "--help"])
+    assert ei.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())  # unwrapped: the checks do not depend on the width
+    assert "``" not in text and "%%" not in text and ":func:" not in text
+    parser = build_parser()
+    for part in cmd:
+        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[part]
+    assert parser.description, f"ccs-mj {' '.join(cmd)} has no description"
+    for a in parser._actions:
+        if not a.option_strings or a.dest == "help" or isinstance(a, argparse._VersionAction):
+            continue
+        assert a.help, f"ccs-mj {' '.join(cmd)} {a.option_strings[0]} has no help text"
+        opt = " ".join(a.option_strings)
+        if a.nargs == 0 and not isinstance(a, argparse.BooleanOptionalAction):
+            # a flag: its help states no default at all (giving it is the change)
+            i = text.index(a.option_strings[-1] + " " + a.help.split()[0])
+            assert "(default: True)" not in text[i:i + len(a.help) + 40], (cmd, opt)
+            assert "(default: False)" not in text[i:i + len(a.help) + 40], (cmd, opt)
+
+
+def test_flags_state_no_default_and_on_off_pairs_name_the_default_form():
+    from ccs_mj.cli import DefaultsFormatter
+
+    p = argparse.ArgumentParser(formatter_class=DefaultsFormatter)
+    p.add_argument("--no-hud", dest="hud", action="store_false", help="no heads-up text")
+    p.add_argument("--quick", action="store_true", help="tiny configuration")
+    p.add_argument("--sweep", action=argparse.BooleanOptionalAction, default=True, help="run the sweep")
+    p.add_argument("--msaa", type=int, default=0, help="multisampling")
+    p.add_argument("--set", action="append", default=[], help="a key")
+    text = " ".join(p.format_help().split())
+    assert "no heads-up text --quick" in text and "(default: True)" not in text and "(default: False)" not in text
+    assert "run the sweep (default: --sweep)" in text
+    assert "multisampling (default: 0)" in text  # a default of 0 is a default, not "off"
+    assert "a key (default: [])" not in text
+
+
+def test_top_level_help_describes_the_tool_and_lists_every_command(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "needle" in text and "COMMAND --help" in text
+    for name in ("run", "plan", "render", "figure", "view", "tune-pd", "sweep", "bench", "suite", "experiment",
+                 "scenarios"):
+        assert f" {name} " in text
 
 
 def test_version(capsys):

@@ -459,7 +459,7 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
                    help="ramp speed per joint [mm/s, mm/s, deg/s] (default 1, 0.5, 10)")
     p.add_argument("--ramp-time", type=float, default=2.0, metavar="S", help="ramp duration [s] (default 2)")
     p.add_argument("--sweep", action=argparse.BooleanOptionalAction, default=True,
-                   help="run the sine sweep (bandwidth) in the report (default on)")
+                   help="run the sine sweep (bandwidth) in the report")
     p.add_argument("--replay", metavar="RUN_DIR", help="replay the joint references of RUN_DIR/log.npz")
     p.add_argument("--replay-start", type=float, default=0.0, metavar="S", help="replay from this log time [s]")
     p.add_argument("--replay-window", type=float, default=20.0, metavar="S",
@@ -476,16 +476,16 @@ def add_tune_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-tissue", action="store_true", help="test without the tissue load")
     p.add_argument("--auto", action="store_true", help="tune (Kp, Kd) per joint automatically")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of the tuning's random initial simplex (default 0)")
-    p.add_argument("--max-evals", type=int, default=60, help="objective evaluations per joint (default 60)")
+    p.add_argument("--max-evals", type=int, default=60, metavar="N", help="objective evaluations per joint")
     p.add_argument("--max-time", type=float, default=120.0, metavar="S", help="time budget per joint [s]")
     p.add_argument("--weight", type=float, default=1.0, help="weight w of the tracking RMS term (default 1)")
-    p.add_argument("--max-overshoot", type=float, default=5.0, metavar="PCT", help="overshoot limit [%%] (5)")
+    p.add_argument("--max-overshoot", type=float, default=5.0, metavar="PCT", help="overshoot limit [%%]")
     p.add_argument("--kp-max", type=float, default=KP_RANGE[1], metavar="FACTOR",
                    help=f"upper search bound of Kp, factor of the starting Kp (default {KP_RANGE[1]:g})")
     p.add_argument("--kd-max", type=float, default=KD_RANGE[1], metavar="FACTOR",
                    help=f"upper search bound of Kd, factor of the starting Kd (default {KD_RANGE[1]:g})")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help=f"output directory ({DEFAULT_OUT})")
-    p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output directory")
+    p.add_argument("--no-plot", action="store_true", help="do not write pd_tuning.png/.pdf")
     p.add_argument("--dpi", type=int, default=150, help="PNG resolution [dots per inch]")
 
 

@@ -13,12 +13,14 @@ of its own, so the machine's cores are not oversubscribed.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import logging
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from ccs_mj.sweep.jobs import WORKER_ENV
@@ -189,6 +191,29 @@ def dask(address: str, workers: int = 2) -> SweepExecutor:
     return from_client(client, where, owned_cluster=cluster, owned_client=True)
 
 
+@contextlib.contextmanager
+def _dask_muted() -> Iterator[None]:
+    """Dask distributed's loggers in this process show nothing but critical errors meanwhile."""
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+def _kill_workers(cluster: Any) -> None:
+    """SIGKILL the worker processes of a LocalCluster (their nannies run in this process) after telling
+    each nanny not to restart its worker: their running jobs' rows are lost anyway."""
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        with contextlib.suppress(Exception):  # a nanny already gone, or an in-process worker (no pid)
+            nanny.close_gracefully(reason="sweep interrupted")
+            pid = nanny.pid
+            if pid:
+                os.kill(pid, signal.SIGKILL)
+
+
 def from_client(client: Any, description: str = "Dask client", *, owned_cluster: Any = None,
                 owned_client: bool = False) -> SweepExecutor:
     """A ``distributed.Client`` as a sweep executor (in flight: twice the cluster's threads)."""
@@ -205,8 +230,14 @@ def from_client(client: Any, description: str = "Dask client", *, owned_cluster:
             owned_cluster.close()
 
     def stop() -> None:
-        ex.shutdown(wait=False)  # cancels the submitted futures
-        close()
+        # Interrupted: a local cluster's workers are ended before their jobs are cancelled, and Dask's
+        # own shutdown chatter (cancelled tasks, nannies killing workers that are mid-job: tens of log
+        # lines and tracebacks) is muted, so the sweep's one-line resume hint is what the user reads.
+        with _dask_muted():
+            if owned_cluster is not None:
+                _kill_workers(owned_cluster)
+            ex.shutdown(wait=False)  # cancels the submitted futures
+            close()
 
     owned = owned_client or owned_cluster is not None
     return SweepExecutor(ex, description, capacity, owned=owned, stop=stop if owned else None,

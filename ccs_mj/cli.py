@@ -39,6 +39,9 @@ _COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "bench": ("ccs_mj.bench", "add_bench_arguments", "cmd_bench",
               "measure the speed of every stage and print a table"),
     "suite": ("ccs_mj.suite", "add_suite_arguments", "cmd_suite", "generate a scenario suite (seeded random scenes)"),
+    "gallery": ("ccs_mj.gallery", "add_gallery_arguments", "cmd_gallery",
+                "make every preview picture and video (renders/previews/) from the current code, each still "
+                "figure with a JSON of the numbers it draws"),
 }
 
 

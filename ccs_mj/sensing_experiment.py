@@ -87,6 +87,7 @@ def plot(result: dict[str, Any], path: Path) -> str | None:
     except UserError as exc:
         return f"skipped the PNG chart: {exc}"
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    drawn: list[dict[str, Any]] = []  # the points plotted, for the sidecar JSON beside the PNG
     for ax, (col, label) in zip(axes, (METRICS[0], METRICS[3]), strict=True):
         for case, style in (("intraop", "-o"), ("preop", "--s")):
             for ks in sorted({r["k_scale"] for r in result["rows"]}):
@@ -98,6 +99,8 @@ def plot(result: dict[str, Any], path: Path) -> str | None:
                 err = [r[col]["ci95"] if math.isfinite(r[col]["ci95"]) else 0.0 for r in sel]
                 ax.errorbar(x, y, yerr=err, fmt=style, capsize=3,
                             label=f"Case {'II' if case == 'intraop' else 'I'}, k_scale {ks:g}")
+                drawn.append({"metric": col, "case": case, "k_scale": ks, "tip_noise_mm": x, "mean": y,
+                              "ci95": err})
         ax.set_xlabel("tip tracker noise, 1σ per axis [mm]")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
@@ -109,6 +112,8 @@ def plot(result: dict[str, Any], path: Path) -> str | None:
         save_figure(fig, path)
     finally:
         plt.close(fig)
+    atomic_write_json(Path(path).with_suffix(".json"), {"image": Path(path).name, "figure": "sensing",
+                                                        "series": drawn})
     return None
 
 

@@ -51,7 +51,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj.assembly", 6), ("ccs_mj.runner", 6), ("ccs_mj.experiments", 6), ("ccs_mj.plan_command", 6),
     ("ccs_mj.planner_experiments", 6), ("ccs_mj.tuning", 6), ("ccs_mj.bench", 6), ("ccs_mj.render", 6),
     ("ccs_mj.sweep", 6), ("ccs_mj.suite", 6), ("ccs_mj.suite_experiment", 6), ("ccs_mj.sensing_experiment", 6),
-    ("ccs_mj.gym", 6), ("ccs_mj.plugins", 6),
+    ("ccs_mj.gym", 6), ("ccs_mj.plugins", 6), ("ccs_mj.gallery", 6),
     ("ccs_mj.cli", 7), ("ccs_mj.__main__", 7),
 )
 FACADE, FACADE_LAYER = "ccs_mj", 7  # the package __init__'s lazy exports import from the top (see docstring)

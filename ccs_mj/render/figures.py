@@ -27,6 +27,7 @@ from ccs_mj.render.hud import _font, case_label
 from ccs_mj.render.paths import arc_points, load_plan, padded, trajectory_points  # noqa: F401  (re-exported)
 from ccs_mj.render.replay import HIDDEN_GROUP, RunReplay
 from ccs_mj.render.rundata import RunData, load_run, scene_run
+from ccs_mj.render.sidecar import fig9_caption, plan_numbers, run_numbers, write_sidecar
 from ccs_mj.runlog import atomic_write_bytes
 
 DEFAULT_DIR = Path("renders/figures")
@@ -77,22 +78,53 @@ def figure_fig8(plan_path: Path | str, out: Path | str | None = None, scenario: 
             rp.renderer.add_tube(best * _M, max(rp.shaft_radius_m(), 1.6 * rp._pixel_m()), BEST_RGBA, 0.3)
         rp.renderer.add_sphere(run.tip[0] * _M, _marker_r(rp), INSERTION_RGBA, 0.3)
         img = rp.renderer.render()
-    title = f"Fig. 8  {len(valid)} feasible trajectories" + (", chosen one in orange" if best is not None else "")
-    return _save_image(_caption(img, title), out)
+    numbers = plan_numbers(plan, run)
+    title = f"Fig. 8  {numbers['feasible']} feasible trajectories" + (
+        ", chosen one in orange" if best is not None else "")
+    _save_image(_caption(img, title), out)
+    write_sidecar(out, {"figure": "fig8", "caption": title, **numbers})
+    return out
+
+
+def caption_lines(text: str, width_px: int, font: object, margin_px: int) -> list[str]:
+    """``text`` broken at its triple-space separators (else at spaces) into lines that fit
+    ``width_px`` with ``margin_px`` on each side."""
+    def fits(s: str) -> bool:
+        return font.getbbox(s)[2] + 2 * margin_px <= width_px  # type: ignore[attr-defined]
+
+    lines: list[str] = []
+    for sep in ("   ", " "):
+        lines, cur = [], ""
+        for part in text.split(sep):
+            cand = part if not cur else cur + sep + part
+            if fits(cand) or not cur:
+                cur = cand
+            else:
+                lines.append(cur)
+                cur = part
+        lines.append(cur)
+        if all(fits(ln) for ln in lines):
+            break
+    return lines
 
 
 def _caption(img: np.ndarray, text: str) -> np.ndarray:
+    """``text`` on a dark band at the top of ``img``, wrapped to the image's width."""
     im = Image.fromarray(img)
     size = max(12, img.shape[0] // 32)
     d = ImageDraw.Draw(im, "RGBA")
     font = _font(size)
-    w = font.getbbox(text)[2]
-    d.rectangle([0, 0, w + size, int(size * 1.6)], fill=(0, 0, 0, 150))
-    d.text((size // 2, size // 4), text, fill=(255, 255, 255, 255), font=font)
+    lines = caption_lines(text, img.shape[1], font, size // 2)
+    line_h = int(size * 1.3)
+    w = max(font.getbbox(ln)[2] for ln in lines)
+    d.rectangle([0, 0, min(img.shape[1], w + size), size // 4 + line_h * len(lines) + size // 4],
+                fill=(0, 0, 0, 150))
+    for k, ln in enumerate(lines):
+        d.text((size // 2, size // 4 + k * line_h), ln, fill=(255, 255, 255, 255), font=font)
     return np.asarray(im)
 
 
-def _fig9_panel(run: RunData, label: str, camera: str, width: int, height: int) -> np.ndarray:
+def _fig9_panel(run: RunData, label: str, camera: str, width: int, height: int) -> tuple[np.ndarray, dict]:
     with RunReplay(run, (width, height), camera) as rp:
         i = run.n - 1
         tgt_geom = rp._target_geom
@@ -106,12 +138,9 @@ def _fig9_panel(run: RunData, label: str, camera: str, width: int, height: int) 
         rp.renderer.add_sphere(run.target[0] * _M, r, INITIAL_TARGET_RGBA, 0.3)
         rp.renderer.add_sphere(run.target[-1] * _M, r, FINAL_TARGET_RGBA, 0.3)
         img = rp.renderer.render()
-    err = run.tracking_error()
-    final = float(np.linalg.norm(run.tip[-1] - run.target[-1]))
-    extra = f"   final target error {final:.2f} mm"
-    if err is not None and np.any(np.isfinite(err)):
-        extra += f"   mean tracking error {float(np.nanmean(err)):.2f} mm"
-    return _caption(img, label + extra)
+    numbers = run_numbers(run, label)
+    numbers["caption"] = fig9_caption(numbers)
+    return _caption(img, numbers["caption"]), numbers
 
 
 def figure_fig9(run_a: Path | str, run_b: Path | str, out: Path | str | None = None, camera: str = "workspace",
@@ -119,13 +148,17 @@ def figure_fig9(run_a: Path | str, run_b: Path | str, out: Path | str | None = N
     """Fig. 9: (a) Case I and (b) Case II side by side (insertion red, initial target green, final blue)."""
     check_camera(camera)
     out = Path(out) if out else DEFAULT_DIR / "fig9.png"
-    panels = []
+    panels, numbers = [], []
     for tag, rd in (("(a)", run_a), ("(b)", run_b)):
         run = load_run(rd)
         case = run.summary.get("case")
-        panels.append(_fig9_panel(run, f"{tag} {case_label(case)}" if case else f"{tag} {Path(rd).name}", camera,
-                                  width, height))
-    return _save_image(np.concatenate(panels, axis=1), out)
+        img, num = _fig9_panel(run, f"{tag} {case_label(case)}" if case else f"{tag} {Path(rd).name}", camera,
+                               width, height)
+        panels.append(img)
+        numbers.append({"run_dir": str(rd), **num})
+    _save_image(np.concatenate(panels, axis=1), out)
+    write_sidecar(out, {"figure": "fig9", "panels": numbers})
+    return out
 
 
 def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None = None) -> Path:
@@ -134,6 +167,7 @@ def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None =
     out = Path(out) if out else DEFAULT_DIR / "errors.png"
     fig, ax = plt.subplots(figsize=(7.0, 3.8), dpi=120)
     disturb_depths: set[float] = set()
+    numbers = []
     try:
         for rd in (run_a, run_b):
             run = load_run(rd)
@@ -143,14 +177,13 @@ def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None =
                                 "(open-loop run?)")
             case = run.summary.get("case")
             name = case_label(case) if case else Path(rd).name
+            numbers.append({"run_dir": str(rd), **run_numbers(run, name)})
             (line,) = ax.plot(run.joints[:, 0], err, lw=1.2, label=name)
             if run.replan_t.size:  # replans as a rug of ticks under the curve
                 depth = run.joints[np.atleast_1d(run.index_at(run.replan_t)), 0]
                 ax.plot(depth, np.zeros_like(depth), "|", ms=7, color=line.get_color(), alpha=0.5,
                         label=f"replans ({run.replan_t.size})")
-            for dist in run.summary.get("disturbances_applied") or []:
-                if isinstance(dist, dict) and dist.get("depth_mm") is not None:
-                    disturb_depths.add(round(float(dist["depth_mm"]), 3))
+            disturb_depths.update(numbers[-1]["disturbance_depths_mm"])
         for k, dpt in enumerate(sorted(disturb_depths)):
             ax.axvline(dpt, color="0.5", lw=0.8, ls="--", label="disturbance" if k == 0 else None)
         ax.set_xlabel("insertion depth s [mm]")
@@ -163,4 +196,6 @@ def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None =
     finally:
         plt.close(fig)
     atomic_write_bytes(out, buf.getvalue())
+    write_sidecar(out, {"figure": "errors", "x": "insertion depth s [mm]", "y": "tracking error [mm]",
+                        "runs": numbers, "disturbance_depths_mm": sorted(disturb_depths)})
     return out

@@ -28,6 +28,7 @@ from ccs_mj.plotting import pyplot, save_figure
 from ccs_mj.render.hud import case_label
 from ccs_mj.render.paths import load_plan, load_trajectories, trajectory_points
 from ccs_mj.render.rundata import RunData, load_run, scene_run
+from ccs_mj.render.sidecar import final_target_error_mm, plan_numbers, run_numbers, write_sidecar
 
 DEFAULT_DIR = Path("renders/figures")
 # Colours as in the MuJoCo renders (ccs_mj.render.figures): insertion red, initial target green,
@@ -156,9 +157,11 @@ def figure_fig8_mpl(plan_path: Path | str, out: Path | str | None = None, scenar
     plt = pyplot("the matplotlib Fig. 8")
     fig = fig8_figure(plan, scene)
     try:
-        return _save(fig, Path(out) if out else DEFAULT_DIR / "fig8-mpl.png", dpi)
+        paths = _save(fig, Path(out) if out else DEFAULT_DIR / "fig8-mpl.png", dpi)
     finally:
         plt.close(fig)
+    write_sidecar(paths[0], {"figure": "fig8-mpl", **plan_numbers(plan, scene)})
+    return paths
 
 
 # --- Fig. 9 ----------------------------------------------------------------------------------------
@@ -185,8 +188,7 @@ def _fig9_panel(ax: Any, run: RunData, tracked: list[tuple[float, np.ndarray]] |
     _point(ax, run.tip[0], INSERTION, "insertion point")
     _point(ax, run.target[0], INITIAL_TARGET, "initial target")
     _point(ax, run.target[-1], FINAL_TARGET, "final target")
-    final = float(np.linalg.norm(run.tip[-1] - run.target[-1]))
-    ax.set_title(f"{title}: final target error {final:.2f} mm")
+    ax.set_title(f"{title}: final target error {final_target_error_mm(run):.2f} mm")
     return [drawn, spheres]
 
 
@@ -237,6 +239,10 @@ def figure_fig9_mpl(run_a: Path | str, run_b: Path | str, out: Path | str | None
     plt = pyplot("the matplotlib Fig. 9")
     fig = fig9_figure(panels)
     try:
-        return _save(fig, Path(out) if out else DEFAULT_DIR / "fig9-mpl.png", dpi)
+        paths = _save(fig, Path(out) if out else DEFAULT_DIR / "fig9-mpl.png", dpi)
     finally:
         plt.close(fig)
+    write_sidecar(paths[0], {"figure": "fig9-mpl", "panels": [
+        {"run_dir": str(rd), **run_numbers(run, title)} for rd, (run, _, title) in zip((run_a, run_b), panels,
+                                                                                       strict=True)]})
+    return paths

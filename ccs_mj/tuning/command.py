@@ -392,9 +392,10 @@ def plot_responses(path: Path, before: Sequence[JointReport], after: Sequence[Jo
                         "'pip install matplotlib' or pass --no-plot") from None
     import io
 
-    from ccs_mj.runlog import atomic_write_bytes
+    from ccs_mj.runlog import atomic_write_bytes, atomic_write_json
 
     n = len(before)
+    drawn: list[dict[str, Any]] = []  # the numbers the plot shows, for its sidecar JSON
     fig, axes = plt.subplots(n, 3, figsize=(12, 2.6 * n + 0.6), squeeze=False)
     # "before"/"after" only when something was tuned; a plain test shows the gains it tested
     sets = ([("before", before, "0.55", "--"), ("after", after, "tab:blue", "-")] if after
@@ -420,10 +421,18 @@ def plot_responses(path: Path, before: Sequence[JointReport], after: Sequence[Jo
                               color=col, ls=ls, marker=".", label=f"{label}: BW {r.sweep.bandwidth_hz:.1f} Hz")
             steps.append((st.t, y))
             errors.append((tr.t, tr.error))
+        step_end = response_window_s(steps, float(steps[0][0][-1]))
+        error_end = response_window_s(errors, float(errors[0][0][-1]))
+        drawn.append({"joint": before[i].joint, "step_axis_end_s": step_end, "error_axis_end_s": error_end,
+                      "units": {"kp": ukp, "kd": ukd, "error": unit},
+                      "sets": [{"label": label, "kp": reps[i].gains.kp, "kd": reps[i].gains.kd,
+                                "overshoot_pct": 100 * reps[i].step.overshoot,
+                                "bandwidth_hz": None if reps[i].sweep is None else reps[i].sweep.bandwidth_hz,
+                                "ramp_rms_error": reps[i].ramp.rms_error * k}
+                               for label, reps, _, _ in sets]})
         ax_s.axhline(1.0, color="k", lw=0.5)
-        ax_s.set(xlim=(0, 1e3 * response_window_s(steps, float(steps[0][0][-1]))),
-                 ylabel=f"{before[i].joint}\nstep (norm.)")
-        ax_t.set(xlim=(0, response_window_s(errors, float(errors[0][0][-1]))), ylabel=f"error [{unit}]")
+        ax_s.set(xlim=(0, 1e3 * step_end), ylabel=f"{before[i].joint}\nstep (norm.)")
+        ax_t.set(xlim=(0, error_end), ylabel=f"error [{unit}]")
         ax_f.axhline(-3.0, color="k", lw=0.5, ls=":")
         ax_f.set(ylabel="|q/q_ref| [dB]")
         for ax, loc in zip(axes[i], ("center right", "lower right", "lower left"), strict=True):
@@ -442,6 +451,7 @@ def plot_responses(path: Path, before: Sequence[JointReport], after: Sequence[Jo
         fig.savefig(buf, format=fmt, **kw)
         atomic_write_bytes(path.with_suffix("." + fmt), buf.getvalue())
     plt.close(fig)
+    atomic_write_json(path.with_suffix(".json"), {"image": path.name, "figure": "pd_tuning", "joints": drawn})
     return path
 
 

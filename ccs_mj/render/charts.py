@@ -6,8 +6,13 @@ RGB array; per frame :meth:`StripCharts.blit` copies it into the frame and draws
 1280 px.  :func:`run_events` lists what happened where (replans, failed replans,
 disturbances, pauses, an abort, a collision) with the colours of :data:`EVENT_COLORS`.
 
-Strips: tracking error |tip − desired| [mm]; tip and shaft clearance [mm] (inf = no obstacle
-near, clipped to :data:`CLEARANCE_CLIP_MM`); stylet offset δ [mm]; stylet angle θ [deg].
+Strips: tracking error |tip − desired| [mm] on a log axis (a disturbance's spike of a few mm
+shows beside a steady error of microns); tip and shaft clearance [mm] (tip: inf = no obstacle
+near, clipped to :data:`CLEARANCE_CLIP_MM`; shaft: drawn only in the monitor's exact band, below
+``summary.shaft_clearance_exact_below_mm`` (2 mm), and as a flat "≥ 2 mm" line above it, where
+the monitor reports a lower bound); stylet offset δ [mm] (axis from 0); stylet angle θ [deg].
+Curves are drawn as per-pixel-column envelopes (first, min, max, last sample of each column),
+so a one-sample spike is never dropped.
 """
 
 from __future__ import annotations
@@ -18,13 +23,18 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw
 
+from ccs_mj.clearance import EXACT_BELOW_MM
 from ccs_mj.render.hud import _font
 from ccs_mj.render.rundata import RunData
 
 CLEARANCE_CLIP_MM = 10.0
 BG = (22, 24, 30)
 AXIS = (90, 95, 110)
+GRID = (48, 52, 62)
+LABEL = (178, 184, 198)  # axis values and units: ≥ 7:1 contrast on BG
 TEXT = (225, 228, 235)
+LOG_DECADES_MAX = 6
+"""The tracking-error axis spans at most this many decades below its top."""
 CURSOR = (255, 255, 255)
 EVENT_COLORS: dict[str, tuple[int, int, int]] = {
     "replan": (60, 200, 255),
@@ -108,6 +118,42 @@ def _nice_max(v: float) -> float:
     return 10 * e
 
 
+def _log_range(v: np.ndarray) -> tuple[float, float]:
+    """Decade-aligned (lo, hi) of a log axis for ``v`` > 0: hi the decade above the maximum (or the nice
+    maximum), lo the decade below the median, at most :data:`LOG_DECADES_MAX` decades under hi."""
+    pos = v[np.isfinite(v) & (v > 0)]
+    if pos.size == 0:
+        return 1e-3, 1.0
+    hi = _nice_max(float(pos.max()))
+    lo = 10.0 ** math.floor(math.log10(float(np.median(pos))))
+    lo = min(max(lo, hi * 10.0 ** -LOG_DECADES_MAX), hi / 10.0)
+    return lo, hi
+
+
+def _value_label(v: float) -> str:
+    return f"{v:g}" if v >= 0.01 or v == 0 else f"1e{round(math.log10(v))}"
+
+
+def envelope(cols: np.ndarray, rows: np.ndarray) -> list[tuple[float, float]]:
+    """Polyline through every pixel column's first, min, max and last row (samples in order): what a
+    plot of every sample would draw, with at most four points per column."""
+    ok = np.isfinite(cols) & np.isfinite(rows)
+    c, r = np.round(cols[ok]).astype(int), rows[ok]
+    if c.size == 0:
+        return []
+    starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+    ends = np.r_[starts[1:], c.size] - 1
+    lo, hi = np.minimum.reduceat(r, starts), np.maximum.reduceat(r, starts)
+    amin = np.array([a + int(np.argmin(r[a:b + 1])) for a, b in zip(starts, ends, strict=True)])
+    amax = np.array([a + int(np.argmax(r[a:b + 1])) for a, b in zip(starts, ends, strict=True)])
+    first_min = amin <= amax
+    mid1 = np.where(first_min, lo, hi)
+    mid2 = np.where(first_min, hi, lo)
+    ys = np.stack([r[starts], mid1, mid2, r[ends]], axis=1).reshape(-1)
+    xs = np.repeat(c[starts].astype(float), 4)
+    return list(zip(xs.tolist(), ys.tolist(), strict=True))
+
+
 class StripCharts:
     """Stacked strip charts of ``run`` against depth, ``width × height`` px (see module docstring)."""
 
@@ -117,16 +163,26 @@ class StripCharts:
         self.events = run_events(run)
         err = run.tracking_error()
         strips: list[tuple[str, str, list[tuple[str, np.ndarray]], tuple[float, float]]] = []
+        self.log_strips: set[int] = set()
         if err is not None:
-            strips.append(("tracking error", "mm", [("tracking error", err)], (0.0, _nice_max(np.nanmax(err)))))
-        clear = [(k, np.minimum(np.where(np.isfinite(v), v, CLEARANCE_CLIP_MM), CLEARANCE_CLIP_MM))
-                 for k, v in (("tip clearance", run.tip_clearance), ("shaft clearance", run.shaft_clearance))
-                 if v is not None]
+            self.log_strips.add(len(strips))
+            strips.append(("tracking error", "mm", [("tracking error", err)], _log_range(err)))
+        exact = run.summary.get("shaft_clearance_exact_below_mm")
+        self.shaft_exact_below_mm = float(exact) if isinstance(exact, int | float) else EXACT_BELOW_MM
+        clear = []
+        if run.tip_clearance is not None:
+            v = run.tip_clearance
+            clear.append(("tip clearance", np.minimum(np.where(np.isfinite(v), v, CLEARANCE_CLIP_MM),
+                                                      CLEARANCE_CLIP_MM)))
+        if run.shaft_clearance is not None:  # above the exact band the monitor gives a lower bound only
+            v = run.shaft_clearance
+            clear.append(("shaft clearance", np.minimum(np.where(np.isfinite(v), v, np.inf),
+                                                        self.shaft_exact_below_mm)))
         if clear:
             lo = min(0.0, float(np.nanmin([np.nanmin(v) for _, v in clear])))
             strips.append(("clearance", "mm", clear, (lo, CLEARANCE_CLIP_MM)))
         delta, theta = run.joints[:, 1], np.degrees(run.joints[:, 2])
-        strips.append(("stylet offset", "mm", [("stylet offset", delta)], self._range(delta)))
+        strips.append(("stylet offset", "mm", [("stylet offset", delta)], self._range(delta, from_zero=True)))
         strips.append(("stylet angle", "deg", [("stylet angle", theta)], self._range(theta)))
         self.strips = strips
         self.font, self.font_px = _font(font_px), font_px
@@ -141,11 +197,14 @@ class StripCharts:
         self._cols = self._x(self.depth)
 
     @staticmethod
-    def _range(v: np.ndarray) -> tuple[float, float]:
+    def _range(v: np.ndarray, from_zero: bool = False) -> tuple[float, float]:
+        """(lo, hi) with 10 % padding; ``from_zero``: a quantity that is never negative has its axis start at 0."""
         lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
         if not (math.isfinite(lo) and math.isfinite(hi)):
             return 0.0, 1.0
         pad = 0.1 * (hi - lo) if hi > lo else max(1.0, abs(hi) * 0.1)
+        if from_zero and lo >= 0.0:
+            return 0.0, hi + pad
         return lo - pad, hi + pad
 
     def _x(self, depth: np.ndarray) -> np.ndarray:
@@ -155,26 +214,33 @@ class StripCharts:
     def _y(self, k: int, v: np.ndarray) -> np.ndarray:
         lo, hi = self.strips[k][3]
         top, h = k * self.strip_h + 4, self.strip_h - 8
-        with np.errstate(invalid="ignore"):
-            return top + (1.0 - (np.clip(np.asarray(v, float), lo, hi) - lo) / (hi - lo)) * (h - 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            v = np.clip(np.asarray(v, float), lo, hi)
+            if k in self.log_strips:
+                v, lo, hi = np.log10(v), math.log10(lo), math.log10(hi)
+            return top + (1.0 - (v - lo) / (hi - lo)) * (h - 1)
 
     def _draw(self) -> np.ndarray:
         im = Image.new("RGB", (self.width, self.height), BG)
         dr = ImageDraw.Draw(im)
         x0, x1 = self.left, self.width - self.right
+        many = sum(e.kind == "replan" for e in self.events) > 20
         for k, (title, unit, curves, (lo, hi)) in enumerate(self.strips):
             top, bot = k * self.strip_h + 4, (k + 1) * self.strip_h - 4
             if bot - top < 4:
                 continue
             dr.rectangle([x0, top, x1, bot], outline=AXIS)
             dr.text((6, top), title, fill=TEXT, font=self.font)
-            dr.text((6, top + self.font_px + 2), f"[{unit}]", fill=AXIS, font=self.font)
-            dr.text((x0 + 4, top + 1), f"{hi:.3g}", fill=AXIS, font=self.font)
-            dr.text((x0 + 4, bot - 1), f"{lo:.3g}", fill=AXIS, font=self.font, anchor="ld")
-            if lo < 0 < hi:
-                y = float(self._y(k, np.array([0.0]))[0])
-                dr.line([(x0, y), (x1, y)], fill=(60, 64, 75))
-            many = sum(e.kind == "replan" for e in self.events) > 20
+            dr.text((6, top + self.font_px + 2), f"[{unit}]" + (", log" if k in self.log_strips else ""),
+                    fill=LABEL, font=self.font)
+            grid = []
+            if k in self.log_strips:
+                grid = [10.0 ** e for e in range(round(math.log10(lo)) + 1, round(math.log10(hi)))]
+            elif lo < 0 < hi:
+                grid = [0.0]
+            for g in grid:
+                y = float(self._y(k, np.array([g]))[0])
+                dr.line([(x0 + 1, y), (x1 - 1, y)], fill=GRID)
             # replans first: a failed replan, a disturbance or a pause at the same pixel stays visible
             for e in sorted(self.events, key=lambda e: e.kind != "replan"):
                 x = float(self._x(np.array([e.depth_mm]))[0])
@@ -182,20 +248,40 @@ class StripCharts:
                 dr.line([(x, top + 1), (x, y1)], fill=EVENT_COLORS[e.kind], width=2 if e.kind in
                         ("collision", "abort") else 1)
             for name, v in curves:
-                xs, ys = self._x(self.depth), self._y(k, v)
-                ok = np.isfinite(xs) & np.isfinite(ys)
-                keep = np.unique(np.linspace(0, len(xs) - 1, min(len(xs), 4 * self.width)).astype(int))
-                keep = keep[ok[keep]]
-                if keep.size > 1:
-                    dr.line(list(zip(xs[keep].tolist(), ys[keep].tolist(), strict=True)), fill=CURVE_COLORS[name],
-                            width=1)
+                pts = envelope(self._x(self.depth), self._y(k, v))
+                if len(pts) > 1:
+                    dr.line(pts, fill=CURVE_COLORS[name], width=1)
+            if title == "clearance" and any(n == "shaft clearance" for n, _ in curves):
+                y = float(self._y(k, np.array([self.shaft_exact_below_mm]))[0])
+                self._label(dr, (x1 - 4, y - 1), f"shaft \u2265 {self.shaft_exact_below_mm:g} mm: a bound",
+                            CURVE_COLORS["shaft clearance"], "rd")
+            # the axis values last, on their own background, so no curve or event line crosses them
+            self._label(dr, (x0 + 4, top + 7), _value_label(hi) if k in self.log_strips else f"{hi:.3g}", LABEL,
+                        "lt")
+            self._label(dr, (x0 + 4, bot - 2), _value_label(lo) if k in self.log_strips else f"{lo:.3g}", LABEL,
+                        "lb")
         # depth axis
         yb = self.height - self.bottom + 2
         for d in np.linspace(self.d0, self.d1, 6):
             x = float(self._x(np.array([d]))[0])
-            dr.text((x, yb), f"{d:.0f}", fill=AXIS, font=self.font, anchor="ma")
+            dr.text((x, yb), f"{d:.0f}", fill=LABEL, font=self.font, anchor="ma")
         dr.text((6, yb), "depth [mm]", fill=TEXT, font=self.font)
         return np.asarray(im, dtype=np.uint8).copy()
+
+    def _label(self, dr: ImageDraw.ImageDraw, xy: tuple[float, float], text: str, fill: tuple[int, int, int],
+               anchor: str) -> None:
+        """``text`` at ``xy`` (Pillow ``anchor``) on a box of the background colour.
+
+        Pillow's built-in font has no "≥": it is drawn as ">" with a bar under it."""
+        plain = text.replace("\u2265", ">")
+        box = dr.textbbox(xy, plain, font=self.font, anchor=anchor)
+        dr.rectangle([box[0] - 2, box[1] - 1, box[2] + 3, box[3] + 3], fill=BG)
+        dr.text(xy, plain, fill=fill, font=self.font, anchor=anchor)
+        at = text.find("\u2265")
+        if at >= 0:
+            x = box[0] + self.font.getlength(plain[:at])
+            g = dr.textbbox((x, box[1]), ">", font=self.font, anchor="lt")
+            dr.line([(g[0], box[3] + 1), (g[2], box[3] + 1)], fill=fill)
 
     def blit(self, out: np.ndarray, i: int) -> np.ndarray:
         """Copy the background into ``out`` (height × width × 3 view) and draw the cursor of sample ``i``."""

@@ -191,6 +191,10 @@ def cmd_gallery(args: argparse.Namespace) -> int:
         raise UserError(f"gallery: unknown item(s) {', '.join(unknown)}; the items are {', '.join(ITEMS)} and the "
                         f"groups {', '.join(GROUPS)}")
     todo = [i for i in items if i not in skip]
+    for opt, d in (("--out", args.out), ("--src", args.src)):
+        if d.exists() and not d.is_dir():
+            raise UserError(f"gallery {opt} {d} is an existing file, not a folder: give a folder path (it is "
+                            "created if missing)")
     t0 = time.perf_counter()
     written = make_gallery(args.out, args.src, todo)
     print(f"wrote {len(written)} preview(s) in {args.out} ({time.perf_counter() - t0:.0f} s)")

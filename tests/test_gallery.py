@@ -130,3 +130,14 @@ def test_a_caption_wider_than_its_panel_wraps_inside_it():
     assert all(font.getbbox(ln)[2] + size <= 960 for ln in lines)
     img = _caption(np.zeros((720, 960, 3), np.uint8), text)
     assert img[:, -2:].max() == 0  # nothing drawn in the last columns
+
+
+def test_gallery_refuses_unknown_items_and_a_file_as_folder_before_any_work(tmp_path, capsys):
+    from ccs_mj.cli import main
+
+    assert main(["gallery", "--only", "fig10", "--out", str(tmp_path / "p")]) == 2
+    assert "fig10.png" in capsys.readouterr().err
+    (tmp_path / "f").write_text("")
+    assert main(["gallery", "--out", str(tmp_path / "f")]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()

@@ -102,6 +102,10 @@ def build_parser() -> argparse.ArgumentParser:
         p = exp_sub.add_parser(name, help=doc,
                                formatter_class=DefaultsFormatter)
         add(p)
+        if not any(a.dest == "allow_plugins" for a in p._actions):
+            p.add_argument("--allow-plugins", action="store_true",
+                           help="let the scenario's [planner] class / [controller] class run (they name Python "
+                                "code; docs/security.md)")
         p.set_defaults(_callable=run)
     sc = sub.add_parser("scenarios", help="list the built-in scenarios")
     sc.set_defaults(_callable=_cmd_scenarios)
@@ -210,6 +214,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         check = _PRECHECKS.get(getattr(args, "command", None) or "")
         if check is not None:
             check(args)
+        if getattr(args, "allow_plugins", False):  # the user's consent to the code scenario files name
+            from ccs_mj.plugins import plugins_allowed
+
+            with plugins_allowed(True):
+                return int(func(args) or 0)
         return int(func(args) or 0)
     except (ScenarioError, UserError, FileNotFoundError) as exc:
         return _fail(str(exc))

@@ -28,15 +28,26 @@ checked too (a bad one stops the run with the same kind of message).
 
 This is the one module besides the CLI that imports modules by a name given as data
 (``tests/test_layers.py``): the import path is the user's.
+
+**Consent.** A scenario or sweep file is data: the code it names runs only with the user's
+consent, given on the command line (``--allow-plugins``; ``--planner-class`` / ``--controller-class``
+consent to the classes they name) or in the API (``allow_plugins=True``, or an allowlist of module
+names and ``.py`` paths, :func:`plugins_allowed`). Without it, :func:`require_consent` refuses the
+scenario before any import (a :class:`~ccs_mj.errors.ScenarioError` naming the file, the key, the
+class and the fix); validation (:func:`ccs_mj.scenario.from_dict`, ``--dry-run``) only checks the
+``module:Class`` syntax and imports nothing.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import hashlib
 import importlib
 import importlib.util
 import inspect
 import sys
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +63,98 @@ from ccs_mj.scenario import PluginSpec, Scenario
 from ccs_mj.tracker import ReplanStats, closed_loop_summary, preop_plan_summary
 
 _FILE_MODULES: dict[str, Any] = {}  # absolute file path → its module (a file is executed once per process)
+
+Consent = bool | Iterable[str]
+"""True (every class a file names), False (none), or an allowlist: module names (``"mypkg"`` also allows
+``"mypkg.planners"``), ``"module:Class"``, ``.py`` paths (relative ones resolved against the working
+directory when the consent is given) or ``"file.py:Class"``."""
+
+# the consent in force: False, True, or a frozenset of normalised allowlist entries
+_CONSENT: contextvars.ContextVar[bool | frozenset[str]] = contextvars.ContextVar("ccs_mj_plugin_consent",
+                                                                                 default=False)
+
+
+def _is_file_ref(mod: str) -> bool:
+    return mod.endswith(".py") or "/" in mod or "\\" in mod
+
+
+def _normal_entry(entry: str) -> str:
+    """An allowlist entry with its file part made absolute (``"x.py:C"`` → ``"/cwd/x.py:C"``)."""
+    mod, sep, attr = str(entry).partition(":")
+    if _is_file_ref(mod):
+        mod = str(Path(mod).expanduser().resolve())
+    return f"{mod}{sep}{attr}"
+
+
+def normal_consent(allow: Consent | None) -> bool | frozenset[str]:
+    """``allow`` as the consent's canonical form (True, False or a frozenset of normalised entries)."""
+    if allow is None or allow is False:
+        return False
+    if allow is True:
+        return True
+    if isinstance(allow, str):
+        allow = [allow]
+    return frozenset(_normal_entry(e) for e in allow)
+
+
+def _union(a: bool | frozenset[str], b: bool | frozenset[str]) -> bool | frozenset[str]:
+    if a is True or b is True:
+        return True
+    return frozenset(a or ()) | frozenset(b or ()) or False
+
+
+def current_consent() -> bool | tuple[str, ...]:
+    """The consent in force, as plain data (what a sweep job carries to its worker)."""
+    c = _CONSENT.get()
+    return c if isinstance(c, bool) else tuple(sorted(c))
+
+
+@contextlib.contextmanager
+def plugins_allowed(allow: Consent | None = True) -> Iterator[None]:
+    """Within the block, the code that scenario files name may run as ``allow`` says (added to the
+    consent already in force; ``False`` / ``None`` add nothing)."""
+    token = _CONSENT.set(_union(_CONSENT.get(), normal_consent(allow)))
+    try:
+        yield
+    finally:
+        _CONSENT.reset(token)
+
+
+def _consented(spec: PluginSpec, consent: bool | frozenset[str]) -> bool:
+    if consent is True:
+        return True
+    if not consent:
+        return False
+    mod, _, attr = spec.path.partition(":")
+    if _is_file_ref(mod):
+        found = next((c for c in _file_candidates(mod, spec.base_dir) if c.is_file()), None)
+        if found is None:
+            return False
+        path = str(found.resolve())
+        return path in consent or f"{path}:{attr}" in consent
+    parts = mod.split(".")
+    return (f"{mod}:{attr}" in consent
+            or any(".".join(parts[:i]) in consent for i in range(1, len(parts) + 1)))
+
+
+def plugin_specs(sc: Scenario) -> list[PluginSpec]:
+    """The scenario's ``[planner] class`` / ``[controller] class`` (the code it names), in that order."""
+    return [s for s in (sc.plugins.planner, sc.plugins.controller) if s is not None]
+
+
+def require_consent(sc: Scenario, spec: PluginSpec | None = None) -> None:
+    """Refuse the scenario's plugin classes (or ``spec`` alone) that the user has not consented to,
+    before anything is imported (ScenarioError naming the file, the key, the class and the fix)."""
+    consent = _CONSENT.get()
+    for s in [spec] if spec is not None else plugin_specs(sc):
+        if not _consented(s, consent):
+            mod = s.path.partition(":")[0]
+            what = f"the file {mod}" if _is_file_ref(mod) else f"the module '{mod}'"
+            raise ScenarioError(
+                f"{_where(sc.source, s)}: names code to run ({what}), and code named in a scenario or sweep file "
+                "runs only with your consent: if you trust it, rerun with --allow-plugins (API: allow_plugins=True "
+                f"or allow_plugins=[\"{s.path}\"]), or remove [{s.key.split('.')[0]}] class to use the built-in "
+                f"{s.key.split('.')[0]} (docs/security.md)")
 
 
 def _where(sc_source: str, spec: PluginSpec) -> str:
@@ -100,8 +203,11 @@ def _import_module(name: str, where: str) -> Any:
 def load_object(spec: PluginSpec, source: str) -> Any:
     """The object ``spec.path`` names (``"module:Attr"`` or ``"file.py:Attr"``, ``Attr`` may be dotted)."""
     where = _where(source, spec)
+    if not _consented(spec, _CONSENT.get()):
+        raise ScenarioError(f"{where}: not imported: code named in a scenario runs only with the user's consent "
+                            "(--allow-plugins; API: allow_plugins=True or an allowlist, docs/security.md)")
     mod_name, _, attr = spec.path.partition(":")
-    if mod_name.endswith(".py") or "/" in mod_name or "\\" in mod_name:
+    if _is_file_ref(mod_name):
         cands = _file_candidates(mod_name, spec.base_dir)
         found = next((c for c in cands if c.is_file()), None)
         if found is None:
@@ -174,7 +280,9 @@ def _build(factory: Any, first: Any, spec: PluginSpec, source: str) -> Any:
 
 
 def check_plugins(sc: Scenario) -> None:
-    """Import and check the scenario's plugins before anything runs (ScenarioError naming file and key)."""
+    """Import and check the scenario's plugins before anything runs (ScenarioError naming file and key);
+    nothing is imported unless the user consented to every one (:func:`require_consent`)."""
+    require_consent(sc)
     planner_from_scenario(sc)
     spec = sc.plugins.controller
     if spec is not None:
@@ -295,5 +403,6 @@ def plugin_meta(sc: Scenario) -> dict[str, Any]:
     return {"plugins": out} if out else {}
 
 
-__all__ = ["CheckedCommander", "CheckedPlanner", "check_plugins", "controller_from_scenario", "load_object",
-           "planner_from_scenario", "plugin_meta"]
+__all__ = ["CheckedCommander", "CheckedPlanner", "Consent", "check_plugins", "controller_from_scenario",
+           "current_consent", "load_object", "normal_consent", "planner_from_scenario", "plugin_meta", "plugin_specs",
+           "plugins_allowed", "require_consent"]

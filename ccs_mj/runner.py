@@ -33,7 +33,7 @@ from ccs_mj.cosim import Command, Commander, RunResult, Tick, run_cosim
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.errors import UserError, seed_arg
 from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
-from ccs_mj.plugins import check_plugins, plugin_meta
+from ccs_mj.plugins import Consent, check_plugins, plugin_meta, plugins_allowed, require_consent
 from ccs_mj.provenance import provenance
 from ccs_mj.runlog import atomic_write_json
 from ccs_mj.tracker import trajectories_json
@@ -67,6 +67,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                         "scenario's [planner] class; docs/plugins.md)")
     p.add_argument("--controller-class", metavar="MODULE:CLASS", default=None,
                    help="your controller by import path (sets [controller] class; closed-loop cases only)")
+    p.add_argument("--allow-plugins", action="store_true",
+                   help="let the scenario's [planner] class / [controller] class run (they name Python code; "
+                        "without this flag a scenario runs no code of its own: docs/security.md)")
     p.add_argument("--viewer", action="store_true",
                    help="show the run live in MuJoCo's viewer (needs a display; space pauses; the window stays "
                         "open at the end until closed)")
@@ -102,8 +105,12 @@ def open_loop_program(sc: S.Scenario, target: int, spec: str | None, length: flo
 def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_loop: str | None = None,
         length: float | None = None, static: bool = False, disturbances: bool = True,
         out_dir: Path | None = None, options: dict[str, Any] | None = None,
-        on_tick: Callable[[Tick, Command], None] | None = None) -> RunResult:
+        on_tick: Callable[[Tick, Command], None] | None = None, allow_plugins: Consent = False) -> RunResult:
     """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given).
+
+    ``allow_plugins``: consent to the code the scenario's ``[planner] class`` / ``[controller] class``
+    name (True, or an allowlist of module names and ``.py`` paths; added to the consent in force,
+    :func:`ccs_mj.plugins.plugins_allowed`); without it such a scenario is refused before any import.
 
     ``options`` (e.g. the command line's) are recorded in the summary's ``provenance`` block;
     ``on_tick(tick, command)`` is called every control tick (e.g. ``LiveViewer.on_tick``).
@@ -111,6 +118,14 @@ def run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_
     ``sc`` is a :class:`~ccs_mj.scenario.Scenario`, a built-in scenario name or a path to a TOML file.
     An ``out_dir`` from an earlier run loses that run's outputs first (its ``trajectories.json`` and
     videos must not sit beside the new log)."""
+    with plugins_allowed(allow_plugins):
+        return _run(sc, target, seed, case, open_loop=open_loop, length=length, static=static,
+                    disturbances=disturbances, out_dir=out_dir, options=options, on_tick=on_tick)
+
+
+def _run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_loop: str | None,
+         length: float | None, static: bool, disturbances: bool, out_dir: Path | None,
+         options: dict[str, Any] | None, on_tick: Callable[[Tick, Command], None] | None) -> RunResult:
     if not isinstance(sc, S.Scenario):
         sc = S.load(sc)
     if case not in CASES:
@@ -237,6 +252,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError("--planner-class / --controller-class apply to the closed-loop cases (preop, intraop); "
                         "an open-loop insertion follows its stylet program: drop them or choose --case")
     sc = with_plugin_options(sc, args.planner_class, args.controller_class)
+    # the classes named on the command line are the user's own; the file's need --allow-plugins
+    given = [p for p in (sc.plugins.planner if args.planner_class else None,
+                         sc.plugins.controller if args.controller_class else None) if p is not None]
+    allow: Consent = True if getattr(args, "allow_plugins", False) else [p.path for p in given]
+    with plugins_allowed(allow):
+        if case != "open-loop":
+            require_consent(sc)  # before the viewer opens and before any import
+        return _cmd_run(args, sc, case)
+
+
+def _cmd_run(args: argparse.Namespace, sc: S.Scenario, case: str) -> int:
     out = args.out or default_out(sc.name, case, args.target, args.seed)
     viewer = None
     if getattr(args, "viewer", False):  # opened (or refused) before the simulation starts

@@ -18,13 +18,19 @@ from ccs_mj.assembly import environment_from_scenario, preoperative_plan
 from ccs_mj.cli import main
 from ccs_mj.planning.checker import check_trajectory
 from ccs_mj.planning.protocol import Planner, RRTStarPlanner, plan_problems
-from ccs_mj.plugins import CheckedPlanner, planner_from_scenario
+from ccs_mj.plugins import CheckedPlanner, plugins_allowed
+from ccs_mj.plugins import planner_from_scenario as _planner_from_scenario
 from ccs_mj.runner import run
 from ccs_mj.world_model import motion_from_environment
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PLANNER_TOML = EXAMPLES / "straight_then_arc.toml"
 CONTROLLER_TOML = EXAMPLES / "pid_lateral.toml"
+
+
+def planner_from_scenario(sc: S.Scenario):
+    with plugins_allowed(True):
+        return _planner_from_scenario(sc)
 
 
 def _summary(out: Path) -> dict:
@@ -54,7 +60,8 @@ def test_the_example_planners_path_passes_the_independent_checker(safety):
 
 def test_the_example_planner_runs_through_ccs_mj_run(tmp_path):
     out = tmp_path / "run"
-    rc = main(["run", "--scenario", str(PLANNER_TOML), "--case", "preop", "--no-video", "--out", str(out)])
+    rc = main(["run", "--scenario", str(PLANNER_TOML), "--case", "preop", "--no-video", "--out", str(out),
+               "--allow-plugins"])
     assert rc == 0
     s = _summary(out)
     assert s["plugins"] == {"planner": "straight_then_arc.py:StraightThenArc"}
@@ -68,7 +75,7 @@ def test_the_example_controller_with_the_example_planner_in_case_ii(tmp_path):
     """Both plugins: the PID follows the straight-then-arc plans and replans with it every 5 mm."""
     out = tmp_path / "run"
     rc = main(["run", "--scenario", str(CONTROLLER_TOML), "--case", "intraop", "--no-video", "--out", str(out),
-               "--planner-class", str(EXAMPLES / "straight_then_arc.py") + ":StraightThenArc"])
+               "--allow-plugins", "--planner-class", str(EXAMPLES / "straight_then_arc.py") + ":StraightThenArc"])
     assert rc == 0
     s = _summary(out)
     assert s["plugins"]["controller"] == "pid_lateral.py:PIDLateral"
@@ -82,7 +89,7 @@ def test_the_example_controller_with_the_example_planner_in_case_ii(tmp_path):
 
 def test_the_example_controller_pulls_the_tip_back_after_the_disturbance(tmp_path):
     """Case I with the paper's planner: the 1 mm offset at 30 mm is corrected (tracking error back under 0.1 mm)."""
-    res = run(S.load(CONTROLLER_TOML), 1, 0, "preop")
+    res = run(S.load(CONTROLLER_TOML), 1, 0, "preop", allow_plugins=True)
     log, s = res.log, res.summary
     assert s["outcome"] == "reached" and s["stop_reason"] == "trajectory_end"
     err = np.linalg.norm(log["tip"][:, :3] - log["desired"], axis=1)
@@ -94,7 +101,7 @@ def test_the_example_controller_pulls_the_tip_back_after_the_disturbance(tmp_pat
 def test_the_example_sweep_runs_both_planners(tmp_path):
     out = tmp_path / "sweep"
     rc = main(["sweep", str(EXAMPLES / "straight_then_arc-sweep.toml"), "--workers", "2", "--out", str(out),
-               "--progress", "off"])
+               "--progress", "off", "--allow-plugins"])
     assert rc == 0
     df = pd.read_parquet(out / "results.parquet")
     assert len(df) == 2 and (df["status"] == "ok").all() and (df["outcome"] == "reached").all()
@@ -121,7 +128,7 @@ def test_a_default_scenario_uses_the_built_in_planner_and_the_builtin_by_path_gi
     default = _short()
     assert type(planner_from_scenario(default)) is RRTStarPlanner
     by_path = _short({"planner.class": "ccs_mj.planning.protocol:RRTStarPlanner"})
-    a, b = run(default, 1, 0, "intraop"), run(by_path, 1, 0, "intraop")
+    a, b = run(default, 1, 0, "intraop"), run(by_path, 1, 0, "intraop", allow_plugins=["ccs_mj.planning"])
     assert a.summary["replans"] + a.summary["replan_failures"] > 0 and "plugins" not in a.summary  # replans ran
     assert b.summary["plugins"] == {"planner": "ccs_mj.planning.protocol:RRTStarPlanner"}
     assert set(a.log) == set(b.log)
@@ -242,7 +249,7 @@ BAD = [
 def test_a_bad_plugin_is_refused_before_the_simulation(scene, capsys, section, cls, options, message):
     out = scene / "out"
     rc = main(["run", "--scenario", str(_scenario(scene, section, cls, options)), "--case", "preop", "--no-video",
-               "--out", str(out)])
+               "--out", str(out), "--allow-plugins"])
     err = capsys.readouterr().err
     assert rc == 2
     assert "Traceback" not in err
@@ -254,7 +261,7 @@ def test_a_bad_plugin_is_refused_before_the_simulation(scene, capsys, section, c
 
 def test_a_controller_returning_garbage_stops_the_run_with_a_message(scene, capsys):
     rc = main(["run", "--scenario", str(_scenario(scene, "controller", "bad.py:BadCommand")), "--case", "preop",
-               "--no-video", "--out", str(scene / "out")])
+               "--no-video", "--out", str(scene / "out"), "--allow-plugins"])
     err = " ".join(capsys.readouterr().err.split())
     assert rc == 2 and "Traceback" not in err
     assert "[controller] class = \"bad.py:BadCommand\"" in err and "q_ref" in err and "tick 0" in err
@@ -264,7 +271,7 @@ def test_a_typo_in_the_plugin_keys_suggests_the_right_one(tmp_path, capsys):
     path = tmp_path / "s.toml"
     path.write_text(PLANNER_TOML.read_text().replace("class = ", "clas = "))
     assert main(["run", "--scenario", str(path), "--no-video", "--out", str(tmp_path / "o")]) == 2
-    assert "did you mean 'class'" in capsys.readouterr().err
+    assert "did you mean 'class'" in " ".join(capsys.readouterr().err.split())  # wrapped by path length
 
 
 def test_plugin_options_on_the_cli_and_open_loop(tmp_path, capsys):
@@ -281,7 +288,8 @@ def test_a_sweep_with_a_bad_class_is_refused_before_any_job(scene, capsys):
                      '"planner.class" = ["straight_then_arc.py:StraightThenArc", "bad.py:NoReplan"]\n'
                      '"planner.options" = [{}, {}]\n')
     out = scene / "out"
-    assert main(["sweep", str(sweep), "--workers", "1", "--out", str(out), "--progress", "off"]) == 2
+    assert main(["sweep", str(sweep), "--workers", "1", "--out", str(out), "--progress", "off",
+                 "--allow-plugins"]) == 2
     err = " ".join(capsys.readouterr().err.split())
     assert "sw.toml" in err and "bad.py:NoReplan" in err and "has no method replan()" in err
     assert "Traceback" not in err

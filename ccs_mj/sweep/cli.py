@@ -47,22 +47,25 @@ def add_sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--progress", choices=("bar", "lines", "off"), default=None,
                    help="progress display (default: a bar on a terminal, plain lines otherwise)")
     p.add_argument("--dry-run", action="store_true",
-                   help="validate the sweep and list what would run, without running anything")
+                   help="validate the sweep and list what would run, without running (or importing) anything")
+    p.add_argument("--allow-plugins", action="store_true",
+                   help="let the scenarios' [planner] class / [controller] class run, here and in every worker "
+                        "(they name Python code; docs/security.md)")
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
     """The CLI options as plain data for sweep.json."""
-    keep = ("sweep", "workers", "dask", "out", "save_runs", "keep_old", "retry_errors", "progress")
+    keep = ("sweep", "workers", "dask", "out", "save_runs", "keep_old", "retry_errors", "progress", "allow_plugins")
     return {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k in keep}
 
 
 def _dry_run(sw: spec.Sweep, out: Path, args: argparse.Namespace) -> int:
     from ccs_mj.sweep.driver import select
-    from ccs_mj.sweep.jobs import expand
+    from ccs_mj.sweep.jobs import expand, plugin_refusals
     from ccs_mj.sweep.project import code_version
     from ccs_mj.sweep.table import load_rows
 
-    jobs = expand(sw)
+    jobs = expand(sw, import_plugins=False)  # validation only: no plugin code is imported
     rows = load_rows(out)[0] if out.is_dir() else {}
     todo, kept, stale = select(jobs, rows, code_version(), args.keep_old, args.retry_errors)
     names = ", ".join(b.name for b in sw.scenarios)
@@ -74,6 +77,9 @@ def _dry_run(sw: spec.Sweep, out: Path, args: argparse.Namespace) -> int:
               + (f" {j.variant} repeat {j.repeat}" if j.kind == "plan" else "") + (f" [{params}]" if params else ""))
     if len(todo) > 10:
         print(f"  ... {len(todo) - 10} more")
+    if not getattr(args, "allow_plugins", False):
+        for msg in plugin_refusals(sw):
+            print(f"  note: {msg}")
     return 0
 
 
@@ -93,7 +99,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         df = run(sw, out_dir=out, workers=workers, dask=args.dask, save_runs=args.save_runs,
                  keep_old=args.keep_old, retry_errors=args.retry_errors, progress=args.progress,
-                 options=_options(args))
+                 options=_options(args), allow_plugins=bool(getattr(args, "allow_plugins", False)))
     except KeyboardInterrupt:
         print(f"ccs-mj sweep: interrupted; every finished run is kept in {out}: rerun the same command to "
               "resume", file=sys.stderr)

@@ -236,7 +236,8 @@ def _describe(sweep: spec.Sweep, jobs: list[Job], options: dict[str, Any] | None
 
 def run(sweep: Any, executor: Any = None, out_dir: str | Path | None = None, *, workers: int = 1,
         dask: str | None = None, save_runs: bool = False, keep_old: bool = False, retry_errors: bool = False,
-        progress: str | None = None, options: dict[str, Any] | None = None, flush_s: float = 5.0) -> Any:
+        progress: str | None = None, options: dict[str, Any] | None = None, flush_s: float = 5.0,
+        allow_plugins: Any = False) -> Any:
     """Run ``sweep`` and return its results table (a pandas DataFrame, one row per job, in job order).
 
     ``sweep``: a :class:`~ccs_mj.sweep.spec.Sweep`, a sweep file or shipped name, a parsed
@@ -245,10 +246,13 @@ def run(sweep: Any, executor: Any = None, out_dir: str | Path | None = None, *, 
     processes (1 = this process) or ``dask`` (``"local"`` or a scheduler address).
     ``out_dir``: the sweep folder (results, resume); None keeps everything in memory.
     ``progress``: "bar", "lines", "off" or None (bar on a terminal). ``options`` are recorded
-    in ``sweep.json`` (the CLI passes its arguments).
+    in ``sweep.json`` (the CLI passes its arguments). ``allow_plugins``: the user's consent to the
+    code the scenarios' ``[planner] class`` / ``[controller] class`` name (True, or an allowlist of
+    module names and ``.py`` paths; :func:`ccs_mj.plugins.plugins_allowed`), carried by every job to
+    its worker; without it such a sweep is refused before any import.
     """
     sw = as_sweep(sweep)
-    jobs = expand(sw)  # every scenario validated: errors before any work
+    jobs = expand(sw, allow_plugins=allow_plugins)  # every scenario validated: errors before any work
     _check_unique(sw, jobs)
     out = Path(out_dir) if out_dir is not None else None
     store = ResultsStore(out, sw.parameter_names)

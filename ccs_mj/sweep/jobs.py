@@ -31,10 +31,13 @@ from ccs_mj.sweep.project import (
     atomic_write_json,
     check_plugins,
     code_version,
+    current_consent,
     exception_line,
     git_revision,
     package_version,
     plan_case,
+    plugins_allowed,
+    require_plugin_consent,
     run_case,
 )
 from ccs_mj.sweep.rows import scalar, summary_columns
@@ -68,6 +71,7 @@ class Job:
     trees: int | None = None  # plan jobs
     repeat: int | None = None  # plan jobs
     save_dir: str | None = None  # --save-runs: the per-run folder (not part of the key)
+    plugins: bool | tuple[str, ...] = False  # the user's consent to the scenario's plugin code (not in the key)
 
 
 def run_key(scenario_digest: str, kind: str, case: str, target: int, seed: int, run: RunOptions | None,
@@ -87,8 +91,10 @@ def run_key(scenario_digest: str, kind: str, case: str, target: int, seed: int, 
 # --- expansion ---------------------------------------------------------------------------------------
 
 
-def _resolve(sweep: Sweep, base: BaseScenario, params: dict[str, Any]) -> tuple[BaseScenario, Any]:
-    """Base + [set] + params → the resolved document and its validated Scenario."""
+def _resolve(sweep: Sweep, base: BaseScenario, params: dict[str, Any], import_plugins: bool = True
+             ) -> tuple[BaseScenario, Any]:
+    """Base + [set] + params → the resolved document and its validated Scenario (its plugin classes
+    imported and checked, with the user's consent; ``import_plugins=False``: the syntax only)."""
     raw = copy.deepcopy(base.raw)
     for name, value in (*sweep.fixed, *params.items()):
         ov.set_in_place(raw, name, value)
@@ -99,7 +105,8 @@ def _resolve(sweep: Sweep, base: BaseScenario, params: dict[str, Any]) -> tuple[
         raise UserError(f"{sweep.source}: [overrides] the combination {what} is not a valid scenario "
                         f"'{base.name}': {exc}. Change the values (or use mode = \"zip\").") from None
     try:
-        check_plugins(sc)  # a [planner] / [controller] class that cannot be used: before any job runs
+        if import_plugins:
+            check_plugins(sc)  # a [planner] / [controller] class that cannot be used: before any job runs
     except ScenarioError as exc:
         raise UserError(f"{sweep.source}: with {what}, scenario '{base.name}' names a planner or controller that "
                         f"cannot be used: {exc}") from None
@@ -128,8 +135,27 @@ def _check_open_loop(sweep: Sweep, sc: Any, name: str) -> None:
                         f"or a [sim].program in scenario '{name}' (e.g. [set] \"sim.program\" = [...])")
 
 
-def expand(sweep: Sweep) -> list[Job]:
+def plugin_refusals(sweep: Sweep) -> list[str]:
+    """What the sweep's scenarios name as code to run without the user's consent (empty: nothing);
+    imports nothing (``--dry-run`` lists it)."""
+    out: list[str] = []
+    for base in sweep.scenarios:
+        for params in ov.combine(sweep.overrides, sweep.mode):
+            sc = _resolve(sweep, base, params, import_plugins=False)[1]
+            try:
+                require_plugin_consent(sc)
+            except ScenarioError as exc:
+                if str(exc) not in out:
+                    out.append(str(exc))
+    return out
+
+
+def expand(sweep: Sweep, *, import_plugins: bool = True, allow_plugins: Any = False) -> list[Job]:
     """Every job of ``sweep`` in a fixed order, each scenario validated; UserError before any work.
+
+    ``allow_plugins`` (added to the consent in force, :func:`ccs_mj.plugins.plugins_allowed`): the
+    user's consent to the code the scenarios' ``[planner] class`` / ``[controller] class`` name; each
+    job carries it to its worker. ``import_plugins=False`` (``--dry-run``) checks the syntax only.
 
     Order: scenarios, then (plan: variants,) override combinations, targets, seeds, and
     innermost the cases (run) or repeats (plan). For a plan sweep with one scenario, target and
@@ -143,25 +169,35 @@ def expand(sweep: Sweep) -> list[Job]:
     combos = ov.combine(sweep.overrides, sweep.mode)
     variants: tuple[str | None, ...] = sweep.plan.variants if sweep.kind == "plan" else (None,)
     jobs: list[Job] = []
-    for base in sweep.scenarios:
-        resolved = [_resolve(sweep, base, p) for p in combos]
-        for variant in variants:
-            for params, (doc, sc) in zip(combos, resolved, strict=True):
-                if sweep.kind == "run":
-                    _check_open_loop(sweep, sc, base.name)
-                h = scenario_hash(doc)
-                for target in _targets_of(sweep, sc, base.name):
-                    for seed in sweep.seeds:
-                        inner = sweep.cases if sweep.kind == "run" else range(sweep.plan.repeats)
-                        for item in inner:
-                            jobs.append(_job(sweep, len(jobs), doc, h, params, target, seed, variant, item))
+    consent = current_consent(allow_plugins)
+    with plugins_allowed(consent):
+        for base in sweep.scenarios:
+            jobs += _expand_base(sweep, base, combos, variants, import_plugins, consent, len(jobs))
+    return jobs
+
+
+def _expand_base(sweep: Sweep, base: BaseScenario, combos: list[dict[str, Any]], variants: tuple[str | None, ...],
+                 import_plugins: bool, consent: bool | tuple[str, ...], start: int) -> list[Job]:
+    jobs: list[Job] = []
+    resolved = [_resolve(sweep, base, p, import_plugins) for p in combos]
+    for variant in variants:
+        for params, (doc, sc) in zip(combos, resolved, strict=True):
+            if sweep.kind == "run":
+                _check_open_loop(sweep, sc, base.name)
+            h = scenario_hash(doc)
+            for target in _targets_of(sweep, sc, base.name):
+                for seed in sweep.seeds:
+                    inner = sweep.cases if sweep.kind == "run" else range(sweep.plan.repeats)
+                    for item in inner:
+                        jobs.append(_job(sweep, start + len(jobs), doc, h, params, target, seed, variant,
+                                         item, consent))
     return jobs
 
 
 def _job(sweep: Sweep, index: int, doc: BaseScenario, h: str, params: dict[str, Any], target: int, seed: int,
-         variant: str | None, item: Any) -> Job:
+         variant: str | None, item: Any, consent: bool | tuple[str, ...] = False) -> Job:
     common = dict(job=index, sweep=sweep.name, kind=sweep.kind, scenario=doc, scenario_hash=h,
-                  params=tuple(params.items()), target=target, seed=seed)
+                  params=tuple(params.items()), target=target, seed=seed, plugins=consent)
     if sweep.kind == "run":
         key = run_key(h, "run", item, target, seed, sweep.run, None, None, None)
         return Job(key=key, case=item, run=sweep.run, **common)
@@ -242,7 +278,7 @@ def execute(job: Job) -> dict[str, Any]:
     t0 = time.perf_counter()
     row = identity(job)
     try:
-        with _marked_as_worker():
+        with _marked_as_worker(), plugins_allowed(job.plugins):
             sc = ov.check_scenario(copy.deepcopy(job.scenario.raw), job.scenario.source, job.scenario.name)
             summary = _run_summary(job, sc) if job.kind == "run" else _plan_summary(job, sc)
         row.update(summary_columns(summary))

@@ -16,7 +16,8 @@ from ccs_mj.provenance import CODE_VERSION_ENV, code_version, git_revision, pack
 from ccs_mj.scenario import ScenarioError
 
 __all__ = ["UserError", "ScenarioError", "exception_line", "scenario_from_dict", "load_scenario_file",
-           "resolve_scenario", "builtin_scenarios", "run_case", "plan_case", "check_plugins", "atomic_write_bytes",
+           "resolve_scenario", "builtin_scenarios", "run_case", "plan_case", "check_plugins", "require_plugin_consent",
+           "plugins_allowed", "current_consent", "atomic_write_bytes",
            "atomic_write_json", "package_version", "git_revision", "code_version", "CODE_VERSION_ENV",
            "package_data_dir"]
 
@@ -71,10 +72,34 @@ def run_case(sc: Any, target: int, seed: int, case: str, *, open_loop: str | Non
 
 
 def check_plugins(sc: Any) -> None:
-    """Import and check the scenario's ``[planner] class`` / ``[controller] class`` (ScenarioError if wrong)."""
+    """Import and check the scenario's ``[planner] class`` / ``[controller] class`` (ScenarioError if wrong,
+    or if the user has not consented to the code they name)."""
     from ccs_mj.plugins import check_plugins as check
 
     check(sc)
+
+
+def require_plugin_consent(sc: Any) -> None:
+    """Refuse the scenario's plugin classes the user has not consented to, importing nothing (ScenarioError)."""
+    from ccs_mj.plugins import require_consent
+
+    require_consent(sc)
+
+
+def plugins_allowed(allow: Any) -> Any:
+    """A context in which the code scenario files name may run as ``allow`` says (:mod:`ccs_mj.plugins`)."""
+    from ccs_mj.plugins import plugins_allowed as allowed
+
+    return allowed(allow)
+
+
+def current_consent(allow: Any = False) -> bool | tuple[str, ...]:
+    """The consent in force plus ``allow``, as plain data a job carries to its worker."""
+    from ccs_mj.plugins import current_consent as current
+    from ccs_mj.plugins import plugins_allowed as allowed
+
+    with allowed(allow):
+        return current()
 
 
 def _problem_from_scenario() -> Any:

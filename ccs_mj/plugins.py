@@ -69,6 +69,9 @@ Consent = bool | Iterable[str]
 ``"mypkg.planners"``), ``"module:Class"``, ``.py`` paths (relative ones resolved against the working
 directory when the consent is given) or ``"file.py:Class"``."""
 
+# the project's own planner by its documented path (a sweep axis compares it with a plugin): no consent needed
+BUILTIN_CLASSES = frozenset({"ccs_mj.planning.protocol:RRTStarPlanner"})
+
 # the consent in force: False, True, or a frozenset of normalised allowlist entries
 _CONSENT: contextvars.ContextVar[bool | frozenset[str]] = contextvars.ContextVar("ccs_mj_plugin_consent",
                                                                                  default=False)
@@ -121,7 +124,7 @@ def plugins_allowed(allow: Consent | None = True) -> Iterator[None]:
 
 
 def _consented(spec: PluginSpec, consent: bool | frozenset[str]) -> bool:
-    if consent is True:
+    if consent is True or spec.path in BUILTIN_CLASSES:
         return True
     if not consent:
         return False

@@ -7,7 +7,8 @@ names the file, the key and the fix. Units: mm, s, degrees where the key says ``
 Sections (all optional; omitted ones take the defaults of ``paper.toml``'s dataclasses):
 ``[needle] [entry] [workspace] [[targets]] [[obstacles]] [disturbance] [planner]
 [controller] [joints] [tissue] [sim]``. ``[planner] class`` and ``[controller] class`` (with their
-``options``) name a user's planner or controller by import path (``docs/plugins.md``).
+``options``) name a user's planner or controller by import path (``docs/plugins.md``); loading a
+scenario checks their syntax only: the code runs only with the user's consent (:mod:`ccs_mj.plugins`).
 """
 
 from __future__ import annotations

@@ -77,15 +77,20 @@ def test_the_api_keyword_and_the_allowlist(scene):
 
 
 def test_a_module_allowlist_entry_covers_its_submodules_only():
-    sc = S.from_dict({**S.load("paper").raw, "planner": {"class": "ccs_mj.planning.protocol:RRTStarPlanner"}})
-    with pytest.raises(ScenarioError):
-        require_consent(sc)
-    for ok in (["ccs_mj"], ["ccs_mj.planning"], ["ccs_mj.planning.protocol:RRTStarPlanner"], True):
+    sc = S.from_dict({**S.load("paper").raw, "planner": {"class": "mypkg.planning.mine:MyPlanner"}})
+    with pytest.raises(ScenarioError, match="the module 'mypkg.planning.mine'"):
+        require_consent(sc)  # checked without importing (mypkg does not exist)
+    for ok in (["mypkg"], ["mypkg.planning"], ["mypkg.planning.mine:MyPlanner"], True):
         with plugins_allowed(ok):
             require_consent(sc)
-    for no in (["ccs_mj.plan"], ["ccs_mj.planning.protocol:Other"], False, None):
+    for no in (["mypkg.plan"], ["mypkg.planning.mine:Other"], False, None):
         with plugins_allowed(no), pytest.raises(ScenarioError):
             require_consent(sc)
+    builtin = S.from_dict({**S.load("paper").raw, "planner": {"class": "ccs_mj.planning.protocol:RRTStarPlanner"}})
+    require_consent(builtin)  # the project's own planner by its documented path
+    other = S.from_dict({**S.load("paper").raw, "planner": {"class": "ccs_mj.runlog:atomic_write_json"}})
+    with pytest.raises(ScenarioError):
+        require_consent(other)  # any other callable of the package would be called with the file's options
 
 
 def test_a_module_with_side_effects_is_not_imported_without_consent(tmp_path, capsys):

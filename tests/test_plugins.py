@@ -128,7 +128,7 @@ def test_a_default_scenario_uses_the_built_in_planner_and_the_builtin_by_path_gi
     default = _short()
     assert type(planner_from_scenario(default)) is RRTStarPlanner
     by_path = _short({"planner.class": "ccs_mj.planning.protocol:RRTStarPlanner"})
-    a, b = run(default, 1, 0, "intraop"), run(by_path, 1, 0, "intraop", allow_plugins=["ccs_mj.planning"])
+    a, b = run(default, 1, 0, "intraop"), run(by_path, 1, 0, "intraop")  # no consent needed
     assert a.summary["replans"] + a.summary["replan_failures"] > 0 and "plugins" not in a.summary  # replans ran
     assert b.summary["plugins"] == {"planner": "ccs_mj.planning.protocol:RRTStarPlanner"}
     assert set(a.log) == set(b.log)

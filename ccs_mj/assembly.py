@@ -179,6 +179,9 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
         trees = len(plan.trajectories)
         reason = (f"no preoperative plan keeps the whole needle clear ({trees} trees of "
                   f"{sc.planner.max_iterations} iterations, status {plan.status.value})")
+        if plan.info.get("failure_reason"):  # a plugin planner over its [planner] time_budget_s
+            reason = (f"no preoperative plan: {plan.info['failure_reason']} ([planner] time_budget_s = "
+                      f"{sc.planner.time_budget_s:g} s)")
         return AbortBeforeInsertion(plan, reason, ctrl.gains)
     if sc.plugins.controller is not None:
         known = world if world is not None else OracleWorld(env)

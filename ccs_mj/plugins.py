@@ -47,6 +47,7 @@ import importlib
 import importlib.util
 import inspect
 import sys
+import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -58,7 +59,7 @@ from ccs_mj.errors import ScenarioError, exception_line
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 from ccs_mj.planning.protocol import Planner, RRTStarPlanner, plan_problems
-from ccs_mj.planning.result import PlanResult, Trajectory
+from ccs_mj.planning.result import PlanResult, Status, Trajectory
 from ccs_mj.scenario import PluginSpec, Scenario
 from ccs_mj.tracker import ReplanStats, closed_loop_summary, preop_plan_summary
 
@@ -160,6 +161,18 @@ def require_consent(sc: Scenario, spec: PluginSpec | None = None) -> None:
                 f"{s.key.split('.')[0]} (docs/security.md)")
 
 
+def _failure(exc: BaseException) -> str:
+    """What a plugin's code did instead of returning: an exception, or ``sys.exit()`` (KeyboardInterrupt,
+    the user's Ctrl-C, is never caught)."""
+    if isinstance(exc, KeyboardInterrupt):
+        raise exc
+    if isinstance(exc, SystemExit):
+        line = exception_line(exc)
+        at = line[line.rfind(" (at "):] if " (at " in line else ""
+        return f"it called sys.exit({exc.code!r}){at}"
+    return exception_line(exc)
+
+
 def _where(sc_source: str, spec: PluginSpec) -> str:
     return f"{sc_source}: [{spec.key.split('.')[0]}] class = \"{spec.path}\""
 
@@ -183,9 +196,9 @@ def _import_file(path: Path, where: str) -> Any:
     sys.modules[name] = module  # dataclasses and pickling look their module up here
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:
-        del sys.modules[name]
-        raise ScenarioError(f"{where}: importing {path} failed: {exception_line(exc)}. Fix the module.") from None
+    except BaseException as exc:  # SystemExit too: a plugin's sys.exit() must not end the run silently
+        sys.modules.pop(name, None)
+        raise ScenarioError(f"{where}: importing {path} failed: {_failure(exc)}. Fix the module.") from None
     _FILE_MODULES[key] = module
     return module
 
@@ -199,8 +212,8 @@ def _import_module(name: str, where: str) -> Any:
                                 f"or give a file path relative to the scenario (class = \"my_module.py:MyClass\")"
                                 ) from None
         raise ScenarioError(f"{where}: importing '{name}' failed: {exception_line(exc)}. Fix the module.") from None
-    except Exception as exc:
-        raise ScenarioError(f"{where}: importing '{name}' failed: {exception_line(exc)}. Fix the module.") from None
+    except BaseException as exc:  # SystemExit too: a plugin's sys.exit() must not end the run silently
+        raise ScenarioError(f"{where}: importing '{name}' failed: {_failure(exc)}. Fix the module.") from None
 
 
 def load_object(spec: PluginSpec, source: str) -> Any:
@@ -277,8 +290,8 @@ def _build(factory: Any, first: Any, spec: PluginSpec, source: str) -> Any:
         return factory(first, **spec.options)
     except ScenarioError:
         raise
-    except Exception as exc:
-        raise ScenarioError(f"{_where(source, spec)}: building it failed: {exception_line(exc)}. "
+    except BaseException as exc:
+        raise ScenarioError(f"{_where(source, spec)}: building it failed: {_failure(exc)}. "
                             f"Fix the class or [{spec.key.split('.')[0]}.options].") from None
 
 
@@ -292,22 +305,59 @@ def check_plugins(sc: Scenario) -> None:
         _check_factory(load_object(spec, sc.source), spec, sc.source, "context")
 
 
-def _call(where: str, name: str, method: Any, *args: Any) -> Any:
-    """A plugin's method; an exception it raises becomes a ScenarioError naming the plugin, the method and
-    the line (one paragraph, no traceback)."""
+def _call(where: str, name: str, method: Any, *args: Any, **kw: Any) -> Any:
+    """A plugin's method; an exception it raises (or its ``sys.exit()``) becomes a ScenarioError naming the
+    plugin, the method and the line (one paragraph, no traceback)."""
     try:
-        return method(*args)
+        return method(*args, **kw)
     except ScenarioError:
         raise
-    except Exception as exc:
-        raise ScenarioError(f"{where}: {name}() raised {exception_line(exc)}. Fix the plugin.") from None
+    except BaseException as exc:
+        raise ScenarioError(f"{where}: {name}() raised {_failure(exc)}. Fix the plugin.") from None
+
+
+OVER_BUDGET = "planner over its time budget"
+STOP_AT = 0.9  # should_stop() turns True at this fraction of the budget: the rest is the planner's to return in
+
+
+def _takes_should_stop(method: Any) -> bool:
+    """Whether a plugin's ``plan``/``replan`` accepts the termination condition ``should_stop=``."""
+    try:
+        params = inspect.signature(method).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.name == "should_stop" or p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
 
 
 class CheckedPlanner:
-    """A plugin planner whose every result is checked (:func:`~ccs_mj.planning.protocol.plan_problems`)."""
+    """A plugin planner whose every result is checked (:func:`~ccs_mj.planning.protocol.plan_problems`)
+    and whose every call has a wall-clock budget ``budget_s`` [s] (None: none).
 
-    def __init__(self, inner: Planner, where: str) -> None:
-        self.inner, self.where = inner, where
+    A ``plan``/``replan`` that accepts a ``should_stop`` keyword gets a termination condition to poll
+    (OMPL's ``ptc``: a callable, True once 90 % of the budget is spent); a call that returns after its budget
+    has its result discarded: a ``NO_SOLUTION`` with ``info["failure_reason"] = OVER_BUDGET`` (the
+    tracker counts a failed replan with that reason). A call that never returns cannot be stopped
+    from the same process (Ctrl-C / SIGTERM still end the run).
+    """
+
+    def __init__(self, inner: Planner, where: str, budget_s: float | None = None) -> None:
+        self.inner, self.where, self.budget_s = inner, where, budget_s
+        self._polls = {n: _takes_should_stop(getattr(inner, n)) for n in ("plan", "replan")}
+        self.overruns = 0
+
+    def _budgeted(self, name: str, problem: Problem, *args: Any) -> PlanResult:
+        kw: dict[str, Any] = {}
+        t0 = time.perf_counter()
+        if self.budget_s is not None and self._polls[name]:
+            deadline = t0 + STOP_AT * self.budget_s
+            kw["should_stop"] = lambda: time.perf_counter() >= deadline
+        res = _call(self.where, name, getattr(self.inner, name), problem, *args, **kw)
+        wall = time.perf_counter() - t0
+        if self.budget_s is not None and wall > self.budget_s:
+            self.overruns += 1
+            return PlanResult(Status.NO_SOLUTION, wall, None, (),
+                              info={"failure_reason": OVER_BUDGET, "time_budget_s": self.budget_s, "wall_s": wall})
+        return self._checked(res, problem, name)
 
     def _checked(self, res: Any, problem: Problem, method: str) -> PlanResult:
         bad = plan_problems(res, problem)
@@ -318,10 +368,10 @@ class CheckedPlanner:
         return res
 
     def plan(self, problem: Problem, rng: np.random.Generator) -> PlanResult:
-        return self._checked(_call(self.where, "plan", self.inner.plan, problem, rng), problem, "plan")
+        return self._budgeted("plan", problem, rng)
 
     def replan(self, problem: Problem, rng: np.random.Generator, previous: Trajectory | None) -> PlanResult:
-        return self._checked(_call(self.where, "replan", self.inner.replan, problem, rng, previous), problem, "replan")
+        return self._budgeted("replan", problem, rng, previous)
 
 
 def planner_from_scenario(sc: Scenario, params: PlannerParams | None = None) -> Planner:
@@ -335,7 +385,9 @@ def planner_from_scenario(sc: Scenario, params: PlannerParams | None = None) -> 
     _check_factory(factory, spec, sc.source, "params")
     inst = _build(factory, params, spec, sc.source)
     _check_methods(inst, PLANNER_METHODS, spec, sc.source, "ccs_mj.planning.protocol.Planner")
-    return CheckedPlanner(inst, _where(sc.source, spec))
+    # the built-in planner by its path keeps its results independent of wall time: no budget
+    budget = None if type(inst) is RRTStarPlanner else params.time_budget_s
+    return CheckedPlanner(inst, _where(sc.source, spec), budget)
 
 
 def _finite3(x: Any) -> bool:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -169,6 +170,7 @@ class ReplanStats:
     failures: int = 0
     failure_t: list[float] = field(default_factory=list)  # times of failed replans (the tick that asked) [s]
     failure_status: list[str] = field(default_factory=list)
+    failure_reasons: list[str] = field(default_factory=list)  # a failed replan's stated reason (a plugin's budget)
 
 
 class ChainedTracker:
@@ -235,6 +237,9 @@ class ChainedTracker:
             self.stats.failures += 1
             self.stats.failure_t.append(tick.t)
             self.stats.failure_status.append(res.status.value)
+            reason = res.info.get("failure_reason") if isinstance(res.info, dict) else None
+            if isinstance(reason, str):
+                self.stats.failure_reasons.append(reason)
             return
         self.pending = (tick.index + self.ctrl.replan.handover_ticks, traj, reference_from_trajectory(traj))
 
@@ -437,6 +442,7 @@ def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats,
         "joint_tracking_rms_units": {"cannula_translation": "mm", "stylet_translation": "mm",
                                      "stylet_rotation": "rad"},
         **({} if gains is None else {"controller_gains": gains.to_dict()}),
+        **({"replan_failure_reasons": dict(Counter(stats.failure_reasons))} if stats.failure_reasons else {}),
     }
 
 

@@ -13,7 +13,7 @@ import numpy as np
 # (sample_spacing_mm = 1e-300). Keys without an entry take the defaults below.
 INT_RANGE = {"max_iterations": (1, 100_000), "trees_static": (1, 100_000), "trees_intraop": (1, 10_000),
              "thresnum": (1, 100_000)}
-FLOAT_RANGE = {"sample_spacing_mm": (1e-3, 100.0), "goal_bias": (0.0, 1.0)}
+FLOAT_RANGE = {"sample_spacing_mm": (1e-3, 100.0), "goal_bias": (0.0, 1.0), "time_budget_s": (1e-6, 86_400.0)}
 FLOAT_MAX = 1e6  # any other length [mm] or weight
 
 
@@ -43,6 +43,10 @@ class PlannerParams:
     # preoperative trees each from their own generator (spawned from the run's), grown on the
     # machine's cores: another random stream than the paper reproduction's one shared generator
     parallel_trees: bool = False
+    # wall-clock budget [s] of each plan()/replan() call of a plugin planner ([planner] class): a call
+    # over it is discarded (a failed replan, "planner over its time budget"); the built-in planner's
+    # results never depend on wall time and ignore it
+    time_budget_s: float = 10.0
 
     def sample_padding(self, required_mm: np.ndarray) -> float:
         """Clearance padding ε = h²/(4 r_min) [mm] of the sampled clearance test (h = ``sample_spacing_mm``,

@@ -9,6 +9,14 @@ A planner is an object with two methods, both *problem in, status and trajectori
   ``previous`` is the trajectory being tracked (its segments start at the old start state).
   A planner without an intraoperative variant returns ``self.plan(problem, rng)``.
 
+**Time budget.** A plugin planner's every call has a wall-clock budget (``[planner] time_budget_s``,
+default 10 s). Either method may take an optional keyword ``should_stop`` (a callable without
+arguments, True once 90 % of the budget is spent: OMPL's planner termination condition); a planner that
+polls it can return its best result so far (or ``NO_SOLUTION``) in time. A result returned after
+the budget is discarded (a failed replan, reason ``"planner over its time budget"``). Planners
+without the keyword keep working unchanged. The built-in planner takes no budget: its results
+never depend on wall time.
+
 Units and frames (as everywhere in :mod:`ccs_mj.planning`): lengths in mm, curvature in 1/mm,
 angles in rad, every vector in the world frame W (origin at the scenario's entry point frame,
 x = insertion depth). The :class:`~ccs_mj.planning.problem.Problem` carries the start state, the

@@ -66,7 +66,10 @@ def _dry_run(sw: spec.Sweep, out: Path, args: argparse.Namespace) -> int:
     from ccs_mj.sweep.table import load_rows
 
     jobs = expand(sw, import_plugins=False)  # validation only: no plugin code is imported
-    rows = load_rows(out)[0] if out.is_dir() else {}
+    notes: list[str] = []
+    rows = load_rows(out, notes)[0] if out.is_dir() else {}
+    for line in notes:  # a damaged folder: what a run would drop (and rerun)
+        print(f"sweep {sw.name}: {line}", file=sys.stderr)
     todo, kept, stale = select(jobs, rows, code_version(), args.keep_old, args.retry_errors)
     names = ", ".join(b.name for b in sw.scenarios)
     print(f"sweep {sw.name} ({sw.kind}): {len(jobs)} jobs over scenario(s) {names}; {len(todo)} to run, {kept} "

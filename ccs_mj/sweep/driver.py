@@ -17,6 +17,7 @@ import contextlib
 import datetime
 import json
 import signal
+import sys
 import threading
 import time
 from collections import Counter, deque
@@ -257,12 +258,17 @@ def run(sweep: Any, executor: Any = None, out_dir: str | Path | None = None, *, 
     out = Path(out_dir) if out_dir is not None else None
     store = ResultsStore(out, sw.parameter_names)
     try:
+        previous = _previous(out, store.notes) if out is not None else {}
+        if out is not None:
+            _check_same_sweep(sw, out, previous, store.rows)
+        for line in store.notes:  # a damaged folder: what was dropped, one line each (those jobs rerun)
+            print(f"sweep {sw.name}: {line}", file=sys.stderr, flush=True)
         todo, kept, stale = select(jobs, store.rows, code_version(), keep_old, retry_errors)
         if save_runs and out is not None:
             todo = [replace(j, save_dir=str((out / "runs" / j.key).resolve())) for j in todo]
         order = [j.key for j in jobs]
         _run_todo(sw, jobs, todo, kept, stale, store, out, order, executor, workers, dask, progress, options,
-                  flush_s)
+                  flush_s, previous)
         df = store.frame(order)
     finally:
         store.close()
@@ -270,17 +276,51 @@ def run(sweep: Any, executor: Any = None, out_dir: str | Path | None = None, *, 
     return df[df["key"].isin(keys)].reset_index(drop=True) if len(df) else df
 
 
+def _previous(out: Path, notes: list[str]) -> dict[str, Any]:
+    """The folder's ``sweep.json`` (its sessions are kept in the new one); a damaged one is said and dropped."""
+    path = out / "sweep.json"
+    if not path.exists():
+        return {}
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        notes.append(f"{path}: unreadable ({type(exc).__name__}: {exc}): its session history is dropped, the file "
+                     "is rewritten")
+        return {}
+    if not isinstance(doc, dict):
+        notes.append(f"{path}: not a sweep description (a JSON {type(doc).__name__}): its session history is "
+                     "dropped, the file is rewritten")
+        return {}
+    if not isinstance(doc.get("sessions", []), list):
+        notes.append(f"{path}: 'sessions' is not a list: the session history is dropped")
+        doc = {**doc, "sessions": []}
+    return doc
+
+
+def _check_same_sweep(sw: spec.Sweep, out: Path, previous: dict[str, Any], rows: dict[str, dict[str, Any]]) -> None:
+    """Refuse to resume into a folder that holds another sweep's results (the tables would merge)."""
+    names = {str(r.get("sweep")) for r in rows.values() if r.get("sweep") is not None}
+    if isinstance(previous.get("sweep"), str):
+        names.add(previous["sweep"])
+    other = sorted(names - {sw.name})
+    kind = previous.get("kind")
+    if other or (isinstance(kind, str) and kind != sw.kind):
+        what = f"sweep '{other[0]}'" if other else f"a kind = \"{kind}\" sweep"
+        raise UserError(f"{out} holds the results of {what}, not of sweep '{sw.name}' ({sw.source}): resuming "
+                        "would merge the two tables. Give this sweep its own --out (its default is "
+                        f"renders/sweep-{sw.name}/), or, if it is the same study extended, give it that sweep's name")
+
+
 def _run_todo(sw: spec.Sweep, jobs: list[Job], todo: list[Job], kept: int, stale: int, store: ResultsStore,
               out: Path | None, order: list[str], executor: Any, workers: int, dask: str | None,
-              progress: str | None, options: dict[str, Any] | None, flush_s: float) -> None:
+              progress: str | None, options: dict[str, Any] | None, flush_s: float,
+              previous: dict[str, Any] | None = None) -> None:
     prog = Progress(sw.name, len(jobs), kept, mode=progress)
     ex = wrap(executor) if executor is not None else (make(workers, dask) if todo else None)
     session = {"started_at": _now(), "executor": ex.description if ex else "none", "to_run": len(todo),
                "kept": kept, "recomputed_other_version": stale, "status": "running"}
-    previous: dict[str, Any] = {}
+    previous = previous or {}
     if out is not None:
-        with contextlib.suppress(OSError, json.JSONDecodeError):
-            previous = json.loads((out / "sweep.json").read_text())
         _write_scenarios(out, jobs)
         doc = _describe(sw, jobs, options, session["executor"], session, previous)
         atomic_write_json(out / "sweep.json", doc)

@@ -8,11 +8,17 @@ folder takes ``results.parquet`` and then any part files (a part wins: it is new
 
 One sweep process writes a folder at a time (``.sweep.lock``, released when it exits, even
 when killed; it holds the writer's pid).
+
+A damaged folder is read from whatever is intact (:func:`load_rows`): an unreadable or truncated
+``results.parquet`` gives way to ``results.csv`` (its truncated lines dropped), a damaged part file,
+or one whose row's key is not its file name, is dropped; each drop is one line of ``notes`` and
+the dropped jobs rerun. The next consolidation rebuilds the table.
 """
 
 from __future__ import annotations
 
 import contextlib
+import csv
 import io
 import json
 import math
@@ -67,8 +73,12 @@ class ResultsStore:
         self._pending_parts: list[Path] = []
         self._lock: Any = None
         self.last_flush_s = 0.0
+        self.notes: list[str] = []  # what a damaged folder lost (one line each), said by the driver
         if self.dir is not None:
-            self.dir.mkdir(parents=True, exist_ok=True)
+            try:
+                self.dir.mkdir(parents=True, exist_ok=True)
+            except (FileExistsError, NotADirectoryError):
+                raise UserError(f"{self.dir}: not a folder (a file is in the way): give another --out") from None
             self._acquire_lock()
             self._load()
 
@@ -90,12 +100,24 @@ class ResultsStore:
         import fcntl
 
         assert self.dir is not None
-        f = open(self.dir / ".sweep.lock", "a+")  # noqa: SIM115  (held until close())
+        path = self.dir / ".sweep.lock"
+        if path.is_dir() and not path.is_symlink():
+            with contextlib.suppress(OSError):
+                path.rmdir()  # an empty folder holds nothing: the lock file takes its place
+            if path.is_dir():
+                raise UserError(f"{path} is a folder with files in it, not the lock file a sweep writes there: "
+                                "move it out of the way (its files are not the sweep's) and rerun")
+        try:
+            f = open(path, "a+")  # noqa: SIM115  (held until close())
+        except OSError as exc:
+            raise UserError(f"{path}: the sweep's lock file cannot be opened ({exc.strerror}): remove it or fix "
+                            "its permissions (no sweep holds it when none is running), then rerun") from None
         try:
             fcntl.lockf(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             f.seek(0)
-            holder = f.read().strip() or "?"
+            text = f.read(64).strip()
+            holder = text if text.isdigit() else "?"
             f.close()
             raise UserError(f"{self.dir}: another sweep (pid {holder}) is writing this folder; wait for it to "
                             "finish or use another --out") from None
@@ -111,7 +133,15 @@ class ResultsStore:
             self._lock = None
 
     def _load(self) -> None:
-        self.rows, self._pending_parts = load_rows(self.dir)
+        assert self.dir is not None
+        if self.parts_dir.exists() and not self.parts_dir.is_dir():
+            raise UserError(f"{self.parts_dir} is a file, not the sweep's folder of finished rows: move it out of "
+                            "the way and rerun")
+        damaged: list[Path] = []
+        self.rows, self._pending_parts = load_rows(self.dir, self.notes, damaged)
+        for p in damaged:  # kept for a look, out of the way of the next reads
+            with contextlib.suppress(OSError):
+                p.rename(p.with_suffix(".damaged"))
 
     # --- rows -----------------------------------------------------------------------------------
 
@@ -165,35 +195,117 @@ def _arrow_safe(df: Any) -> Any:
     return df
 
 
-def load_rows(out_dir: Path) -> tuple[dict[str, dict[str, Any]], list[Path]]:
-    """Rows of a folder by key (results.parquet, then parts/ over it) and the part files read."""
+def _why(exc: BaseException) -> str:
+    return " ".join(f"{type(exc).__name__}: {exc}".split())[:200]
+
+
+def _parquet_records(path: Path, notes: list[str]) -> list[dict[str, Any]] | None:
+    """The rows of ``results.parquet`` (None when it is absent or unreadable: said in ``notes``)."""
     pd = _pandas()
-    out = Path(out_dir)
-    rows: dict[str, dict[str, Any]] = {}
-    if (out / "results.parquet").is_file():
+    if not path.is_file():
+        return None
+    try:
         # one read of the whole file: pyarrow opens a path more than once, and a sweep that is running
         # may replace the file in between (each version is whole: written aside, then renamed)
-        data = io.BytesIO((out / "results.parquet").read_bytes())
-        for rec in pd.read_parquet(data).to_dict("records"):
-            row = {str(k): _native(v) for k, v in rec.items()}
-            rows[str(row["key"])] = row
+        data = io.BytesIO(path.read_bytes())
+        return pd.read_parquet(data).to_dict("records")
+    except Exception as exc:  # truncated, overwritten, not Parquet at all: pyarrow's errors vary
+        notes.append(f"{path}: unreadable ({_why(exc)}): the table is rebuilt from results.csv and parts/")
+        return None
+
+
+def _csv_records(path: Path, notes: list[str]) -> list[dict[str, Any]]:
+    """The rows of ``results.csv``, without the lines that do not have every column (a truncated file)."""
+    pd = _pandas()
+    try:
+        text = path.read_text(encoding="utf-8")
+        lines = list(csv.reader(io.StringIO(text)))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        notes.append(f"{path}: unreadable ({_why(exc)}): its rows are dropped (their jobs rerun)")
+        return []
+    if not lines or "key" not in lines[0]:
+        if text.strip():
+            notes.append(f"{path}: has no header with a 'key' column: its rows are dropped (their jobs rerun)")
+        return []
+    header, good = lines[0], [lines[0]]
+    for i, line in enumerate(lines[1:], start=2):
+        if len(line) != len(header):
+            notes.append(f"{path}: line {i} has {len(line)} of the {len(header)} columns (truncated?): that row "
+                         "is dropped (its job reruns)")
+        else:
+            good.append(line)
+    buf = io.StringIO()
+    csv.writer(buf).writerows(good)
+    buf.seek(0)
+    try:
+        return pd.read_csv(buf, dtype={"key": str, "error": object}).to_dict("records")
+    except Exception as exc:
+        notes.append(f"{path}: unreadable ({_why(exc)}): its rows are dropped (their jobs rerun)")
+        return []
+
+
+def _usable(row: Any) -> bool:
+    return isinstance(row, dict) and isinstance(row.get("key"), str) and bool(row["key"]) \
+        and row.get("status") in ("ok", "error")
+
+
+def load_rows(out_dir: Path, notes: list[str] | None = None, damaged: list[Path] | None = None
+              ) -> tuple[dict[str, dict[str, Any]], list[Path]]:
+    """Rows of a folder by key (results.parquet, else results.csv, then parts/ over it) and the part files read.
+
+    Whatever is damaged is dropped and said in ``notes`` (one line each; by default the lines are lost);
+    the dropped part files are listed in ``damaged``.
+    """
+    damaged = [] if damaged is None else damaged
+    notes = [] if notes is None else notes
+    out = Path(out_dir)
+    rows: dict[str, dict[str, Any]] = {}
+    recs = _parquet_records(out / "results.parquet", notes)
+    if recs is None and (out / "results.csv").is_file():
+        recs = _csv_records(out / "results.csv", notes)
+        if recs and not (out / "results.parquet").exists():
+            notes.append(f"{out / 'results.parquet'}: missing: the table is rebuilt from results.csv and parts/")
+    for i, rec in enumerate(recs or []):
+        row = {str(k): _native(v) for k, v in rec.items()}
+        if not _usable(row):
+            notes.append(f"{out}: table row {i + 1} has no usable key and status: dropped")
+            continue
+        rows[row["key"]] = row
     parts = sorted((out / "parts").glob("*.json")) if (out / "parts").is_dir() else []
     read_parts = []
     for p in parts:
-        with contextlib.suppress(OSError, json.JSONDecodeError):  # written atomically: only if damaged
-            row = json.loads(p.read_text())
-            rows[str(row["key"])] = row
-            read_parts.append(p)
+        try:
+            row = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:  # written atomically: only if damaged
+            notes.append(f"{p}: unreadable ({_why(exc)}): dropped, kept as {p.stem}.damaged")
+            damaged.append(p)
+            continue
+        if not _usable(row):
+            notes.append(f"{p}: not a row of this table (no key and status): dropped, kept as {p.stem}.damaged")
+            damaged.append(p)
+            continue
+        if row["key"] != p.stem:
+            notes.append(f"{p}: holds the row of key {row['key']}, not of {p.stem}: dropped, kept as "
+                         f"{p.stem}.damaged")
+            damaged.append(p)
+            continue
+        rows[row["key"]] = row
+        read_parts.append(p)
     return rows, read_parts
 
 
 def read(out_dir: Path) -> Any:
     """The table of a sweep folder, including rows not yet consolidated (``parts/``)."""
     out = Path(out_dir)
-    if not (out / "results.parquet").is_file() and not (out / "parts").is_dir():
+    if not any((out / n).exists() for n in ("results.parquet", "results.csv", "parts")):
         raise UserError(f"{out}: no sweep results here (results.parquet or parts/); run 'ccs-mj sweep' first")
+    import sys
+
     store = ResultsStore(None)
-    store.rows = load_rows(out)[0]
+    notes: list[str] = []
+    store.rows = load_rows(out, notes)[0]
+    for line in notes:
+        print(f"sweep: {line}", file=sys.stderr)
     return store.frame()
 
 

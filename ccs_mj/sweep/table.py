@@ -245,8 +245,7 @@ def _csv_records(path: Path, notes: list[str]) -> list[dict[str, Any]]:
 
 
 def _usable(row: Any) -> bool:
-    return isinstance(row, dict) and isinstance(row.get("key"), str) and bool(row["key"]) \
-        and row.get("status") in ("ok", "error")
+    return isinstance(row, dict) and isinstance(row.get("key"), str) and bool(row["key"])
 
 
 def load_rows(out_dir: Path, notes: list[str] | None = None, damaged: list[Path] | None = None
@@ -268,7 +267,7 @@ def load_rows(out_dir: Path, notes: list[str] | None = None, damaged: list[Path]
     for i, rec in enumerate(recs or []):
         row = {str(k): _native(v) for k, v in rec.items()}
         if not _usable(row):
-            notes.append(f"{out}: table row {i + 1} has no usable key and status: dropped")
+            notes.append(f"{out}: table row {i + 1} has no usable key: dropped")
             continue
         rows[row["key"]] = row
     parts = sorted((out / "parts").glob("*.json")) if (out / "parts").is_dir() else []
@@ -281,7 +280,7 @@ def load_rows(out_dir: Path, notes: list[str] | None = None, damaged: list[Path]
             damaged.append(p)
             continue
         if not _usable(row):
-            notes.append(f"{p}: not a row of this table (no key and status): dropped, kept as {p.stem}.damaged")
+            notes.append(f"{p}: not a row of this table (no key): dropped, kept as {p.stem}.damaged")
             damaged.append(p)
             continue
         if row["key"] != p.stem:

@@ -60,12 +60,13 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _dry_run(sw: spec.Sweep, out: Path, args: argparse.Namespace) -> int:
-    from ccs_mj.sweep.driver import select
+    from ccs_mj.sweep.driver import check_unique, select
     from ccs_mj.sweep.jobs import expand, plugin_refusals
     from ccs_mj.sweep.project import code_version
     from ccs_mj.sweep.table import load_rows
 
     jobs = expand(sw, import_plugins=False)  # validation only: no plugin code is imported
+    check_unique(sw, jobs)  # as a run would
     notes: list[str] = []
     rows = load_rows(out, notes)[0] if out.is_dir() else {}
     for line in notes:  # a damaged folder: what a run would drop (and rerun)

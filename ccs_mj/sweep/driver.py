@@ -15,6 +15,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import datetime
+import errno
 import json
 import signal
 import sys
@@ -43,6 +44,7 @@ from ccs_mj.sweep.project import (
 from ccs_mj.sweep.table import ResultsStore
 
 MAX_DEATHS = 2  # a job that ran alone when its worker died this many times becomes an error row
+_DISK_FULL = {errno.ENOSPC, errno.EDQUOT}
 
 
 def as_sweep(sweep: Any) -> spec.Sweep:
@@ -77,7 +79,8 @@ def select(jobs: list[Job], rows: dict[str, dict[str, Any]], version: str, keep_
     return todo, kept, stale
 
 
-def _check_unique(sweep: spec.Sweep, jobs: list[Job]) -> None:
+def check_unique(sweep: spec.Sweep, jobs: list[Job]) -> None:
+    """Refuse two jobs that are the same run (UserError naming both)."""
     seen: dict[str, Job] = {}
     for j in jobs:
         if j.key in seen:
@@ -254,8 +257,22 @@ def run(sweep: Any, executor: Any = None, out_dir: str | Path | None = None, *, 
     """
     sw = as_sweep(sweep)
     jobs = expand(sw, allow_plugins=allow_plugins)  # every scenario validated: errors before any work
-    _check_unique(sw, jobs)
+    check_unique(sw, jobs)
     out = Path(out_dir) if out_dir is not None else None
+    try:
+        return _run(sw, jobs, out, executor, workers, dask, save_runs, keep_old, retry_errors, progress, options,
+                    flush_s)
+    except OSError as exc:
+        if exc.errno not in _DISK_FULL:
+            raise
+        raise UserError(f"{out}: the disk is full ({exc.strerror}{': ' + exc.filename if exc.filename else ''}); "
+                        "every finished run is kept in the folder: free some space and rerun the same command to "
+                        "resume") from None
+
+
+def _run(sw: spec.Sweep, jobs: list[Job], out: Path | None, executor: Any, workers: int, dask: str | None,
+         save_runs: bool, keep_old: bool, retry_errors: bool, progress: str | None, options: dict[str, Any] | None,
+         flush_s: float) -> Any:
     store = ResultsStore(out, sw.parameter_names)
     try:
         previous = _previous(out, store.notes) if out is not None else {}
@@ -328,6 +345,7 @@ def _run_todo(sw: spec.Sweep, jobs: list[Job], todo: list[Job], kept: int, stale
         prog.print(f"sweep {sw.name}: {stale} row(s) made by another code version are recomputed "
                    "(--keep-old keeps them)")
     t0 = time.perf_counter()
+    completed = False
     try:
         if ex is not None and todo:
             with _sigterm_as_interrupt():
@@ -341,11 +359,21 @@ def _run_todo(sw: spec.Sweep, jobs: list[Job], todo: list[Job], kept: int, stale
         session["status"] = "complete"
         if ex is not None:
             ex.close()
+        completed = True
     finally:
-        store.flush(order)
+        failed: list[OSError] = []  # a full disk: each step still tried, the first error raised after
+        try:
+            store.flush(order)
+        except OSError as exc:
+            failed.append(exc)
         prog.close()
         if out is not None:
             session.update(finished_at=_now(), wall_time_s=time.perf_counter() - t0, ran=prog.done,
                            errors=prog.errors)
-            atomic_write_json(out / "sweep.json", _describe(sw, jobs, options, session["executor"], session,
-                                                            previous))
+            try:
+                atomic_write_json(out / "sweep.json", _describe(sw, jobs, options, session["executor"], session,
+                                                                previous))
+            except OSError as exc:
+                failed.append(exc)
+        if failed and completed:  # else the exception under way says what happened
+            raise failed[0]

@@ -41,7 +41,7 @@ from ccs_mj.sweep.project import (
     run_case,
 )
 from ccs_mj.sweep.rows import scalar, summary_columns
-from ccs_mj.sweep.spec import BaseScenario, RunOptions, Sweep
+from ccs_mj.sweep.spec import MAX_JOBS, BaseScenario, RunOptions, Sweep
 from ccs_mj.workers import WORKER_ENV
 
 KEY_VERSION = 1  # bump when the key document changes
@@ -135,6 +135,56 @@ def _check_open_loop(sweep: Sweep, sc: Any, name: str) -> None:
                         f"or a [sim].program in scenario '{name}' (e.g. [set] \"sim.program\" = [...])")
 
 
+def job_count(sweep: Sweep) -> int:
+    """How many jobs :func:`expand` makes, counted without building them (each scenario's own target count
+    when ``targets = "all"``)."""
+    import math
+
+    if not sweep.overrides:
+        combos = 1
+    elif sweep.mode == "zip":
+        combos = len(sweep.overrides[0].values)
+    else:
+        combos = math.prod(len(o.values) for o in sweep.overrides)
+    inner = len(sweep.cases) if sweep.kind == "run" else sweep.plan.repeats
+    variants = len(sweep.plan.variants) if sweep.kind == "plan" else 1
+    total = 0
+    for base in sweep.scenarios:
+        if sweep.targets is not None:
+            targets = len(sweep.targets)
+        else:
+            try:
+                targets = len(ov.check_scenario(copy.deepcopy(base.raw), base.source, base.name).targets)
+            except ScenarioError:
+                targets = 1  # the expansion says what is wrong with it
+        total += combos * variants * targets * len(sweep.seeds) * inner
+    return total
+
+
+def check_job_count(sweep: Sweep) -> int:
+    """The job count, refused above :data:`~ccs_mj.sweep.spec.MAX_JOBS` (UserError with the count)."""
+    n = job_count(sweep)
+    if n > MAX_JOBS:
+        raise UserError(f"{sweep.source}: the sweep expands to {n:,} jobs ({len(sweep.scenarios)} scenario(s) x "
+                        f"{job_count_factors(sweep)}), more than the limit of {MAX_JOBS:,} jobs of one sweep: split "
+                        "it into several sweeps (each with its own --out) or sweep fewer values")
+    return n
+
+
+def job_count_factors(sweep: Sweep) -> str:
+    parts = []
+    if sweep.overrides:
+        parts.append(" x ".join(f"{len(o.values)} {o.name}" for o in sweep.overrides) if sweep.mode == "grid"
+                     else f"{len(sweep.overrides[0].values)} zipped combinations")
+    parts.append("all targets" if sweep.targets is None else f"{len(sweep.targets)} target(s)")
+    parts.append(f"{len(sweep.seeds)} seed(s)")
+    if sweep.kind == "run":
+        parts.append(f"{len(sweep.cases)} case(s)")
+    else:
+        parts += [f"{len(sweep.plan.variants)} variant(s)", f"{sweep.plan.repeats} repeat(s)"]
+    return " x ".join(parts)
+
+
 def plugin_refusals(sweep: Sweep) -> list[str]:
     """What the sweep's scenarios name as code to run without the user's consent (empty: nothing);
     imports nothing (``--dry-run`` lists it)."""
@@ -161,6 +211,7 @@ def expand(sweep: Sweep, *, import_plugins: bool = True, allow_plugins: Any = Fa
     innermost the cases (run) or repeats (plan). For a plan sweep with one scenario, target and
     seed this is the task order of ``ccs-mj experiment planners|max-iteration|goal-bias``.
     """
+    check_job_count(sweep)  # before anything is built
     for base in sweep.scenarios:
         for name, value in sweep.fixed:
             ov.validate_override(sweep.source, "set", base.raw, base.source, base.name, name, (value,))

@@ -55,6 +55,12 @@ from ccs_mj.sweep.project import (
 )
 
 KINDS = ("run", "plan")
+# limits that hold before anything is built (docs/sweeps.md, "Limits")
+MAX_JOBS = 1_000_000  # jobs of one sweep (scenarios x combinations x targets x seeds x cases or repeats)
+MAX_SEED = 2**63 - 1  # seeds are int64 columns of the results table
+MAX_TREES = 100_000  # [plan] trees, as [planner] trees_static
+MAX_LENGTH_MM = 1e5  # [run] length, as ccs-mj run --length
+MAX_DELTA_MM, MAX_THETA_DEG = 100.0, 1e5  # [run] open_loop, as ccs-mj run --open-loop
 RUN_CASES = ("intraop", "preop", "open-loop")
 VARIANTS = ("proposed", "conventional")
 _TOP = ("name", "description", "kind", "scenario", "cases", "targets", "seeds", "mode", "overrides", "set",
@@ -299,12 +305,14 @@ def _cases(source: str, kind: str, v: Any) -> tuple[str, ...]:
     return tuple(v)
 
 
-def _int_list(source: str, key: str, v: Any, lo: int) -> tuple[int, ...]:
+def _int_list(source: str, key: str, v: Any, lo: int, hi: int = MAX_SEED) -> tuple[int, ...]:
     if not isinstance(v, list) or not v:
         raise _fail(source, key, f"must be a non-empty list of integers, got {v!r}")
+    if len(v) > MAX_JOBS:
+        raise _fail(source, key, f"lists {len(v):,} values, more than a sweep's {MAX_JOBS:,} jobs: list fewer")
     for x in v:
-        if isinstance(x, bool) or not isinstance(x, int) or x < lo:
-            raise _fail(source, key, f"entries must be integers >= {lo}, got {x!r}")
+        if isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi:
+            raise _fail(source, key, f"entries must be integers >= {lo} and <= {hi}, got {x!r}")
     if len(set(v)) != len(v):
         raise _fail(source, key, f"lists a value twice: {v!r}")
     return tuple(v)
@@ -324,9 +332,13 @@ def _seeds(source: str, v: Any) -> tuple[int, ...]:
         if bad or "count" not in v:
             raise _fail(source, "seeds", f"a seed range is {{ start = S, count = N }}, got {v!r}")
         start, count = v.get("start", 0), v["count"]
-        for name, x, lo in (("start", start, 0), ("count", count, 1)):
-            if isinstance(x, bool) or not isinstance(x, int) or x < lo:
-                raise _fail(source, f"seeds.{name}", f"must be an integer >= {lo}, got {x!r}")
+        for name, x, lo, hi in (("start", start, 0, MAX_SEED), ("count", count, 1, MAX_JOBS)):
+            if isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi:
+                raise _fail(source, f"seeds.{name}", f"must be an integer in [{lo}, {hi}] ({name} of a sweep's at "
+                            f"most {MAX_JOBS:,} jobs; seeds are 64-bit integers), got {x!r}")
+        if start + count - 1 > MAX_SEED:
+            raise _fail(source, "seeds", f"the last seed {start + count - 1} is beyond {MAX_SEED} (seeds are 64-bit "
+                        "integers in the results table): lower start")
         return tuple(range(start, start + count))
     if isinstance(v, int) and not isinstance(v, bool):
         v = [v]
@@ -355,11 +367,28 @@ def _overrides(source: str, d: Any, mode: str) -> tuple[Override, ...]:
             raise _fail(source, "overrides", f"'{name}' must be a non-empty list of the values to sweep, got "
                         f"{values!r}; a fixed value goes into [set] (or write [{values!r}])")
         _check_finite(source, name, values)
+        if mode == "grid":
+            seen: dict[str, int] = {}
+            for i, v in enumerate(values):
+                doc = json.dumps(v, sort_keys=True, default=repr)
+                if doc in seen:
+                    raise _fail(source, "overrides", f"'{name}' lists the value {v!r} twice (entries {seen[doc] + 1} "
+                                f"and {i + 1}): every run would be done twice; remove the repeated value")
+                seen[doc] = i
         out.append(Override(name, tuple(values)))
     if mode == "zip" and len({len(o.values) for o in out}) > 1:
         lens = ", ".join(f"{o.name}: {len(o.values)}" for o in out)
         raise _fail(source, "overrides", f"mode = \"zip\" needs lists of the same length ({lens}); use "
                     "mode = \"grid\" for every combination")
+    if mode == "zip" and out:
+        seen_rows: dict[str, int] = {}
+        for i, row in enumerate(zip(*(o.values for o in out), strict=True)):
+            doc = json.dumps(row, sort_keys=True, default=repr)
+            if doc in seen_rows:
+                raise _fail(source, "overrides", f"combinations {seen_rows[doc] + 1} and {i + 1} of mode = \"zip\" are "
+                            f"the same ({', '.join(f'{o.name} = {v!r}' for o, v in zip(out, row, strict=True))}): "
+                            "remove the repeated one")
+            seen_rows[doc] = i
     return tuple(out)
 
 
@@ -398,10 +427,15 @@ def _run_options(source: str, d: Any) -> RunOptions:
             ok = False
         if not isinstance(ol, str) or not ok:
             raise _fail(source, "run.open_loop", f"must be \"DELTA_MM,THETA_DEG\" (e.g. \"4.0,0\"), got {ol!r}")
+        delta, theta = (float(x) for x in parts)
+        if not (0 <= delta <= MAX_DELTA_MM and abs(theta) <= MAX_THETA_DEG):
+            raise _fail(source, "run.open_loop", f"{ol!r}: DELTA_MM must be in [0, {MAX_DELTA_MM:g}] and |THETA_DEG| "
+                        f"<= {MAX_THETA_DEG:g} (as ccs-mj run --open-loop; e.g. \"4.0,0\")")
     length = d.get("length")
     if length is not None and (isinstance(length, bool) or not isinstance(length, int | float)
-                               or not math.isfinite(length) or length <= 0):
-        raise _fail(source, "run.length", f"must be a positive insertion length in mm, got {length!r}")
+                               or not math.isfinite(length) or not 0 < length <= MAX_LENGTH_MM):
+        raise _fail(source, "run.length", f"must be an insertion length in (0, {MAX_LENGTH_MM:g}] mm (as ccs-mj run "
+                    f"--length), got {length!r}")
     return RunOptions(static=_bool(source, "run.static", d.get("static", False)),
                       disturbances=_bool(source, "run.disturbances", d.get("disturbances", True)),
                       open_loop=ol, length=None if length is None else float(length))
@@ -414,9 +448,9 @@ def _plan_options(source: str, d: Any) -> PlanOptions:
     if not isinstance(variants, list) or not variants or any(v not in VARIANTS for v in variants):
         raise _fail(source, "plan.variant", f"must be {' or '.join(VARIANTS)} or a list of them, got {variants!r}")
     out = {}
-    for key, default in (("trees", 100), ("repeats", 1)):
+    for key, default, hi in (("trees", 100, MAX_TREES), ("repeats", 1, MAX_JOBS)):
         x = d.get(key, default)
-        if isinstance(x, bool) or not isinstance(x, int) or x < 1:
-            raise _fail(source, f"plan.{key}", f"must be an integer >= 1, got {x!r}")
+        if isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= hi:
+            raise _fail(source, f"plan.{key}", f"must be an integer in [1, {hi:,}], got {x!r}")
         out[key] = x
     return PlanOptions(variants=tuple(variants), trees=out["trees"], repeats=out["repeats"])

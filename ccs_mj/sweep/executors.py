@@ -177,7 +177,7 @@ def dask(address: str, workers: int = 2) -> SweepExecutor:
 
             with dask_core.config.set(LOCAL_CLUSTER_CONFIG):
                 cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                                   dashboard_address=":0")  # any free port: no clash, no warning
+                                                   dashboard_address="127.0.0.1:0")  # a free port, localhost only
             client = distributed.Client(cluster)
         else:
             client = distributed.Client(address, timeout="20s")

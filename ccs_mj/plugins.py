@@ -28,15 +28,27 @@ checked too (a bad one stops the run with the same kind of message).
 
 This is the one module besides the CLI that imports modules by a name given as data
 (``tests/test_layers.py``): the import path is the user's.
+
+**Consent.** A scenario or sweep file is data: the code it names runs only with the user's
+consent, given on the command line (``--allow-plugins``; ``--planner-class`` / ``--controller-class``
+consent to the classes they name) or in the API (``allow_plugins=True``, or an allowlist of module
+names and ``.py`` paths, :func:`plugins_allowed`). Without it, :func:`require_consent` refuses the
+scenario before any import (a :class:`~ccs_mj.errors.ScenarioError` naming the file, the key, the
+class and the fix); validation (:func:`ccs_mj.scenario.from_dict`, ``--dry-run``) only checks the
+``module:Class`` syntax and imports nothing.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import hashlib
 import importlib
 import importlib.util
 import inspect
 import sys
+import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -47,11 +59,118 @@ from ccs_mj.errors import ScenarioError, exception_line
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 from ccs_mj.planning.protocol import Planner, RRTStarPlanner, plan_problems
-from ccs_mj.planning.result import PlanResult, Trajectory
+from ccs_mj.planning.result import PlanResult, Status, Trajectory
 from ccs_mj.scenario import PluginSpec, Scenario
 from ccs_mj.tracker import ReplanStats, closed_loop_summary, preop_plan_summary
 
 _FILE_MODULES: dict[str, Any] = {}  # absolute file path → its module (a file is executed once per process)
+
+Consent = bool | Iterable[str]
+"""True (every class a file names), False (none), or an allowlist: module names (``"mypkg"`` also allows
+``"mypkg.planners"``), ``"module:Class"``, ``.py`` paths (relative ones resolved against the working
+directory when the consent is given) or ``"file.py:Class"``."""
+
+# the project's own planner by its documented path (a sweep axis compares it with a plugin): no consent needed
+BUILTIN_CLASSES = frozenset({"ccs_mj.planning.protocol:RRTStarPlanner"})
+
+# the consent in force: False, True, or a frozenset of normalised allowlist entries
+_CONSENT: contextvars.ContextVar[bool | frozenset[str]] = contextvars.ContextVar("ccs_mj_plugin_consent",
+                                                                                 default=False)
+
+
+def _is_file_ref(mod: str) -> bool:
+    return mod.endswith(".py") or "/" in mod or "\\" in mod
+
+
+def _normal_entry(entry: str) -> str:
+    """An allowlist entry with its file part made absolute (``"x.py:C"`` → ``"/cwd/x.py:C"``)."""
+    mod, sep, attr = str(entry).partition(":")
+    if _is_file_ref(mod):
+        mod = str(Path(mod).expanduser().resolve())
+    return f"{mod}{sep}{attr}"
+
+
+def normal_consent(allow: Consent | None) -> bool | frozenset[str]:
+    """``allow`` as the consent's canonical form (True, False or a frozenset of normalised entries)."""
+    if allow is None or allow is False:
+        return False
+    if allow is True:
+        return True
+    if isinstance(allow, str):
+        allow = [allow]
+    return frozenset(_normal_entry(e) for e in allow)
+
+
+def _union(a: bool | frozenset[str], b: bool | frozenset[str]) -> bool | frozenset[str]:
+    if a is True or b is True:
+        return True
+    return frozenset(a or ()) | frozenset(b or ()) or False
+
+
+def current_consent() -> bool | tuple[str, ...]:
+    """The consent in force, as plain data (what a sweep job carries to its worker)."""
+    c = _CONSENT.get()
+    return c if isinstance(c, bool) else tuple(sorted(c))
+
+
+@contextlib.contextmanager
+def plugins_allowed(allow: Consent | None = True) -> Iterator[None]:
+    """Within the block, the code that scenario files name may run as ``allow`` says (added to the
+    consent already in force; ``False`` / ``None`` add nothing)."""
+    token = _CONSENT.set(_union(_CONSENT.get(), normal_consent(allow)))
+    try:
+        yield
+    finally:
+        _CONSENT.reset(token)
+
+
+def _consented(spec: PluginSpec, consent: bool | frozenset[str]) -> bool:
+    if consent is True or spec.path in BUILTIN_CLASSES:
+        return True
+    if not consent:
+        return False
+    mod, _, attr = spec.path.partition(":")
+    if _is_file_ref(mod):
+        found = next((c for c in _file_candidates(mod, spec.base_dir) if c.is_file()), None)
+        if found is None:
+            return False
+        path = str(found.resolve())
+        return path in consent or f"{path}:{attr}" in consent
+    parts = mod.split(".")
+    return (f"{mod}:{attr}" in consent
+            or any(".".join(parts[:i]) in consent for i in range(1, len(parts) + 1)))
+
+
+def plugin_specs(sc: Scenario) -> list[PluginSpec]:
+    """The scenario's ``[planner] class`` / ``[controller] class`` (the code it names), in that order."""
+    return [s for s in (sc.plugins.planner, sc.plugins.controller) if s is not None]
+
+
+def require_consent(sc: Scenario, spec: PluginSpec | None = None) -> None:
+    """Refuse the scenario's plugin classes (or ``spec`` alone) that the user has not consented to,
+    before anything is imported (ScenarioError naming the file, the key, the class and the fix)."""
+    consent = _CONSENT.get()
+    for s in [spec] if spec is not None else plugin_specs(sc):
+        if not _consented(s, consent):
+            mod = s.path.partition(":")[0]
+            what = f"the file {mod}" if _is_file_ref(mod) else f"the module '{mod}'"
+            raise ScenarioError(
+                f"{_where(sc.source, s)}: names code to run ({what}), and code named in a scenario or sweep file "
+                "runs only with your consent: if you trust it, rerun with --allow-plugins (API: allow_plugins=True "
+                f"or allow_plugins=[\"{s.path}\"]), or remove [{s.key.split('.')[0]}] class to use the built-in "
+                f"{s.key.split('.')[0]} (docs/security.md)")
+
+
+def _failure(exc: BaseException) -> str:
+    """What a plugin's code did instead of returning: an exception, or ``sys.exit()`` (KeyboardInterrupt,
+    the user's Ctrl-C, is never caught)."""
+    if isinstance(exc, KeyboardInterrupt):
+        raise exc
+    if isinstance(exc, SystemExit):
+        line = exception_line(exc)
+        at = line[line.rfind(" (at "):] if " (at " in line else ""
+        return f"it called sys.exit({exc.code!r}){at}"
+    return exception_line(exc)
 
 
 def _where(sc_source: str, spec: PluginSpec) -> str:
@@ -77,9 +196,9 @@ def _import_file(path: Path, where: str) -> Any:
     sys.modules[name] = module  # dataclasses and pickling look their module up here
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:
-        del sys.modules[name]
-        raise ScenarioError(f"{where}: importing {path} failed: {exception_line(exc)}. Fix the module.") from None
+    except BaseException as exc:  # SystemExit too: a plugin's sys.exit() must not end the run silently
+        sys.modules.pop(name, None)
+        raise ScenarioError(f"{where}: importing {path} failed: {_failure(exc)}. Fix the module.") from None
     _FILE_MODULES[key] = module
     return module
 
@@ -93,15 +212,18 @@ def _import_module(name: str, where: str) -> Any:
                                 f"or give a file path relative to the scenario (class = \"my_module.py:MyClass\")"
                                 ) from None
         raise ScenarioError(f"{where}: importing '{name}' failed: {exception_line(exc)}. Fix the module.") from None
-    except Exception as exc:
-        raise ScenarioError(f"{where}: importing '{name}' failed: {exception_line(exc)}. Fix the module.") from None
+    except BaseException as exc:  # SystemExit too: a plugin's sys.exit() must not end the run silently
+        raise ScenarioError(f"{where}: importing '{name}' failed: {_failure(exc)}. Fix the module.") from None
 
 
 def load_object(spec: PluginSpec, source: str) -> Any:
     """The object ``spec.path`` names (``"module:Attr"`` or ``"file.py:Attr"``, ``Attr`` may be dotted)."""
     where = _where(source, spec)
+    if not _consented(spec, _CONSENT.get()):
+        raise ScenarioError(f"{where}: not imported: code named in a scenario runs only with the user's consent "
+                            "(--allow-plugins; API: allow_plugins=True or an allowlist, docs/security.md)")
     mod_name, _, attr = spec.path.partition(":")
-    if mod_name.endswith(".py") or "/" in mod_name or "\\" in mod_name:
+    if _is_file_ref(mod_name):
         cands = _file_candidates(mod_name, spec.base_dir)
         found = next((c for c in cands if c.is_file()), None)
         if found is None:
@@ -168,35 +290,74 @@ def _build(factory: Any, first: Any, spec: PluginSpec, source: str) -> Any:
         return factory(first, **spec.options)
     except ScenarioError:
         raise
-    except Exception as exc:
-        raise ScenarioError(f"{_where(source, spec)}: building it failed: {exception_line(exc)}. "
+    except BaseException as exc:
+        raise ScenarioError(f"{_where(source, spec)}: building it failed: {_failure(exc)}. "
                             f"Fix the class or [{spec.key.split('.')[0]}.options].") from None
 
 
 def check_plugins(sc: Scenario) -> None:
-    """Import and check the scenario's plugins before anything runs (ScenarioError naming file and key)."""
+    """Import and check the scenario's plugins before anything runs (ScenarioError naming file and key);
+    nothing is imported unless the user consented to every one (:func:`require_consent`)."""
+    require_consent(sc)
     planner_from_scenario(sc)
     spec = sc.plugins.controller
     if spec is not None:
         _check_factory(load_object(spec, sc.source), spec, sc.source, "context")
 
 
-def _call(where: str, name: str, method: Any, *args: Any) -> Any:
-    """A plugin's method; an exception it raises becomes a ScenarioError naming the plugin, the method and
-    the line (one paragraph, no traceback)."""
+def _call(where: str, name: str, method: Any, *args: Any, **kw: Any) -> Any:
+    """A plugin's method; an exception it raises (or its ``sys.exit()``) becomes a ScenarioError naming the
+    plugin, the method and the line (one paragraph, no traceback)."""
     try:
-        return method(*args)
+        return method(*args, **kw)
     except ScenarioError:
         raise
-    except Exception as exc:
-        raise ScenarioError(f"{where}: {name}() raised {exception_line(exc)}. Fix the plugin.") from None
+    except BaseException as exc:
+        raise ScenarioError(f"{where}: {name}() raised {_failure(exc)}. Fix the plugin.") from None
+
+
+OVER_BUDGET = "planner over its time budget"
+STOP_AT = 0.9  # should_stop() turns True at this fraction of the budget: the rest is the planner's to return in
+
+
+def _takes_should_stop(method: Any) -> bool:
+    """Whether a plugin's ``plan``/``replan`` accepts the termination condition ``should_stop=``."""
+    try:
+        params = inspect.signature(method).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.name == "should_stop" or p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
 
 
 class CheckedPlanner:
-    """A plugin planner whose every result is checked (:func:`~ccs_mj.planning.protocol.plan_problems`)."""
+    """A plugin planner whose every result is checked (:func:`~ccs_mj.planning.protocol.plan_problems`)
+    and whose every call has a wall-clock budget ``budget_s`` [s] (None: none).
 
-    def __init__(self, inner: Planner, where: str) -> None:
-        self.inner, self.where = inner, where
+    A ``plan``/``replan`` that accepts a ``should_stop`` keyword gets a termination condition to poll
+    (OMPL's ``ptc``: a callable, True once 90 % of the budget is spent); a call that returns after its budget
+    has its result discarded: a ``NO_SOLUTION`` with ``info["failure_reason"] = OVER_BUDGET`` (the
+    tracker counts a failed replan with that reason). A call that never returns cannot be stopped
+    from the same process (Ctrl-C / SIGTERM still end the run).
+    """
+
+    def __init__(self, inner: Planner, where: str, budget_s: float | None = None) -> None:
+        self.inner, self.where, self.budget_s = inner, where, budget_s
+        self._polls = {n: _takes_should_stop(getattr(inner, n)) for n in ("plan", "replan")}
+        self.overruns = 0
+
+    def _budgeted(self, name: str, problem: Problem, *args: Any) -> PlanResult:
+        kw: dict[str, Any] = {}
+        t0 = time.perf_counter()
+        if self.budget_s is not None and self._polls[name]:
+            deadline = t0 + STOP_AT * self.budget_s
+            kw["should_stop"] = lambda: time.perf_counter() >= deadline
+        res = _call(self.where, name, getattr(self.inner, name), problem, *args, **kw)
+        wall = time.perf_counter() - t0
+        if self.budget_s is not None and wall > self.budget_s:
+            self.overruns += 1
+            return PlanResult(Status.NO_SOLUTION, wall, None, (),
+                              info={"failure_reason": OVER_BUDGET, "time_budget_s": self.budget_s, "wall_s": wall})
+        return self._checked(res, problem, name)
 
     def _checked(self, res: Any, problem: Problem, method: str) -> PlanResult:
         bad = plan_problems(res, problem)
@@ -207,10 +368,10 @@ class CheckedPlanner:
         return res
 
     def plan(self, problem: Problem, rng: np.random.Generator) -> PlanResult:
-        return self._checked(_call(self.where, "plan", self.inner.plan, problem, rng), problem, "plan")
+        return self._budgeted("plan", problem, rng)
 
     def replan(self, problem: Problem, rng: np.random.Generator, previous: Trajectory | None) -> PlanResult:
-        return self._checked(_call(self.where, "replan", self.inner.replan, problem, rng, previous), problem, "replan")
+        return self._budgeted("replan", problem, rng, previous)
 
 
 def planner_from_scenario(sc: Scenario, params: PlannerParams | None = None) -> Planner:
@@ -224,7 +385,9 @@ def planner_from_scenario(sc: Scenario, params: PlannerParams | None = None) -> 
     _check_factory(factory, spec, sc.source, "params")
     inst = _build(factory, params, spec, sc.source)
     _check_methods(inst, PLANNER_METHODS, spec, sc.source, "ccs_mj.planning.protocol.Planner")
-    return CheckedPlanner(inst, _where(sc.source, spec))
+    # the built-in planner by its path keeps its results independent of wall time: no budget
+    budget = None if type(inst) is RRTStarPlanner else params.time_budget_s
+    return CheckedPlanner(inst, _where(sc.source, spec), budget)
 
 
 def _finite3(x: Any) -> bool:
@@ -295,5 +458,6 @@ def plugin_meta(sc: Scenario) -> dict[str, Any]:
     return {"plugins": out} if out else {}
 
 
-__all__ = ["CheckedCommander", "CheckedPlanner", "check_plugins", "controller_from_scenario", "load_object",
-           "planner_from_scenario", "plugin_meta"]
+__all__ = ["CheckedCommander", "CheckedPlanner", "Consent", "check_plugins", "controller_from_scenario",
+           "current_consent", "load_object", "normal_consent", "planner_from_scenario", "plugin_meta", "plugin_specs",
+           "plugins_allowed", "require_consent"]

@@ -37,7 +37,7 @@ from ccs_mj.names import printable, safe_component, short_hash
 from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
 from ccs_mj.overrides import add_set_argument
 from ccs_mj.planning.kernel_cache import announce
-from ccs_mj.plugins import check_plugins, plugin_meta
+from ccs_mj.plugins import Consent, check_plugins, plugin_meta, plugins_allowed, require_consent
 from ccs_mj.provenance import provenance, scenario_digest
 from ccs_mj.run_folder import out_dir_arg, run_folder
 from ccs_mj.run_progress import InsertionProgress
@@ -88,6 +88,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="your controller by import path (sets [controller] class; closed-loop cases only)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress (the simulation's bar on a terminal, the video's, the kernels' compile line)")
+    p.add_argument("--allow-plugins", action="store_true",
+                   help="let the scenario's [planner] class / [controller] class run (they name Python code; "
+                        "without this flag a scenario runs no code of its own: docs/security.md)")
     p.add_argument("--viewer", action="store_true",
                    help="show the run live in MuJoCo's viewer (needs a display; space pauses; the window stays "
                         "open at the end until closed)")
@@ -123,8 +126,12 @@ def open_loop_program(sc: S.Scenario, target: int, spec: str | None, length: flo
 def run(sc: S.Scenario | str | Path, target: int = 1, seed: int = 0, case: str = "intraop", *,
         open_loop: str | None = None, length: float | None = None, static: bool = False, disturbances: bool = True,
         out_dir: Path | None = None, options: dict[str, Any] | None = None,
-        on_tick: Callable[[Tick, Command], None] | None = None) -> RunResult:
+        on_tick: Callable[[Tick, Command], None] | None = None, allow_plugins: Consent = False) -> RunResult:
     """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given).
+
+    ``allow_plugins``: consent to the code the scenario's ``[planner] class`` / ``[controller] class``
+    name (True, or an allowlist of module names and ``.py`` paths; added to the consent in force,
+    :func:`ccs_mj.plugins.plugins_allowed`); without it such a scenario is refused before any import.
 
     ``options`` (e.g. the command line's) are recorded in the summary's ``provenance`` block;
     ``on_tick(tick, command)`` is called every control tick (e.g. ``LiveViewer.on_tick``).
@@ -136,6 +143,14 @@ def run(sc: S.Scenario | str | Path, target: int = 1, seed: int = 0, case: str =
     lists (its ``trajectories.json`` and videos must not sit beside the new log); a folder holding another
     run, or files this tool did not write under the names of its outputs, is refused; nothing else in
     the folder is touched."""
+    with plugins_allowed(allow_plugins):
+        return _run(sc, target, seed, case, open_loop=open_loop, length=length, static=static,
+                    disturbances=disturbances, out_dir=out_dir, options=options, on_tick=on_tick)
+
+
+def _run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_loop: str | None,
+         length: float | None, static: bool, disturbances: bool, out_dir: Path | None,
+         options: dict[str, Any] | None, on_tick: Callable[[Tick, Command], None] | None) -> RunResult:
     if not isinstance(sc, S.Scenario):
         sc = S.load(sc)
     if case not in CASES:
@@ -280,12 +295,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError("--planner-class / --controller-class apply to the closed-loop cases (preop, intraop); "
                         "an open-loop insertion follows its stylet program: drop them or choose --case")
     sc = with_plugin_options(sc, args.planner_class, args.controller_class)
-    readable, rest = run_identity(args)
-    out = args.out or default_out(sc.name, case, args.target, args.seed, static=args.static,
-                                  disturbances=not args.no_disturbance, rest=rest)
-    outputs = RUN_OUTPUTS if args.no_video else (*RUN_OUTPUTS, "video.mp4")
-    with run_folder(out, {"scenario": sc.name, **readable, **rest}, outputs):
-        return _run_into(args, sc, case, out)
+    # the classes named on the command line are the user's own; the file's need --allow-plugins
+    given = [p for p in (sc.plugins.planner if args.planner_class else None,
+                         sc.plugins.controller if args.controller_class else None) if p is not None]
+    allow: Consent = True if getattr(args, "allow_plugins", False) else [p.path for p in given]
+    with plugins_allowed(allow):
+        if case != "open-loop":
+            require_consent(sc)  # before the viewer opens and before any import
+        readable, rest = run_identity(args)
+        out = args.out or default_out(sc.name, case, args.target, args.seed, static=args.static,
+                                      disturbances=not args.no_disturbance, rest=rest)
+        outputs = RUN_OUTPUTS if args.no_video else (*RUN_OUTPUTS, "video.mp4")
+        with run_folder(out, {"scenario": sc.name, **readable, **rest}, outputs):
+            return _run_into(args, sc, case, out)
 
 
 def _run_into(args: argparse.Namespace, sc: S.Scenario, case: str, out: Path) -> int:

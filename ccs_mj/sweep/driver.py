@@ -15,8 +15,10 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import datetime
+import errno
 import json
 import signal
+import sys
 import threading
 import time
 from collections import Counter, deque
@@ -42,6 +44,7 @@ from ccs_mj.sweep.project import (
 from ccs_mj.sweep.table import ResultsStore
 
 MAX_DEATHS = 2  # a job that ran alone when its worker died this many times becomes an error row
+_DISK_FULL = {errno.ENOSPC, errno.EDQUOT}
 
 
 def as_sweep(sweep: Any) -> spec.Sweep:
@@ -76,7 +79,8 @@ def select(jobs: list[Job], rows: dict[str, dict[str, Any]], version: str, keep_
     return todo, kept, stale
 
 
-def _check_unique(sweep: spec.Sweep, jobs: list[Job]) -> None:
+def check_unique(sweep: spec.Sweep, jobs: list[Job]) -> None:
+    """Refuse two jobs that are the same run (UserError naming both)."""
     seen: dict[str, Job] = {}
     for j in jobs:
         if j.key in seen:
@@ -236,7 +240,8 @@ def _describe(sweep: spec.Sweep, jobs: list[Job], options: dict[str, Any] | None
 
 def run(sweep: Any, executor: Any = None, out_dir: str | Path | None = None, *, workers: int = 1,
         dask: str | None = None, save_runs: bool = False, keep_old: bool = False, retry_errors: bool = False,
-        progress: str | None = None, options: dict[str, Any] | None = None, flush_s: float = 5.0) -> Any:
+        progress: str | None = None, options: dict[str, Any] | None = None, flush_s: float = 5.0,
+        allow_plugins: Any = False) -> Any:
     """Run ``sweep`` and return its results table (a pandas DataFrame, one row per job, in job order).
 
     ``sweep``: a :class:`~ccs_mj.sweep.spec.Sweep`, a sweep file or shipped name, a parsed
@@ -245,20 +250,42 @@ def run(sweep: Any, executor: Any = None, out_dir: str | Path | None = None, *, 
     processes (1 = this process) or ``dask`` (``"local"`` or a scheduler address).
     ``out_dir``: the sweep folder (results, resume); None keeps everything in memory.
     ``progress``: "bar", "lines", "off" or None (bar on a terminal). ``options`` are recorded
-    in ``sweep.json`` (the CLI passes its arguments).
+    in ``sweep.json`` (the CLI passes its arguments). ``allow_plugins``: the user's consent to the
+    code the scenarios' ``[planner] class`` / ``[controller] class`` name (True, or an allowlist of
+    module names and ``.py`` paths; :func:`ccs_mj.plugins.plugins_allowed`), carried by every job to
+    its worker; without it such a sweep is refused before any import.
     """
     sw = as_sweep(sweep)
-    jobs = expand(sw)  # every scenario validated: errors before any work
-    _check_unique(sw, jobs)
+    jobs = expand(sw, allow_plugins=allow_plugins)  # every scenario validated: errors before any work
+    check_unique(sw, jobs)
     out = Path(out_dir) if out_dir is not None else None
+    try:
+        return _run(sw, jobs, out, executor, workers, dask, save_runs, keep_old, retry_errors, progress, options,
+                    flush_s)
+    except OSError as exc:
+        if exc.errno not in _DISK_FULL:
+            raise
+        raise UserError(f"{out}: the disk is full ({exc.strerror}{': ' + exc.filename if exc.filename else ''}); "
+                        "every finished run is kept in the folder: free some space and rerun the same command to "
+                        "resume") from None
+
+
+def _run(sw: spec.Sweep, jobs: list[Job], out: Path | None, executor: Any, workers: int, dask: str | None,
+         save_runs: bool, keep_old: bool, retry_errors: bool, progress: str | None, options: dict[str, Any] | None,
+         flush_s: float) -> Any:
     store = ResultsStore(out, sw.parameter_names)
     try:
+        previous = _previous(out, store.notes) if out is not None else {}
+        if out is not None:
+            _check_same_sweep(sw, out, previous, store.rows)
+        for line in store.notes:  # a damaged folder: what was dropped, one line each (those jobs rerun)
+            print(f"sweep {sw.name}: {line}", file=sys.stderr, flush=True)
         todo, kept, stale = select(jobs, store.rows, code_version(), keep_old, retry_errors)
         if save_runs and out is not None:
             todo = [replace(j, save_dir=str((out / "runs" / j.key).resolve())) for j in todo]
         order = [j.key for j in jobs]
         _run_todo(sw, jobs, todo, kept, stale, store, out, order, executor, workers, dask, progress, options,
-                  flush_s)
+                  flush_s, previous)
         df = store.frame(order)
     finally:
         store.close()
@@ -266,17 +293,51 @@ def run(sweep: Any, executor: Any = None, out_dir: str | Path | None = None, *, 
     return df[df["key"].isin(keys)].reset_index(drop=True) if len(df) else df
 
 
+def _previous(out: Path, notes: list[str]) -> dict[str, Any]:
+    """The folder's ``sweep.json`` (its sessions are kept in the new one); a damaged one is said and dropped."""
+    path = out / "sweep.json"
+    if not path.exists():
+        return {}
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        notes.append(f"{path}: unreadable ({type(exc).__name__}: {exc}): its session history is dropped, the file "
+                     "is rewritten")
+        return {}
+    if not isinstance(doc, dict):
+        notes.append(f"{path}: not a sweep description (a JSON {type(doc).__name__}): its session history is "
+                     "dropped, the file is rewritten")
+        return {}
+    if not isinstance(doc.get("sessions", []), list):
+        notes.append(f"{path}: 'sessions' is not a list: the session history is dropped")
+        doc = {**doc, "sessions": []}
+    return doc
+
+
+def _check_same_sweep(sw: spec.Sweep, out: Path, previous: dict[str, Any], rows: dict[str, dict[str, Any]]) -> None:
+    """Refuse to resume into a folder that holds another sweep's results (the tables would merge)."""
+    names = {str(r.get("sweep")) for r in rows.values() if r.get("sweep") is not None}
+    if isinstance(previous.get("sweep"), str):
+        names.add(previous["sweep"])
+    other = sorted(names - {sw.name})
+    kind = previous.get("kind")
+    if other or (isinstance(kind, str) and kind != sw.kind):
+        what = f"sweep '{other[0]}'" if other else f"a kind = \"{kind}\" sweep"
+        raise UserError(f"{out} holds the results of {what}, not of sweep '{sw.name}' ({sw.source}): resuming "
+                        "would merge the two tables. Give this sweep its own --out (its default is "
+                        f"renders/sweep-{sw.name}/), or, if it is the same study extended, give it that sweep's name")
+
+
 def _run_todo(sw: spec.Sweep, jobs: list[Job], todo: list[Job], kept: int, stale: int, store: ResultsStore,
               out: Path | None, order: list[str], executor: Any, workers: int, dask: str | None,
-              progress: str | None, options: dict[str, Any] | None, flush_s: float) -> None:
+              progress: str | None, options: dict[str, Any] | None, flush_s: float,
+              previous: dict[str, Any] | None = None) -> None:
     prog = Progress(sw.name, len(jobs), kept, mode=progress)
     ex = wrap(executor) if executor is not None else (make(workers, dask) if todo else None)
     session = {"started_at": _now(), "executor": ex.description if ex else "none", "to_run": len(todo),
                "kept": kept, "recomputed_other_version": stale, "status": "running"}
-    previous: dict[str, Any] = {}
+    previous = previous or {}
     if out is not None:
-        with contextlib.suppress(OSError, json.JSONDecodeError):
-            previous = json.loads((out / "sweep.json").read_text())
         _write_scenarios(out, jobs)
         doc = _describe(sw, jobs, options, session["executor"], session, previous)
         atomic_write_json(out / "sweep.json", doc)
@@ -284,6 +345,7 @@ def _run_todo(sw: spec.Sweep, jobs: list[Job], todo: list[Job], kept: int, stale
         prog.print(f"sweep {sw.name}: {stale} row(s) made by another code version are recomputed "
                    "(--keep-old keeps them)")
     t0 = time.perf_counter()
+    completed = False
     try:
         if ex is not None and todo:
             with _sigterm_as_interrupt():
@@ -297,11 +359,21 @@ def _run_todo(sw: spec.Sweep, jobs: list[Job], todo: list[Job], kept: int, stale
         session["status"] = "complete"
         if ex is not None:
             ex.close()
+        completed = True
     finally:
-        store.flush(order)
+        failed: list[OSError] = []  # a full disk: each step still tried, the first error raised after
+        try:
+            store.flush(order)
+        except OSError as exc:
+            failed.append(exc)
         prog.close()
         if out is not None:
             session.update(finished_at=_now(), wall_time_s=time.perf_counter() - t0, ran=prog.done,
                            errors=prog.errors)
-            atomic_write_json(out / "sweep.json", _describe(sw, jobs, options, session["executor"], session,
-                                                            previous))
+            try:
+                atomic_write_json(out / "sweep.json", _describe(sw, jobs, options, session["executor"], session,
+                                                                previous))
+            except OSError as exc:
+                failed.append(exc)
+        if failed and completed:  # else the exception under way says what happened
+            raise failed[0]

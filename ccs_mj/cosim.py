@@ -81,7 +81,9 @@ class Commander(Protocol):
     insertion s mm, stylet extension δ mm, stylet angle θ rad] and their rates ``qd_ref`` [mm/s,
     mm/s, rad/s] (the PD servo inside ``mj_step`` tracks both), the point it is steering to
     (``desired`` [mm], logged, or None) and ``stop`` (a reason string ends the run after this
-    tick). Joint ranges and rate limits are the robot's (:func:`ccs_mj.robot.plant.robot_joint_limits`).
+    tick). Joint ranges and rate limits are the robot's (:func:`ccs_mj.robot.plant.robot_joint_limits`):
+    the loop passes every command through :class:`ccs_mj.robot.plant.ReferenceLimiter`, which ramps a
+    reference beyond them at the rate limit and clamps it to the range (``summary.json`` ``joint_limits``).
     Optional: ``report(log) -> dict`` (fields added to ``summary.json``) and ``log_arrays() -> dict``
     (arrays added to ``log.npz``). The built-ins are :class:`ccs_mj.open_loop.OpenLoopProgram` and
     :class:`ccs_mj.tracker.ChainedTracker`.
@@ -188,6 +190,7 @@ class _Run:
                             fixed={"t": self.times, "target": self.target_at, "obstacles": self.obstacles_at})
         self.q = np.array([*setup.entry, 0.0, 0.0])
         self.joints, _ = plant.read_joints(sim)
+        self.limiter = plant.ReferenceLimiter(sim.limits, setup.control_dt, self.joints)
         self.stop_reason = "max_time"
         ob = env.obstacles
         vmax = 2.0 * math.pi * ob.amplitude / ob.period if len(ob.p0) else np.zeros(0)
@@ -242,6 +245,7 @@ class _Run:
             "observation_error_mm": _observation_error(log),
             "k_estimate": _k_estimate(log, self.setup.needle_k * self.setup.tissue.k_scale),
             "mujoco_warnings": plant.warnings(self.sim),
+            "joint_limits": self.limiter.report(),
         }
         report = getattr(self.commander, "report", None)
         if report is not None and len(log["t"]):
@@ -352,6 +356,7 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     q, joints = run.q, run.joints
     j_prev = [float(v) for v in joints]  # the last tick's joints as floats (the tip model's fast path)
     monitor = run.monitor
+    limiter = run.limiter
     for i in range(max_ticks + 1):
         t = run.t = i * dt
         obs = obs_all[i]
@@ -392,8 +397,10 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         k_est = None if ekf is None else ekf.k_estimate
         tick = Tick(i, t, known, joints, rates, obs_known, radius, tgt_known, k_est)
         cmd = yield tick
+        # every commander's references pass this one boundary (ranges and rate limits); logged as sent
+        q_ref, qd_ref = limiter.apply(cmd.q_ref, cmd.qd_ref)
         # the columns of rec.fields, in order (t, target and obstacles are fixed columns)
-        row = (q[:5], q[5:], joints, cmd.q_ref, sim.data.actuator_force[sim.act_ids], offset_total,
+        row = (q[:5], q[5:], joints, q_ref, sim.data.actuator_force[sim.act_ids], offset_total,
                nan3 if cmd.desired is None else cmd.desired, tip_min, shaft_min)
         if ekf is not None:
             row += (nan5 if sensed is None else sensed, known[:5])
@@ -416,7 +423,7 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
             return
         if i == max_ticks:
             return
-        io.write(cmd.q_ref, cmd.qd_ref, jl[0], q, tissue)
+        io.write(q_ref, qd_ref, jl[0], q, tissue)
         if moving or i == 0:
             io.write_scene(obs, tgt_now)
         plant.step(sim, n_sub)

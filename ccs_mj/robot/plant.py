@@ -90,6 +90,81 @@ def read_joint_limits(model: mujoco.MjModel) -> JointLimits:
                        float(units.m_to_mm(rate(JOINT_NAMES[1]))), rate(JOINT_NAMES[2]))
 
 
+class ReferenceLimiter:
+    """The one boundary between a commander and the servo: joint references kept to the robot's ranges
+    and rate limits, whoever sends them (needle units: ``[s mm, δ mm, θ rad]``, rates per s).
+
+    A command is the reference ``q`` at the start of the tick and its rate ``q̇`` over the tick (the
+    servo ramps its reference from ``q`` to ``q + q̇·dt``). It passes unchanged when it continues the
+    reference where the last tick's ramp ended (within :data:`SLACK`), ``|q̇|`` is within the rate
+    limit and the ramp stays in the joint's range: the built-in commanders' references always do, so
+    their runs are the same numbers with or without this boundary. Otherwise the joint's reference
+    ramps from where it is towards the command's end point ``q + q̇·dt``, clamped to the range, at no
+    more than the rate limit (``slewed_ticks`` counts the ticks where a joint's motion was limited,
+    ``clamped_ticks`` those where a commanded end point lay outside a joint's range). The stylet
+    rotation has no range and, in the shipped model, no rate limit: it passes as given (the servo
+    unwraps it near the measured angle); with a finite rate it is slewed as the slides are.
+    """
+
+    SLACK = 1e-9  # [mm or rad]: what float rounding of a continued reference may differ by
+    RATE_SLACK = 1e-9  # relative: what float rounding of a rate at the limit may exceed it by
+
+    def __init__(self, limits: JointLimits, dt: float, q0: Sequence[float]) -> None:
+        self.dt = float(dt)
+        inf = math.inf
+        self._lo = [limits.cannula_mm[0], limits.stylet_mm[0], -inf]
+        self._hi = [limits.cannula_mm[1], limits.stylet_mm[1], inf]
+        self._rate = [limits.cannula_rate_mm_s, limits.stylet_rate_mm_s, limits.rotation_rate_rad_s]
+        self._rate_ok = [r * (1.0 + self.RATE_SLACK) for r in self._rate]
+        # the joints this boundary acts on: the rotation only when it has a rate limit
+        self._joints = [i for i in range(3) if i < 2 or math.isfinite(self._rate[i])]
+        self._end = [float(v) for v in q0]  # where each joint's reference ramp ends now
+        self.slewed_ticks = 0
+        self.clamped_ticks = 0
+
+    def apply(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The references to send for ``(q_ref, qd_ref)``: the same objects when they are within the
+        limits, else new arrays. ValueError on a non-finite reference."""
+        q = q_ref.tolist() if isinstance(q_ref, np.ndarray) else [float(v) for v in q_ref]
+        qd = np.asarray(qd_ref, float).tolist()
+        dt, end, slack = self.dt, self._end, self.SLACK
+        changed = slewed = clamped = False
+        for i in self._joints:
+            qi, vi, e = q[i], qd[i], end[i]
+            lo, hi, r = self._lo[i], self._hi[i], self._rate[i]
+            if i == 2 and abs(qi - e) > math.pi:
+                qi = pd.unwrap_near(qi, e)
+            g = qi + vi * dt
+            if (abs(qi - e) <= slack and abs(vi) <= self._rate_ok[i]
+                    and lo - slack <= qi <= hi + slack and lo - slack <= g <= hi + slack):
+                end[i] = g
+                continue
+            if not (math.isfinite(qi) and math.isfinite(vi)):
+                raise ValueError(f"joint reference {JOINT_NAMES[i]} must be finite, got q = {qi!r}, "
+                                 f"q̇ = {vi!r}")
+            if not lo <= g <= hi:
+                g = min(max(g, lo), hi)
+                clamped = True
+            v = (g - e) / dt
+            if abs(v) > r:
+                v = math.copysign(r, v)
+                slewed = True
+            elif abs(qi - e) > slack or abs(vi) > self._rate_ok[i]:
+                slewed = True
+            q[i], qd[i] = e, v
+            end[i] = e + v * dt
+            changed = True
+        if not changed:
+            return q_ref, qd_ref
+        self.slewed_ticks += slewed
+        self.clamped_ticks += clamped
+        return np.array(q), np.array(qd)
+
+    def report(self) -> dict[str, int]:
+        """``summary.json``'s ``joint_limits``: the ticks whose references this boundary changed."""
+        return {"slewed_ticks": self.slewed_ticks, "clamped_ticks": self.clamped_ticks}
+
+
 @functools.lru_cache(maxsize=1)
 def robot_joint_limits() -> JointLimits:
     """Joint limits of the shipped robot (compiles ``scene.xml`` once per process)."""

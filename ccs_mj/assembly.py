@@ -64,9 +64,12 @@ def environment_from_scenario(sc: Scenario, target_index: int, rng: np.random.Ge
     tgt = sc.target(target_index)
     still = Motion(0.0, 1.0)
     obs_m = [still if static else o.motion for o in sc.obstacles]
-    obstacles = MovingPoints.create(np.array([o.center for o in sc.obstacles], float).reshape(-1, 3),
-                                    obs_m, t_max, rng)
-    target = MovingPoints.create(np.array([tgt.position]), [still if static else tgt.motion], t_max, rng)
+    try:
+        obstacles = MovingPoints.create(np.array([o.center for o in sc.obstacles], float).reshape(-1, 3),
+                                        obs_m, t_max, rng)
+        target = MovingPoints.create(np.array([tgt.position]), [still if static else tgt.motion], t_max, rng)
+    except ValueError as exc:  # too many directions for the run (checked on load for the moving case)
+        raise ScenarioError(f"{sc.source}: [sim] max_time: {exc}") from None
     return Environment(obstacles, np.array([o.radius for o in sc.obstacles], float), target, tgt.tolerance)
 
 

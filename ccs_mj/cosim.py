@@ -165,6 +165,33 @@ def build_plant(setup: CosimSetup, env: Environment) -> plant.SimModel:
     return sim
 
 
+TRUTH_CHUNK_VALUES = 1 << 18
+"""Obstacle-centre values (floats, 2 MB) the truth is computed ahead at once: its memory bound."""
+LOG_FIRST_TICKS = 4096
+"""Rows the log holds at first; it doubles as the run reaches them, never past ``max_time``."""
+
+
+class Truth:
+    """The obstacle centres (M, 3) and the target (3,) of every tick [mm, world frame], computed a chunk
+    of ticks ahead (eq. 23 at ``t = i·control_dt``): memory grows with the obstacles, not with
+    ``max_time``. The values are those of one ``at_many`` over the whole run (each row is computed on
+    its own). Each chunk is a new array, so a :class:`Tick` keeps its own rows."""
+
+    def __init__(self, env: Environment, dt: float, max_ticks: int) -> None:
+        self.env, self.dt, self.n = env, dt, max_ticks + 1
+        self.chunk_ticks = max(1, min(self.n, TRUTH_CHUNK_VALUES // max(1, 3 * len(env.obstacle_radius))))
+        self.start = self.stop = 0
+        self.obstacles = np.zeros((0, len(env.obstacle_radius), 3))
+        self.target = np.zeros((0, 3))
+
+    def load(self, i: int) -> None:
+        """Compute the chunk that starts at tick ``i``."""
+        self.start, self.stop = i, min(i + self.chunk_ticks, self.n)
+        times = np.arange(self.start, self.stop) * self.dt
+        self.obstacles = self.env.obstacles.at_many(times)
+        self.target = self.env.target.at_many(times)[:, 0]
+
+
 class _Run:
     """The state of one run that its summary and its log are made from."""
 
@@ -175,19 +202,16 @@ class _Run:
         self.world = world
         self.meta, self.setup_s = meta, setup_s
         m = len(env.obstacle_radius)
-        # the truth of every tick is known ahead: time, obstacle centres and target (world frame, mm)
+        # the truth of every tick, a chunk ahead: obstacle centres and target (world frame, mm)
         self.max_ticks = int(round(setup.max_time / setup.control_dt))
-        self.times = np.arange(self.max_ticks + 1) * setup.control_dt
-        self.obstacles_at = env.obstacles.at_many(self.times)
-        self.target_at = env.target.at_many(self.times)[:, 0]
+        self.truth = Truth(env, setup.control_dt, self.max_ticks)
         self.rec = Recorder({"t": (), "tip": (5,), "delta": (2,), "joints": (3,), "joints_ref": (3,),
                              "joint_force": (3,), "disturbance_offset": (3,), "target": (3,),
                              "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": (),
                              **({"tip_measured": (5,), "tip_estimate": (5,)} if setup.sensing.filtered else {}),
                              **({"k_estimate": ()} if setup.sensing.estimate_k else {}),
                              **({} if world is None else {"obstacles_observed": (m, 3), "target_observed": (3,)})},
-                            capacity=self.max_ticks + 1,
-                            fixed={"t": self.times, "target": self.target_at, "obstacles": self.obstacles_at})
+                            capacity=min(self.max_ticks + 1, LOG_FIRST_TICKS), max_rows=self.max_ticks + 1)
         self.q = np.array([*setup.entry, 0.0, 0.0])
         self.joints, _ = plant.read_joints(sim)
         self.limiter = plant.ReferenceLimiter(sim.limits, setup.control_dt, self.joints)
@@ -350,7 +374,8 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     io = plant.tick_io(sim)
     tissue = setup.tissue
     next_dist_depth = dist.depths[0] if dist.depths else math.inf
-    obs_all, tgt_all = run.obstacles_at, run.target_at
+    truth = run.truth
+    obs_all, tgt_all, chunk0, chunk_end = truth.obstacles, truth.target, 0, 0
     moving = bool(env.obstacles.amplitude.any() or env.target.amplitude.any())
     offset_total = np.zeros(3)
     q, joints = run.q, run.joints
@@ -359,8 +384,11 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     limiter = run.limiter
     for i in range(max_ticks + 1):
         t = run.t = i * dt
-        obs = obs_all[i]
-        tgt_now = tgt_all[i]
+        if i >= chunk_end:
+            truth.load(i)
+            obs_all, tgt_all, chunk0, chunk_end = truth.obstacles, truth.target, truth.start, truth.stop
+        obs = obs_all[i - chunk0]
+        tgt_now = tgt_all[i - chunk0]
         jl, rl = io.read()
         joints_new, rates = np.array(jl), np.array(rl)
         if i > 0:
@@ -399,8 +427,8 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         cmd = yield tick
         # every commander's references pass this one boundary (ranges and rate limits); logged as sent
         q_ref, qd_ref = limiter.apply(cmd.q_ref, cmd.qd_ref)
-        # the columns of rec.fields, in order (t, target and obstacles are fixed columns)
-        row = (q[:5], q[5:], joints, q_ref, sim.data.actuator_force[sim.act_ids], offset_total,
+        # the columns of rec.fields, in order
+        row = (t, q[:5], q[5:], joints, q_ref, sim.data.actuator_force[sim.act_ids], offset_total, tgt_now, obs,
                nan3 if cmd.desired is None else cmd.desired, tip_min, shaft_min)
         if ekf is not None:
             row += (nan5 if sensed is None else sensed, known[:5])

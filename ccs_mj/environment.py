@@ -47,6 +47,19 @@ class Disturbance:
     magnitude: float = 0.0  # [mm]
 
 
+MAX_DIRECTIONS = 10_000_000
+"""Motion directions a run may draw up front (bodies × half periods of the shortest period up to
+``t_max``; 240 MB): the limit that remains of moving bodies × ``max_time``."""
+
+
+def direction_count(n_bodies: int, periods: list[float], t_max: float) -> int:
+    """The directions :meth:`MovingPoints.create` draws for ``n_bodies`` with these ``periods`` [s] up to
+    ``t_max`` [s]: one per body and half period of the shortest period, plus two."""
+    if not n_bodies:
+        return 0
+    return n_bodies * (int(math.ceil(2.0 * t_max / min(periods))) + 2)
+
+
 def random_direction(rng: np.random.Generator) -> np.ndarray:
     """A unit vector P(θ1, θ2) with direction uniform on the sphere."""
     theta1 = rng.uniform(-math.pi, math.pi)
@@ -70,7 +83,12 @@ class MovingPoints:
         p0 = np.asarray(p0, float).reshape(-1, 3)
         amp = np.array([m.amplitude_mm for m in motions], float)
         per = np.array([m.period_s for m in motions], float)
-        halves = int(math.ceil(2.0 * t_max / per.min())) + 2 if len(per) else 1
+        count = direction_count(len(p0), per.tolist(), t_max)
+        if count > MAX_DIRECTIONS:
+            raise ValueError(f"{len(p0)} moving bodies up to t = {t_max:g} s with a shortest period of "
+                             f"{per.min():g} s need {count:,} motion directions drawn up front, more than the "
+                             f"{MAX_DIRECTIONS:,} allowed: shorten max_time, lengthen the periods or use fewer bodies")
+        halves = count // len(p0) if len(per) else 1
         dirs = np.array([[random_direction(rng) for _ in range(halves)] for _ in range(len(p0))])
         return cls(p0, amp, per, dirs.reshape(len(p0), halves, 3))
 

@@ -94,19 +94,25 @@ class Recorder:
     """
 
     def __init__(self, shapes: dict[str, tuple[int, ...]], capacity: int = 1024,
-                 fixed: dict[str, np.ndarray] | None = None) -> None:
+                 fixed: dict[str, np.ndarray] | None = None, max_rows: int | None = None) -> None:
         self._shapes = shapes
         self._fixed = dict(fixed or {})
         self.fields = tuple(k for k in shapes if k not in self._fixed)
         self._n = 0
-        # rows the fixed columns cover (the store never holds more)
-        self._rows = min((len(v) for v in self._fixed.values()), default=None)
+        # rows the fixed columns cover, or ``max_rows`` (the store never holds more)
+        self._rows = min([len(v) for v in self._fixed.values()] + ([] if max_rows is None else [max_rows]),
+                         default=None)
         self._cap = max(16, capacity) if self._rows is None else max(1, min(capacity, self._rows))
         self._buf = {k: np.full((self._cap, *shapes[k]), np.nan) for k in self.fields}
         self._cols = list(self._buf.values())
 
     def __len__(self) -> int:
         return self._n
+
+    @property
+    def capacity(self) -> int:
+        """Rows allocated now (they double as rows are appended)."""
+        return self._cap
 
     def append(self, *values: Any) -> None:
         """One row: a value per column of :attr:`fields`, in that order."""
@@ -119,7 +125,7 @@ class Recorder:
 
     def _grow(self) -> None:
         if self._rows is not None and self._n >= self._rows:
-            raise ValueError(f"row {self._n} is past the {self._rows} rows of the fixed columns")
+            raise ValueError(f"row {self._n} is past the {self._rows} rows of the fixed columns or max_rows")
         self._cap = 2 * self._cap if self._rows is None else min(2 * self._cap, self._rows)
         for k, b in self._buf.items():
             nb = np.full((self._cap, *self._shapes[k]), np.nan)
@@ -132,8 +138,46 @@ class Recorder:
         return {k: (self._fixed[k] if k in self._fixed else self._buf[k])[:n].copy() for k in self._shapes}
 
 
+MAX_LOG_BYTES = 8 << 30
+"""The largest ``log.npz`` a reader loads: the arrays its members declare, 8 GiB in all (a paper run's
+log is about 10 MB; 1,000 obstacles over 400 s about 1 GB)."""
+
+
+def _check_npz_sizes(data: bytes, path: Path) -> None:
+    """Refuse an ``.npz`` whose members declare more than :data:`MAX_LOG_BYTES`, or more than they hold
+    (a zip bomb or a lying header), from the zip directory and the ``.npy`` headers alone."""
+    import io
+    import zipfile
+
+    from ccs_mj.errors import UserError
+
+    total = 0
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        if len(z.infolist()) > 10_000:
+            raise UserError(f"{path}: {len(z.infolist()):,} members, more than any run log has: it is not a run "
+                            "log; rerun 'ccs-mj run'")
+        for info in z.infolist():
+            with z.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                               else np.lib.format.read_array_header_2_0)
+                shape, _, dtype = read_header(f, max_header_size=10_000)
+                header = f.tell()
+            size = math.prod(int(n) for n in shape) * dtype.itemsize
+            name = info.filename.removesuffix(".npy")
+            if dtype.hasobject or size > info.file_size - header:
+                raise UserError(f"{path}: array '{name}' declares shape {shape} of {dtype} ({size:,} bytes) but "
+                                f"its member holds {info.file_size - header:,}: the file is corrupted or not a run "
+                                "log; rerun 'ccs-mj run'")
+            total += size
+            if total > MAX_LOG_BYTES:
+                raise UserError(f"{path}: its arrays declare more than {MAX_LOG_BYTES >> 30} GiB (array '{name}' "
+                                f"has shape {shape}): larger than any run log this reader loads "
+                                "(ccs_mj.runlog.MAX_LOG_BYTES)")
+
+
 def load_log(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Read ``log.npz`` and ``summary.json`` of a run directory."""
+    """Read ``log.npz`` and ``summary.json`` of a run directory (sizes checked first: :data:`MAX_LOG_BYTES`)."""
     run_dir = Path(run_dir)
     log_path, sum_path = run_dir / "log.npz", run_dir / "summary.json"
     if not log_path.is_file():
@@ -146,8 +190,11 @@ def load_log(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     try:
         import io
 
+        _check_npz_sizes(data, log_path)
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             log = {k: z[k] for k in z.files}
+    except UserError:
+        raise
     except Exception as exc:  # empty, truncated, not a zip, a pickled object, a bad member
         raise UserError(f"{log_path} is not a readable run log ({type(exc).__name__}: {exc}); it is empty, "
                         "truncated or corrupted: rerun 'ccs-mj run' into this folder") from None
@@ -158,6 +205,9 @@ def load_log(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise UserError(f"{sum_path} is not valid JSON ({exc}): it is corrupted; delete it (the log alone "
                             "can be rendered) or rerun 'ccs-mj run'") from None
+        except RecursionError:
+            raise UserError(f"{sum_path} nests its values too deeply to be a run summary: it is corrupted; "
+                            "delete it (the log alone can be rendered) or rerun 'ccs-mj run'") from None
         if not isinstance(summary, dict):
             raise UserError(f"{sum_path} must hold a JSON object, got {type(summary).__name__}: delete it or "
                             "rerun 'ccs-mj run'")

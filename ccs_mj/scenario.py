@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ccs_mj.controllers.pd import JOINT_NAMES, PDGains
-from ccs_mj.environment import Disturbance, Motion
+from ccs_mj.environment import MAX_DIRECTIONS, Disturbance, Motion, direction_count
 from ccs_mj.errors import ScenarioError
 from ccs_mj.open_loop import ProgramStep
 from ccs_mj.planning.params import PlannerParams
@@ -374,6 +374,7 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
     obstacles = _parse_obstacles(ctx, raw, needle, entry, targets)
     dist = _parse_disturbance(ctx, raw)
     sim = _parse_sim(ctx, raw)
+    _check_run_size(ctx, obstacles, targets, sim)
     pl = _table(ctx, "planner", raw.get("planner", {}), {f.name for f in fields(PlannerParams)} | PLUGIN_KEYS)
     ct = _table(ctx, "controller", raw.get("controller", {}), TrackerParams.keys() | PLUGIN_KEYS)
     plugins = Plugins(_plugin(ctx, "planner", pl, base), _plugin(ctx, "controller", ct, base))
@@ -493,6 +494,26 @@ def _parse_obstacles(ctx: _Ctx, raw: dict, needle: Needle, entry: Entry,
                                f"tolerance {tgt.tolerance} mm): move it away or shrink it")
         obstacles.append(ob)
     return tuple(obstacles)
+
+
+MAX_OBSTACLES = 1000
+"""Obstacles a scenario may have: the run logs every obstacle's centre every tick (24 bytes each)."""
+
+
+def _check_run_size(ctx: _Ctx, obstacles: tuple[Obstacle, ...], targets: tuple[Target, ...], sim: Sim) -> None:
+    """The limits that remain of obstacles × ``max_time``, checked before any work."""
+    if len(obstacles) > MAX_OBSTACLES:
+        raise ctx.fail("obstacles", f"has {len(obstacles)} obstacles, more than the {MAX_OBSTACLES} a run logs "
+                       "every tick: merge small ones into larger spheres or split the scene")
+    periods = [o.motion.period_s for o in obstacles]
+    for label, n, per in (("obstacles", len(obstacles), periods),
+                          ("targets", 1, [min(t.motion.period_s for t in targets)])):
+        count = direction_count(n, per, sim.max_time) if per else 0
+        if count > MAX_DIRECTIONS:
+            raise ctx.fail("sim.max_time", f"{sim.max_time:g} s with {n} moving {label} of shortest period "
+                           f"{min(per):g} s needs {count:,} motion directions drawn up front (one per half period, "
+                           f"eq. 23), more than the {MAX_DIRECTIONS:,} allowed: shorten max_time, lengthen the "
+                           "periods or use fewer obstacles")
 
 
 def _parse_disturbance(ctx: _Ctx, raw: dict) -> Disturbance:

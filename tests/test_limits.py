@@ -125,3 +125,127 @@ def test_a_jump_becomes_a_ramp_at_the_rate_limit_and_the_range_clamps_it():
     assert b.report() == {"slewed_ticks": 2, "clamped_ticks": 2}
     with pytest.raises(ValueError, match="cannula_translation"):
         b.apply(np.array([math.nan, 0.0, 0.0]), np.zeros(3))
+
+
+# -- memory grows with what the run reached -------------------------------------------------------
+
+def _many_obstacles(n: int, max_time: float) -> dict:
+    import copy
+
+    from ccs_mj import scenario as S
+
+    raw = copy.deepcopy(S.load("paper").raw)
+    rng = np.random.default_rng(1)
+    obs = []
+    while len(obs) < n:
+        c = [float(rng.uniform(20, 180)), float(rng.uniform(-90, 90)), float(rng.uniform(-90, 90))]
+        if abs(c[1]) > 30 or abs(c[2]) > 30:
+            obs.append({"center": c, "radius": 0.5, "motion": {"amplitude": 0.5, "period": 50.0}})
+    raw["obstacles"] = obs
+    raw["sim"]["max_time"] = max_time
+    return raw
+
+
+def test_a_long_run_with_many_obstacles_computes_the_truth_and_the_log_in_bounded_chunks():
+    from ccs_mj import scenario as S
+    from ccs_mj.assembly import cosim_setup, disturbances_from_scenario, environment_from_scenario
+    from ccs_mj.cosim import LOG_FIRST_TICKS, TRUTH_CHUNK_VALUES, Command, Cosim
+
+    sc = S.from_dict(_many_obstacles(200, 1e4), source="many", name="many")  # 10⁶ ticks × 200 obstacles
+    rng = np.random.default_rng(0)
+    env = environment_from_scenario(sc, 1, rng)
+    cs = Cosim(cosim_setup(sc), env, disturbances_from_scenario(sc, rng, False))
+    tick = cs.start()
+    hold = Command(np.zeros(3), np.zeros(3))
+    chunk = cs.run.truth.chunk_ticks
+    for _ in range(chunk + 5):  # into the second chunk
+        tick = cs.step(hold)
+    truth = cs.run.truth
+    assert truth.obstacles.size <= TRUTH_CHUNK_VALUES and truth.start == chunk
+    assert cs.run.rec.capacity <= LOG_FIRST_TICKS
+    want = env.obstacles.at_many(np.array([tick.index * sc.sim.control_dt]))[0]
+    assert np.array_equal(tick.obstacles, want)  # the same numbers as one table over the run
+    log = cs.result().log
+    assert np.array_equal(log["obstacles"][chunk - 1], env.obstacles.at_many(np.array([(chunk - 1) * 0.01]))[0])
+
+
+def test_the_limits_that_remain_are_checked_on_load(tmp_path, capsys):
+    from tests.test_malformed import _check, _run, dump_toml
+
+    cases = [(_many_obstacles(1001, 10.0), "[obstacles]"),
+             ({**_many_obstacles(3, 1e5), "obstacles": [{"center": [50.0, 40.0, 0.0], "radius": 1.0,
+                                                         "motion": {"amplitude": 1.0, "period": 1e-3}}]},
+              "[sim.max_time]")]
+    for raw, key in cases:
+        path = tmp_path / "big.toml"
+        path.write_text(dump_toml(raw))
+        code, err = _run(["run", "--scenario", str(path), "--no-video", "--out", str(tmp_path / "o")], capsys)
+        _check(code, err, str(path), key)
+
+
+# -- run logs that ccs-mj render refuses --------------------------------------------------------
+
+def _log_with(**over) -> bytes:
+    import io
+
+    n = 20
+    arrays = dict(t=np.linspace(0, 1, n), tip=np.zeros((n, 5)), joints=np.zeros((n, 3)), joints_ref=np.zeros((n, 3)),
+                  target=np.ones((n, 3)), obstacles=np.zeros((n, 1, 3)), obstacle_radius=np.ones(1))
+    arrays.update(over)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _tip_with(row: int, value: float) -> np.ndarray:
+    tip = np.zeros((20, 5))
+    tip[row, 1] = value
+    return tip
+
+
+def _zip_bomb() -> bytes:
+    """A few hundred bytes whose member declares a (10¹², 3) float array."""
+    import io
+    import zipfile
+
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (10**12, 3)})
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("t.npy", header.getvalue() + b"\0" * 64)
+    return buf.getvalue()
+
+
+RENDER_CASES = [
+    ("tip-nan", _log_with(tip=_tip_with(7, math.nan)), None, ("log.npz", "'tip' row 7")),
+    ("tip-inf", _log_with(tip=_tip_with(3, math.inf)), None, ("log.npz", "'tip' row 3")),
+    ("tip-1e300", _log_with(tip=_tip_with(11, 1e300)), None, ("log.npz", "'tip' row 11")),
+    ("obstacles-nan", _log_with(obstacles=np.full((20, 1, 3), math.nan)), None, ("log.npz", "'obstacles' row 0")),
+    ("zip-bomb", _zip_bomb(), None, ("log.npz", "'t'", "declares")),
+    ("summary-diameter-string", _log_with(), b'{"needle_diameter_mm": "thin"}', ("summary.json", "needle_diameter_mm")),
+    ("summary-diameter-1e999", _log_with(), b'{"needle_diameter_mm": 1e999}', ("summary.json", "needle_diameter_mm")),
+    ("summary-supervisor-string", _log_with(), b'{"supervisor": "yes"}', ("summary.json", "supervisor")),
+    ("summary-collision-t-string", _log_with(), b'{"collision": {"t_s": "x"}}', ("summary.json", "collision.t_s")),
+    ("summary-deep", _log_with(), b"[" * 100_000 + b"]" * 100_000, ("summary.json", "nests")),
+]
+
+
+@pytest.mark.parametrize("log, summary, fragments", [c[1:] for c in RENDER_CASES], ids=[c[0] for c in RENDER_CASES])
+def test_render_refuses_a_bad_run_log(tmp_path, capsys, log, summary, fragments):
+    from tests.test_malformed import _check, _run, _run_log
+
+    d = _run_log(tmp_path, log, summary)
+    code, err = _run(["render", str(d), "--out", str(tmp_path / "v.mp4")], capsys)
+    _check(code, err, *fragments)
+
+
+@pytest.mark.parametrize("argv, option", [(["--width", "-10"], "--width"), (["--width", "0"], "--width"),
+                                          (["--height", "100000"], "--height"), (["--fps", "0"], "--fps"),
+                                          (["--fps", "nan"], "--fps"), (["--duration", "-1"], "--duration"),
+                                          (["--speed", "inf"], "--speed"), (["--msaa", "-1"], "--msaa")])
+def test_render_refuses_bad_sizes_and_rates(tmp_path, capsys, argv, option):
+    from tests.test_malformed import _check, _run, _run_log
+
+    d = _run_log(tmp_path, _log_with(), None)
+    code, err = _run(["render", str(d), "--out", str(tmp_path / "v.mp4"), *argv], capsys)
+    _check(code, err, option)

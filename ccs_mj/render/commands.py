@@ -43,9 +43,30 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
                         "(trajectories.json), or a 'candidates' array (K x P x 3 mm, NaN-padded) from NPZ")
 
 
+MAX_IMAGE_PX = 8192  # a side of a rendered image [px] (MuJoCo's offscreen buffer and the encoder)
+
+
+def _check_render_numbers(args: argparse.Namespace) -> None:
+    """``--width``/``--height`` whole pixels in [16, MAX_IMAGE_PX]; ``--fps``, ``--duration``, ``--speed``
+    finite and > 0 (within sane bounds); ``--msaa`` in [0, 16]: a UserError naming the option."""
+    import math
+
+    for opt, v in (("--width", args.width), ("--height", args.height)):
+        if v is not None and not 16 <= v <= MAX_IMAGE_PX:
+            raise UserError(f"{opt} {v} px must be between 16 and {MAX_IMAGE_PX} px (omit it for the layout's "
+                            "default)")
+    for opt, v, hi in (("--fps", args.fps, 240.0), ("--duration", args.duration, 1e5), ("--speed", args.speed, 1e6)):
+        if v is not None and not (math.isfinite(v) and 0 < v <= hi):
+            raise UserError(f"{opt} {v:g} must be a number > 0 and <= {hi:g}")
+    if not 0 <= args.msaa <= 16:
+        raise UserError(f"--msaa {args.msaa} must be between 0 (off) and 16")
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     """Render a run directory to a video."""
     from ccs_mj.render.video import render_run
+
+    _check_render_numbers(args)
 
     cand = args.candidates
     if isinstance(cand, str):

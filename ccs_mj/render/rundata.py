@@ -36,6 +36,49 @@ def _arr(log: dict[str, np.ndarray], key: str, shape_tail: tuple[int, ...], n: i
     return a
 
 
+# |a coordinate| a run log may hold [mm] (the scenario's own bound, ccs_mj.scenario.COORD_MAX)
+LOG_COORD_MAX = 1e5
+
+
+def _check_finite(key: str, a: np.ndarray) -> None:
+    """``a`` finite and within :data:`LOG_COORD_MAX` in magnitude, else UserError naming the key and row."""
+    bad = ~np.isfinite(a) | (np.abs(np.nan_to_num(a, nan=0.0, posinf=np.inf)) > LOG_COORD_MAX)
+    if np.any(bad):
+        row = int(np.argwhere(bad)[0][0]) if a.ndim else 0
+        v = a[row] if a.ndim else a
+        raise UserError(f"run log '{key}' row {row} holds {np.asarray(v).tolist()}: not a finite value within "
+                        f"{LOG_COORD_MAX:g} in magnitude; the log is corrupted: rerun 'ccs-mj run'")
+
+
+# summary.json fields the renderer reads, checked on load
+_SUMMARY_NUMBERS = ("needle_diameter_mm", "target_radius_mm", "target_tolerance_mm")
+_SUMMARY_TABLES = ("supervisor", "collision")
+
+
+def check_summary(summary: dict[str, Any]) -> None:
+    """The ``summary.json`` fields the renderer reads have their types (UserError names the field)."""
+    def number(key: str, v: Any, lo: float, hi: float) -> None:
+        if v is None:
+            return
+        if isinstance(v, bool) or not isinstance(v, int | float) or not (lo < float(v) <= hi):
+            raise UserError(f"'{key}' must be a number in ({lo:g}, {hi:g}], got {v!r}: the file is "
+                            "corrupted; delete it (the log alone can be rendered) or rerun 'ccs-mj run'")
+
+    for key in _SUMMARY_NUMBERS:
+        number(key, summary.get(key), 0.0, 1e3)
+    for key in _SUMMARY_TABLES:
+        v = summary.get(key)
+        if v is not None and not isinstance(v, dict):
+            raise UserError(f"'{key}' must be an object or null, got {type(v).__name__}: the file "
+                            "is corrupted; delete it (the log alone can be rendered) or rerun 'ccs-mj run'")
+    number("supervisor.pauses", (summary.get("supervisor") or {}).get("pauses"), -1.0, 1e12)
+    number("collision.t_s", (summary.get("collision") or {}).get("t_s"), -1.0, 1e12)
+    dist = summary.get("disturbances_applied")
+    if dist is not None and not isinstance(dist, list):
+        raise UserError(f"'disturbances_applied' must be a list or null, got {type(dist).__name__}: "
+                        "delete the file (the log alone can be rendered) or rerun 'ccs-mj run'")
+
+
 @dataclass(frozen=True, eq=False)
 class RunData:
     """The parts of a run log the renderer uses (mm, s, rad; world = needle frame).
@@ -85,8 +128,12 @@ class RunData:
         failed = np.asarray(log.get("replan_failed_t", np.zeros(0)), dtype=float).reshape(-1)
         clear = {k: _arr(log, k, (), n, required=False) for k in ("tip_clearance", "shaft_clearance")}
         clear = {k: (v if v is not None and v.ndim == 1 else None) for k, v in clear.items()}
-        return cls(t=t, tip=tip[:, :3].copy(), joints=_arr(log, "joints", (3,), n),
-                   target=_arr(log, "target", (3,), n), obstacles=obstacles, obstacle_radius=radius,
+        joints, target = _arr(log, "joints", (3,), n), _arr(log, "target", (3,), n)
+        for key, a in (("tip", tip[:, :3]), ("joints", joints), ("target", target),
+                       ("obstacles", obstacles), ("obstacle_radius", radius)):
+            _check_finite(key, a)
+        return cls(t=t, tip=tip[:, :3].copy(), joints=joints,
+                   target=target, obstacles=obstacles, obstacle_radius=radius,
                    desired=desired, replan_t=replan[np.isfinite(replan)], summary=dict(summary or {}),
                    replan_failed_t=failed[np.isfinite(failed)], **clear)
 
@@ -123,6 +170,10 @@ def load_run(run_dir: os.PathLike | str) -> RunData:
     from ccs_mj.runlog import load_log
 
     log, summary = load_log(run_dir)
+    try:
+        check_summary(summary)
+    except UserError as exc:
+        raise UserError(f"{Path(run_dir) / 'summary.json'}: {exc}") from None
     try:
         return RunData.from_log(log, summary)
     except UserError as exc:  # name the file: the array check alone does not know it

@@ -292,12 +292,26 @@ def builtin_scenarios() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
+MAX_SCENARIO_BYTES = 16 << 20
+"""The largest scenario file read (16 MiB; a scene of 1,000 obstacles is about 100 kB)."""
+MAX_NESTING = 32
+"""The deepest nesting of tables and arrays a scenario may have (the shipped ones nest 3 deep)."""
+
+
 def resolve(name_or_path: str | Path) -> Path:
     """A built-in scenario name or a path to a TOML file → the file's path."""
+    import stat
+
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
-            raise ScenarioError(f"scenario file '{p}' does not exist")
+        try:
+            mode = p.stat().st_mode
+        except OSError:
+            raise ScenarioError(f"scenario file '{p}' does not exist") from None
+        if not stat.S_ISREG(mode):
+            kind = "a folder" if stat.S_ISDIR(mode) else "a device, pipe or socket"
+            raise ScenarioError(f"scenario file '{p}' is not a regular file ({kind}): give the path of a .toml "
+                                "file")
         return p
     root = importlib.resources.files("ccs_mj.scenarios")
     cand = root / f"{name_or_path}.toml"
@@ -313,7 +327,12 @@ def load(name_or_path: str | Path) -> Scenario:
     """Load and validate a scenario (built-in name or path)."""
     path = resolve(name_or_path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        with path.open("rb") as f:
+            data = f.read(MAX_SCENARIO_BYTES + 1)
+        if len(data) > MAX_SCENARIO_BYTES:
+            raise ScenarioError(f"{path}: larger than {MAX_SCENARIO_BYTES >> 20} MiB, more than any scenario: is it "
+                                "the right file?")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason}); a scenario is a "
                             "TOML file: save it as UTF-8") from None
@@ -323,7 +342,24 @@ def load(name_or_path: str | Path) -> Scenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: its tables or arrays nest too deeply to be a scenario (more than "
+                            f"{MAX_NESTING} levels): flatten them") from None
     return from_dict(raw, source=str(path), name=path.stem)
+
+
+def _check_nesting(ctx: _Ctx, raw: Any) -> None:
+    """No table or array nested more than :data:`MAX_NESTING` deep (walked without recursion)."""
+    stack: list[tuple[Any, str, int]] = [(raw, "", 0)]
+    while stack:
+        node, key, depth = stack.pop()
+        if depth > MAX_NESTING:
+            raise ctx.fail(key.split(".")[0] or "top level", f"nests tables or arrays more than {MAX_NESTING} levels "
+                           f"deep (at '{key[:80]}{'...' if len(key) > 80 else ''}'): flatten it")
+        if isinstance(node, dict):
+            stack.extend((v, f"{key}.{k}" if key else str(k), depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{key}[{i}]", depth + 1) for i, v in enumerate(node))
 
 
 def _base_dir(source: str) -> str | None:
@@ -359,6 +395,7 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
     ``source`` when it is a file)."""
     ctx = _Ctx(source)
     base = _base_dir(source) if base_dir is None else str(base_dir)
+    _check_nesting(ctx, raw)
     _table(ctx, "top level", raw, _SECTIONS)
     name = raw.get("name", name)
     if not isinstance(name, str) or not name:
@@ -552,4 +589,15 @@ def _parse_sim(ctx: _Ctx, raw: dict) -> Sim:
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
         raise ctx.fail("sim.control_dt", f"{sim.control_dt} s must be a whole number of physics steps "
                        f"({sim.physics_dt} s); e.g. control_dt = {max(1, round(ratio)) * sim.physics_dt:g}")
+    if round(ratio) < MIN_STEPS_PER_TICK:
+        # the servo ramps each tick's reference inside mj_step: one step per tick cannot follow it (the paper
+        # scene's cannula then lags 0.4 mm RMS instead of 0.02 and Case II replans every tick)
+        raise ctx.fail("sim.control_dt", f"{sim.control_dt} s is one physics step ({sim.physics_dt} s): the joint "
+                       f"servo needs at least {MIN_STEPS_PER_TICK} physics steps per control tick; e.g. "
+                       f"physics_dt = {sim.control_dt / 10:g}")
     return sim
+
+
+MIN_STEPS_PER_TICK = 2
+"""Physics steps a control tick needs at least: the PD servo follows each tick's reference ramp inside
+``mj_step``, which one step cannot do."""

@@ -249,3 +249,52 @@ def test_render_refuses_bad_sizes_and_rates(tmp_path, capsys, argv, option):
     d = _run_log(tmp_path, _log_with(), None)
     code, err = _run(["render", str(d), "--out", str(tmp_path / "v.mp4"), *argv], capsys)
     _check(code, err, option)
+
+
+# -- scenario files --------------------------------------------------------------------------------
+
+def _paper_text() -> str:
+    from ccs_mj import scenario as S
+
+    return Path(S.resolve("paper")).read_text()
+
+
+def _file(name: str, text: str | None = None, fifo: bool = False):
+    def make(tmp: Path) -> str:
+        import os
+
+        p = tmp / name
+        if fifo:
+            os.mkfifo(p)
+        else:
+            p.write_text(text)
+        return str(p)
+    return make
+
+
+SCENARIO_FILES = [
+    ("nested-arrays", _file("deep.toml", "x = " + "[" * 5000 + "]" * 5000 + "\n" + _paper_text()), ("deep.toml", "nest")),
+    ("dotted-key", _file("dotted.toml", "a." * 1999 + "a = 1\n" + _paper_text()), ("dotted.toml", "nest", "[a]")),
+    ("fifo", _file("pipe.toml", fifo=True), ("pipe.toml", "not a regular file")),
+    ("dev-zero", lambda tmp: "/dev/zero", ("/dev/zero", "not a regular file")),
+    ("huge", _file("huge.toml", _paper_text() + ("#" * 1023 + "\n") * (17 << 10)), ("huge.toml", "MiB")),
+    ("one-physics-step-per-tick", _file("dt.toml", _paper_text().replace("physics_dt = 0.001", "physics_dt = 0.01")),
+     ("dt.toml", "[sim.control_dt]", "physics steps per control tick")),
+]
+
+
+@pytest.mark.parametrize("make, fragments", [c[1:] for c in SCENARIO_FILES], ids=[c[0] for c in SCENARIO_FILES])
+def test_a_hostile_scenario_file_is_a_clean_error(tmp_path, capsys, make, fragments):
+    from tests.test_malformed import _check, _run
+
+    path = make(tmp_path)
+    code, err = _run(["run", "--scenario", path, "--no-video", "--out", str(tmp_path / "o")], capsys)
+    _check(code, err, *fragments)
+    assert not (tmp_path / "o").exists()
+
+
+def test_two_physics_steps_per_tick_are_enough():
+    from ccs_mj import scenario as S
+
+    sc = S.load("paper").with_overrides({"sim.physics_dt": 0.005})
+    assert sc.sim.steps_per_tick == 2

@@ -273,7 +273,8 @@ def _file(name: str, text: str | None = None, fifo: bool = False):
 
 
 SCENARIO_FILES = [
-    ("nested-arrays", _file("deep.toml", "x = " + "[" * 5000 + "]" * 5000 + "\n" + _paper_text()), ("deep.toml", "nest")),
+    ("nested-arrays", _file("deep.toml", "x = " + "[" * 5000 + "]" * 5000 + "\n" + _paper_text()),
+     ("deep.toml", "nest")),
     ("dotted-key", _file("dotted.toml", "a." * 1999 + "a = 1\n" + _paper_text()), ("dotted.toml", "nest", "[a]")),
     ("fifo", _file("pipe.toml", fifo=True), ("pipe.toml", "not a regular file")),
     ("dev-zero", lambda tmp: "/dev/zero", ("/dev/zero", "not a regular file")),

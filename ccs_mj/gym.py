@@ -294,9 +294,12 @@ class NeedleSteeringEnv(gymnasium.Env):
 
     def _command(self, action: Any) -> Command:
         """The action as the tick's joint references (clipped to the action bounds; see docs/gym.md)."""
-        a = (action if isinstance(action, np.ndarray) else np.asarray(action, dtype=float)).reshape(-1).tolist()
-        if len(a) != len(self._lo):
-            raise ValueError(f"action must have shape {self.action_space.shape}, got {np.shape(action)}")
+        arr = action if isinstance(action, np.ndarray) else np.asarray(action)
+        if arr.shape != self.action_space.shape or arr.dtype.kind not in "fiu":
+            # as gymnasium's Box.contains: the space's shape, a number dtype (not strings, booleans or objects)
+            raise ValueError(f"action must be a number array of shape {self.action_space.shape} "
+                             f"({self.action_space.dtype}, the action space), got shape {arr.shape} of {arr.dtype}")
+        a = (arr if arr.dtype.kind == "f" else arr.astype(float)).tolist()
         if not all(math.isfinite(v) for v in a):
             raise ValueError(f"action must be finite, got {a}")
         a = [min(max(v, lo), hi) for v, lo, hi in zip(a, self._lo, self._hi, strict=True)]
@@ -350,7 +353,9 @@ class NeedleSteeringEnv(gymnasium.Env):
         terminated = truncated = False
         if reason is None and tick.tip[0] >= tick.target[0]:
             reason = "target_depth"
-        if reason is not None:
+        if reason == "max_time":  # the loop stopped on time (a max_time shorter than a tick, too)
+            truncated = True
+        elif reason is not None:
             terminated = True
         elif tick.index >= self._max_ticks:
             truncated, reason = True, "max_time"

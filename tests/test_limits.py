@@ -299,3 +299,31 @@ def test_two_physics_steps_per_tick_are_enough():
 
     sc = S.load("paper").with_overrides({"sim.physics_dt": 0.005})
     assert sc.sim.steps_per_tick == 2
+
+
+# -- Gym actions and episode ends ------------------------------------------------------------------
+
+@pytest.mark.parametrize("action", [np.zeros((1, 2)), ["1", "2"], np.array([True, False]), [0.0, 0.0, 0.0],
+                                    np.zeros(2, dtype=object)], ids=["(1,2)", "strings", "bool", "(3,)", "object"])
+def test_gym_refuses_an_action_of_the_wrong_shape_or_dtype(action):
+    pytest.importorskip("gymnasium")
+    from ccs_mj.gym import NeedleSteeringEnv
+
+    env = NeedleSteeringEnv(max_time=1.0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        env.step(action)
+    obs, *_ = env.step([0.0, 0.0])  # a list of the right length is an action
+    assert obs.shape == env.observation_space.shape
+    env.close()
+
+
+def test_gym_an_episode_shorter_than_a_tick_is_truncated():
+    pytest.importorskip("gymnasium")
+    from ccs_mj.gym import NeedleSteeringEnv
+
+    env = NeedleSteeringEnv(max_time=0.004)  # less than the 0.01 s control tick
+    env.reset(seed=0)
+    _, _, terminated, truncated, info = env.step(np.zeros(2))
+    assert truncated and not terminated and info["stop_reason"] == "max_time"
+    env.close()

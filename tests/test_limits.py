@@ -327,3 +327,12 @@ def test_gym_an_episode_shorter_than_a_tick_is_truncated():
     _, _, terminated, truncated, info = env.step(np.zeros(2))
     assert truncated and not terminated and info["stop_reason"] == "max_time"
     env.close()
+
+
+@pytest.mark.parametrize("size", ["-10", "0", "100000"])
+def test_figure_refuses_bad_sizes(tmp_path, capsys, size):
+    from tests.test_malformed import _check, _run
+
+    code, err = _run(["figure", "fig8", "--plan", str(tmp_path / "plan.json"), "--width", size,
+                      "--out", str(tmp_path / "f.png")], capsys)
+    _check(code, err, "--width")

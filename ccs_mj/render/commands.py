@@ -46,15 +46,19 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
 MAX_IMAGE_PX = 8192  # a side of a rendered image [px] (MuJoCo's offscreen buffer and the encoder)
 
 
+def _check_image_size(args: argparse.Namespace) -> None:
+    """``--width``/``--height`` whole pixels in [16, MAX_IMAGE_PX] (or not given)."""
+    for opt, v in (("--width", args.width), ("--height", args.height)):
+        if v is not None and not 16 <= v <= MAX_IMAGE_PX:
+            raise UserError(f"{opt} {v} px must be between 16 and {MAX_IMAGE_PX} px (omit it for the default)")
+
+
 def _check_render_numbers(args: argparse.Namespace) -> None:
     """``--width``/``--height`` whole pixels in [16, MAX_IMAGE_PX]; ``--fps``, ``--duration``, ``--speed``
     finite and > 0 (within sane bounds); ``--msaa`` in [0, 16]: a UserError naming the option."""
     import math
 
-    for opt, v in (("--width", args.width), ("--height", args.height)):
-        if v is not None and not 16 <= v <= MAX_IMAGE_PX:
-            raise UserError(f"{opt} {v} px must be between 16 and {MAX_IMAGE_PX} px (omit it for the layout's "
-                            "default)")
+    _check_image_size(args)
     for opt, v, hi in (("--fps", args.fps, 240.0), ("--duration", args.duration, 1e5), ("--speed", args.speed, 1e6)):
         if v is not None and not (math.isfinite(v) and 0 < v <= hi):
             raise UserError(f"{opt} {v:g} must be a number > 0 and <= {hi:g}")
@@ -114,6 +118,8 @@ def cmd_figure(args: argparse.Namespace) -> int:
     from ccs_mj.render import figures
 
     size = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
+    if not args.which.endswith("-mpl"):
+        _check_image_size(args)
     if args.which.endswith("-mpl"):
         from ccs_mj.render import plots
 

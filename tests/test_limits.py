@@ -222,6 +222,7 @@ RENDER_CASES = [
     ("tip-1e300", _log_with(tip=_tip_with(11, 1e300)), None, ("log.npz", "'tip' row 11")),
     ("obstacles-nan", _log_with(obstacles=np.full((20, 1, 3), math.nan)), None, ("log.npz", "'obstacles' row 0")),
     ("zip-bomb", _zip_bomb(), None, ("log.npz", "'t'", "declares")),
+    ("tip-strings", _log_with(tip=np.full((20, 5), "x")), None, ("log.npz", "'tip'", "not numbers")),
     ("summary-diameter-string", _log_with(), b'{"needle_diameter_mm": "thin"}', ("summary.json", "needle_diameter_mm")),
     ("summary-diameter-1e999", _log_with(), b'{"needle_diameter_mm": 1e999}', ("summary.json", "needle_diameter_mm")),
     ("summary-supervisor-string", _log_with(), b'{"supervisor": "yes"}', ("summary.json", "supervisor")),

@@ -28,7 +28,11 @@ def _arr(log: dict[str, np.ndarray], key: str, shape_tail: tuple[int, ...], n: i
             raise UserError(f"run log has no '{key}' array (got {', '.join(sorted(log))}); "
                             "was it written by 'ccs-mj run'?")
         return None
-    a = np.asarray(log[key], dtype=float)
+    try:
+        a = np.asarray(log[key], dtype=float)
+    except (TypeError, ValueError):
+        raise UserError(f"run log '{key}' holds {np.asarray(log[key]).dtype} values, not numbers; the log is "
+                        "corrupted: rerun 'ccs-mj run'") from None
     if n is not None and a.shape[:1] != (n,):
         raise UserError(f"run log '{key}' has {a.shape[0] if a.ndim else 0} rows, expected {n} (one per 't')")
     if tuple(a.shape[1:1 + len(shape_tail)]) != shape_tail:
@@ -42,7 +46,7 @@ LOG_COORD_MAX = 1e5
 
 def _check_finite(key: str, a: np.ndarray) -> None:
     """``a`` finite and within :data:`LOG_COORD_MAX` in magnitude, else UserError naming the key and row."""
-    bad = ~np.isfinite(a) | (np.abs(np.nan_to_num(a, nan=0.0, posinf=np.inf)) > LOG_COORD_MAX)
+    bad = ~(np.abs(a) <= LOG_COORD_MAX)  # NaN compares false
     if np.any(bad):
         row = int(np.argwhere(bad)[0][0]) if a.ndim else 0
         v = a[row] if a.ndim else a

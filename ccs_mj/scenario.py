@@ -27,7 +27,7 @@ import numpy as np
 
 from ccs_mj import overrides as keys
 from ccs_mj.controllers.pd import JOINT_NAMES, PDGains
-from ccs_mj.environment import Disturbance, Motion
+from ccs_mj.environment import MAX_DIRECTIONS, Disturbance, Motion, direction_count
 from ccs_mj.errors import ScenarioError
 from ccs_mj.open_loop import ProgramStep
 from ccs_mj.planning.params import PlannerParams
@@ -296,12 +296,26 @@ def builtin_scenarios() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
+MAX_SCENARIO_BYTES = 16 << 20
+"""The largest scenario file read (16 MiB; a scene of 1,000 obstacles is about 100 kB)."""
+MAX_NESTING = 32
+"""The deepest nesting of tables and arrays a scenario may have (the shipped ones nest 3 deep)."""
+
+
 def resolve(name_or_path: str | Path) -> Path:
     """A built-in scenario name or a path to a TOML file → the file's path."""
+    import stat
+
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
-            raise ScenarioError(f"scenario file '{p}' does not exist")
+        try:
+            mode = p.stat().st_mode
+        except OSError:
+            raise ScenarioError(f"scenario file '{p}' does not exist") from None
+        if not stat.S_ISREG(mode):
+            kind = "a folder" if stat.S_ISDIR(mode) else "a device, pipe or socket"
+            raise ScenarioError(f"scenario file '{p}' is not a regular file ({kind}): give the path of a .toml "
+                                "file")
         return p
     root = importlib.resources.files("ccs_mj.scenarios")
     cand = root / f"{name_or_path}.toml"
@@ -334,7 +348,12 @@ def load(name_or_path: str | Path) -> Scenario:
 def _read_document(path: Path) -> dict:
     """The parsed TOML document of scenario file ``path``; ScenarioError naming the file."""
     try:
-        text = path.read_bytes().decode("utf-8")
+        with path.open("rb") as f:
+            data = f.read(MAX_SCENARIO_BYTES + 1)
+        if len(data) > MAX_SCENARIO_BYTES:
+            raise ScenarioError(f"{path}: larger than {MAX_SCENARIO_BYTES >> 20} MiB, more than any scenario: is it "
+                                "the right file?")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason}); a scenario is a "
                             "TOML file: save it as UTF-8") from None
@@ -344,6 +363,9 @@ def _read_document(path: Path) -> dict:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: its tables or arrays nest too deeply to be a scenario (more than "
+                            f"{MAX_NESTING} levels): flatten them") from None
     return raw
 
 
@@ -400,6 +422,20 @@ def _with_base(raw: dict, source: str, folder: Path, chain: tuple[str, ...]) -> 
     return merge(parent, {k: v for k, v in raw.items() if k != "base"})
 
 
+def _check_nesting(ctx: _Ctx, raw: Any) -> None:
+    """No table or array nested more than :data:`MAX_NESTING` deep (walked without recursion)."""
+    stack: list[tuple[Any, str, int]] = [(raw, "", 0)]
+    while stack:
+        node, key, depth = stack.pop()
+        if depth > MAX_NESTING:
+            raise ctx.fail(key.split(".")[0] or "top level", f"nests tables or arrays more than {MAX_NESTING} levels "
+                           f"deep (at '{key[:80]}{'...' if len(key) > 80 else ''}'): flatten it")
+        if isinstance(node, dict):
+            stack.extend((v, f"{key}.{k}" if key else str(k), depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{key}[{i}]", depth + 1) for i, v in enumerate(node))
+
+
 def _base_dir(source: str) -> str | None:
     p = Path(source)
     return str(p.resolve().parent) if p.is_file() else None
@@ -439,6 +475,7 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
     ``source`` when it is a file)."""
     ctx = _Ctx(source)
     base = _base_dir(source) if base_dir is None else str(base_dir)
+    _check_nesting(ctx, raw)
     if isinstance(raw, dict) and "base" in raw:  # resolved here: .raw is whole (sweeps, scenario.json need no file)
         here = Path(source).resolve() if Path(source).is_file() else None
         raw = _with_base(raw, source, here.parent if here else Path.cwd(), (str(here),) if here else ())
@@ -457,6 +494,7 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
     obstacles = _parse_obstacles(ctx, raw, needle, entry, targets)
     dist = _parse_disturbance(ctx, raw)
     sim = _parse_sim(ctx, raw)
+    _check_run_size(ctx, obstacles, targets, sim)
     pl = _table(ctx, "planner", raw.get("planner", {}), {f.name for f in fields(PlannerParams)} | PLUGIN_KEYS)
     ct = _table(ctx, "controller", raw.get("controller", {}), TrackerParams.keys() | PLUGIN_KEYS)
     plugins = Plugins(_plugin(ctx, "planner", pl, base), _plugin(ctx, "controller", ct, base))
@@ -593,6 +631,26 @@ def _parse_obstacles(ctx: _Ctx, raw: dict, needle: Needle, entry: Entry,
     return tuple(obstacles)
 
 
+MAX_OBSTACLES = 1000
+"""Obstacles a scenario may have: the run logs every obstacle's centre every tick (24 bytes each)."""
+
+
+def _check_run_size(ctx: _Ctx, obstacles: tuple[Obstacle, ...], targets: tuple[Target, ...], sim: Sim) -> None:
+    """The limits that remain of obstacles × ``max_time``, checked before any work."""
+    if len(obstacles) > MAX_OBSTACLES:
+        raise ctx.fail("obstacles", f"has {len(obstacles)} obstacles, more than the {MAX_OBSTACLES} a run logs "
+                       "every tick: merge small ones into larger spheres or split the scene")
+    periods = [o.motion.period_s for o in obstacles]
+    for label, n, per in (("obstacles", len(obstacles), periods),
+                          ("targets", 1, [min(t.motion.period_s for t in targets)])):
+        count = direction_count(n, per, sim.max_time) if per else 0
+        if count > MAX_DIRECTIONS:
+            raise ctx.fail("sim.max_time", f"{sim.max_time:g} s with {n} moving {label} of shortest period "
+                           f"{min(per):g} s needs {count:,} motion directions drawn up front (one per half period, "
+                           f"eq. 23), more than the {MAX_DIRECTIONS:,} allowed: shorten max_time, lengthen the "
+                           "periods or use fewer obstacles")
+
+
 def _parse_disturbance(ctx: _Ctx, raw: dict) -> Disturbance:
     d = _table(ctx, "disturbance", raw.get("disturbance", {}), {"depths", "magnitude"})
     depths = d.get("depths", [])
@@ -629,4 +687,15 @@ def _parse_sim(ctx: _Ctx, raw: dict) -> Sim:
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
         raise ctx.fail("sim.control_dt", f"{sim.control_dt} s must be a whole number of physics steps "
                        f"({sim.physics_dt} s); e.g. control_dt = {max(1, round(ratio)) * sim.physics_dt:g}")
+    if round(ratio) < MIN_STEPS_PER_TICK:
+        # the servo ramps each tick's reference inside mj_step: one step per tick cannot follow it (the paper
+        # scene's cannula then lags 0.4 mm RMS instead of 0.02 and Case II replans every tick)
+        raise ctx.fail("sim.control_dt", f"{sim.control_dt} s is one physics step ({sim.physics_dt} s): the joint "
+                       f"servo needs at least {MIN_STEPS_PER_TICK} physics steps per control tick; e.g. "
+                       f"physics_dt = {sim.control_dt / 10:g}")
     return sim
+
+
+MIN_STEPS_PER_TICK = 2
+"""Physics steps a control tick needs at least: the PD servo follows each tick's reference ramp inside
+``mj_step``, which one step cannot do."""

@@ -7,6 +7,7 @@ draws, :mod:`ccs_mj.render.sidecar`):
 
 =================  ======================================================================
 composed.png       the composed 1280x720 video frame at 62 % of the Case II run (+ .json)
+case2-frame.png    a 480x360 iso-camera frame with the HUD at 69 % of the Case II run (+ .json)
 composed.gif       the composed video as a 640x360 GIF (5 fps, 8 s)
 case2-follow.gif   Case II, follow camera, 320x240 GIF (5 fps, 10 s)
 case2-iso.mp4      Case II, iso camera, 480x360, the whole run in 20 s
@@ -38,11 +39,14 @@ DEFAULT_OUT = Path("renders/previews")
 DEFAULT_SRC = Path("renders/preview-src")
 SENSING_DIR = Path("renders/experiment-sensing")
 VIDEOS = ("composed.gif", "case2-follow.gif", "case2-iso.mp4")
-FIGURES = ("composed.png", "fig8.png", "fig9.png", "errors.png", "fig8-mpl.png", "fig9-mpl.png", "pd_tuning.png")
+FIGURES = ("composed.png", "case2-frame.png", "fig8.png", "fig9.png", "errors.png", "fig8-mpl.png", "fig9-mpl.png",
+           "pd_tuning.png")
 ITEMS = (*FIGURES, *VIDEOS, "sensing.png")
 GROUPS = {"videos": VIDEOS, "figures": FIGURES, "sensing": ("sensing.png",), "mpl": ("fig8-mpl.png", "fig9-mpl.png")}
 COMPOSED_AT = 0.62
 """composed.png is the frame at this fraction of the run's time."""
+FRAME_AT = 0.69
+"""case2-frame.png is the frame at this fraction of the run's time."""
 
 
 def _command(add: Callable[[argparse.ArgumentParser], None], run: Callable[[argparse.Namespace], int],
@@ -101,6 +105,38 @@ def composed_frame(run_dir: Path, out: Path, size: tuple[int, int] = (1280, 720)
     return out
 
 
+def camera_frame(run_dir: Path, out: Path, size: tuple[int, int] = (480, 360), at: float = FRAME_AT,
+                 camera: str = "iso") -> Path:
+    """case2-frame.png: one camera's frame with the HUD at ``at`` of the run's time, with its sidecar."""
+    import io
+
+    from PIL import Image
+
+    from ccs_mj.render.hud import hud_lines, run_title
+    from ccs_mj.render.paths import load_trajectories
+    from ccs_mj.render.replay import RunReplay
+    from ccs_mj.render.rundata import load_run
+    from ccs_mj.render.sidecar import write_sidecar
+    from ccs_mj.render.video import iter_frames
+    from ccs_mj.runlog import atomic_write_bytes
+
+    run = load_run(run_dir)
+    tracked, _ = load_trajectories(run_dir)
+    i = int(run.index_at(at * run.t[-1]))
+    with RunReplay(run, size, camera, trajectory=tracked) as rp:
+        img = next(iter_frames(rp, [float(run.t[i])]))
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG", optimize=True)
+    atomic_write_bytes(out, buf.getvalue())
+    err = run.tracking_error()
+    write_sidecar(out, {"figure": "camera frame", "camera": camera, "run_dir": str(run_dir), "frame_index": i,
+                        "t_s": float(run.t[i]), "depth_mm": float(run.joints[i, 0]),
+                        "tracking_error_mm": None if err is None else float(err[i]),
+                        "replans_so_far": run.replans_until(float(run.t[i])),
+                        "hud": hud_lines(run, i, run_title(run))})
+    return out
+
+
 def make_gallery(out: Path = DEFAULT_OUT, src: Path = DEFAULT_SRC, items: Sequence[str] = ITEMS, *,
                  small: bool = False, sensing_dir: Path = SENSING_DIR, sources: bool = True,
                  log: Callable[[str], None] | None = None) -> list[Path]:
@@ -127,6 +163,7 @@ def make_gallery(out: Path = DEFAULT_OUT, src: Path = DEFAULT_SRC, items: Sequen
     plan = paths["plan"] / "plan.json"
     steps: dict[str, Callable[[Path], Any]] = {
         "composed.png": lambda p: composed_frame(paths["intraop"], p, (px(1280), px(720))),
+        "case2-frame.png": lambda p: camera_frame(paths["intraop"], p, (px(480), px(360))),
         "fig8.png": lambda p: figures.figure_fig8(plan, p, width=px(960), height=px(720)),
         "fig9.png": lambda p: figures.figure_fig9(*runs, p, width=px(640), height=px(480)),
         "errors.png": lambda p: figures.figure_errors(*runs, p),

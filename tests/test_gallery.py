@@ -94,15 +94,17 @@ def test_fig8_states_the_plans_feasible_count_and_chosen_trajectory(gallery, nam
         assert doc["caption"].startswith(f"Fig. 8  {doc['feasible']} feasible trajectories")
 
 
-def test_composed_frame_states_the_hud_of_its_frame(gallery):
+@pytest.mark.parametrize(("name", "at", "line"), [("composed.png", 0.62, 0), ("case2-frame.png", 0.69, 1)])
+def test_frames_state_the_hud_of_their_sample(gallery, name, at, line):
     out, src = gallery
-    doc = _side(out, "composed.png")
+    doc = _side(out, name)
     with np.load(src / "intraop-t1" / "log.npz") as z:
         t, depth = z["t"], z["joints"][:, 0]
+        err = np.linalg.norm(z["tip"][:, :3] - z["desired"], axis=1)
     i = doc["frame_index"]
-    assert doc["t_s"] == float(t[i]) and abs(t[i] - 0.62 * t[-1]) <= float(np.max(np.diff(t)))
-    assert doc["depth_mm"] == float(depth[i])
-    assert f"depth {depth[i]:6.1f} mm" in doc["hud"][0]
+    assert doc["t_s"] == float(t[i]) and abs(t[i] - at * t[-1]) <= float(np.max(np.diff(t)))
+    assert doc["depth_mm"] == float(depth[i]) and doc["tracking_error_mm"] == pytest.approx(err[i], rel=1e-12)
+    assert f"depth {depth[i]:6.1f} mm" in doc["hud"][line]
 
 
 def test_pd_tuning_preview_states_paper_toml_gains(gallery):

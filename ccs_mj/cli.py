@@ -68,7 +68,7 @@ class DefaultsFormatter(argparse.HelpFormatter):
         text = action.help or ""
         default = action.default
         if (not action.option_strings or default is None or default is argparse.SUPPRESS
-                or "default" in text.lower() or (isinstance(default, list | tuple) and not default)):
+                or "default" in text.lower() or (isinstance(default, str | list | tuple) and not default)):
             return text
         if isinstance(action, argparse.BooleanOptionalAction):
             long = next(o for o in action.option_strings if o.startswith("--") and not o.startswith("--no-"))

@@ -434,8 +434,8 @@ def test_every_help_shows_its_defaults(cmd, capsys):
     fmt = DefaultsFormatter("ccs-mj")
     for a in parser._actions:
         flag = a.nargs == 0 and not isinstance(a, argparse.BooleanOptionalAction)  # giving it is the non-default
-        if (a.option_strings and a.help and a.default is not None and a.default is not False and a.default != []
-                and a.dest != "help" and not flag):
+        if (a.option_strings and a.help and a.default is not None and a.default is not False
+                and a.default not in ([], "") and a.dest != "help" and not flag):
             h = fmt._get_help_string(a)
             assert "default" in h.lower() or f"({a.default})" in h, (cmd, a.option_strings, h)
     assert "usage:" in text
@@ -452,7 +452,7 @@ def test_every_help_reads_as_plain_text_with_true_defaults(cmd, capsys, monkeypa
         main([*cmd, "--help"])
     assert ei.value.code == 0
     text = " ".join(capsys.readouterr().out.split())  # unwrapped: the checks do not depend on the width
-    assert "``" not in text and "%%" not in text and ":func:" not in text
+    assert "``" not in text and "%%" not in text and ":func:" not in text and "(default: )" not in text
     parser = build_parser()
     for part in cmd:
         parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[part]

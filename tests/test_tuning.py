@@ -219,8 +219,9 @@ def test_the_documented_command_reproduces_paper_toml_gains_to_the_stored_digits
     from importlib import resources
 
     out = tmp_path / "tp"
-    # no sweep and no plot: neither enters the optimisation, they only add to the report
-    assert main([*PAPER_GAINS_COMMAND, "--no-sweep", "--no-plot", "--out", str(out)]) == 0
+    # no sweep and no plot: neither enters the optimisation, they only add to the report; no wall-time
+    # budget: the result must not depend on how busy the machine is (60 evaluations per joint decide)
+    assert main([*PAPER_GAINS_COMMAND, "--no-sweep", "--no-plot", "--max-time", "1e9", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "Kp upper bound" in text and "(--start model)" in text
     written = tomllib.loads((out / "joints.toml").read_text())["joints"]

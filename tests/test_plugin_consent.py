@@ -173,3 +173,13 @@ def test_a_gym_environment_never_imports_plugin_code(scene):
     env.reset(seed=0)
     env.close()
     assert not (scene / "imported.txt").exists()
+
+
+def test_the_consent_reaches_dask_workers(scene):
+    """Dask's workers are fresh processes (spawned): they import the plugin only because the job says so."""
+    pytest.importorskip("distributed")
+    from ccs_mj import sweep
+
+    (scene / "imported.txt").unlink(missing_ok=True)
+    df = sweep.run(sweep.load(_sweep_file(scene)), dask="local", workers=1, progress="off", allow_plugins=True)
+    assert list(df["status"]) == ["ok", "ok"], list(df["error"])

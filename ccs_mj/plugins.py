@@ -152,12 +152,16 @@ def require_consent(sc: Scenario, spec: PluginSpec | None = None) -> None:
     consent = _CONSENT.get()
     for s in [spec] if spec is not None else plugin_specs(sc):
         if not _consented(s, consent):
-            mod = s.path.partition(":")[0]
-            what = f"the file {mod}" if _is_file_ref(mod) else f"the module '{mod}'"
+            mod, _, attr = s.path.partition(":")
+            what, entry = f"the module '{mod}'", s.path
+            if _is_file_ref(mod):
+                found = next((c for c in _file_candidates(mod, s.base_dir) if c.is_file()), None)
+                what = f"the file {mod}"
+                entry = f"{found.resolve()}:{attr}" if found is not None else s.path
             raise ScenarioError(
                 f"{_where(sc.source, s)}: names code to run ({what}), and code named in a scenario or sweep file "
                 "runs only with your consent: if you trust it, rerun with --allow-plugins (API: allow_plugins=True "
-                f"or allow_plugins=[\"{s.path}\"]), or remove [{s.key.split('.')[0]}] class to use the built-in "
+                f"or allow_plugins=[\"{entry}\"]), or remove [{s.key.split('.')[0]}] class to use the built-in "
                 f"{s.key.split('.')[0]} (docs/security.md)")
 
 

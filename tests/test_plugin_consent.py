@@ -183,3 +183,17 @@ def test_the_consent_reaches_dask_workers(scene):
     (scene / "imported.txt").unlink(missing_ok=True)
     df = sweep.run(sweep.load(_sweep_file(scene)), dask="local", workers=1, progress="off", allow_plugins=True)
     assert list(df["status"]) == ["ok", "ok"], list(df["error"])
+
+
+def test_the_allowlist_hint_of_the_message_works(scene, monkeypatch, tmp_path_factory):
+    """The entry the message suggests allows the class, from any working directory."""
+    import re
+
+    monkeypatch.chdir(tmp_path_factory.mktemp("elsewhere"))
+    sc = S.load(scene / "scene.toml")
+    with pytest.raises(ScenarioError) as err:
+        require_consent(sc)
+    entry = re.search(r'allow_plugins=\["([^"]+)"\]', str(err.value)).group(1)
+    assert entry == f"{(scene / 'marked.py').resolve()}:Marked"
+    with plugins_allowed([entry]):
+        require_consent(sc)

@@ -141,9 +141,13 @@ def build_parser() -> argparse.ArgumentParser:
                         formatter_class=DefaultsFormatter)
     sc.set_defaults(_callable=_cmd_scenarios, scenarios_action=None)
     sc_sub = sc.add_subparsers(dest="scenarios_action", metavar="ACTION")
-    show = sc_sub.add_parser("show", help="print a built-in scenario's TOML text", formatter_class=DefaultsFormatter)
+    show = sc_sub.add_parser("show", help="print a built-in scenario's TOML text",
+                             description="print a built-in scenario's TOML text (read only: nothing in it runs)",
+                             formatter_class=DefaultsFormatter)
     show.add_argument("name", help="built-in scenario name (see 'ccs-mj scenarios')")
     export = sc_sub.add_parser("export", help="write a built-in scenario's TOML text to FILE",
+                               description="write a built-in scenario's TOML text to FILE, to start your own "
+                                           "scenario from (or name it in base = \"NAME\")",
                                formatter_class=DefaultsFormatter)
     export.add_argument("name", help="built-in scenario name (see 'ccs-mj scenarios')")
     export.add_argument("file", type=Path, help="the .toml file to write")

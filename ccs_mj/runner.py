@@ -295,9 +295,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UserError("--planner-class / --controller-class apply to the closed-loop cases (preop, intraop); "
                         "an open-loop insertion follows its stylet program: drop them or choose --case")
     sc = with_plugin_options(sc, args.planner_class, args.controller_class)
-    # the classes named on the command line are the user's own; the file's need --allow-plugins
-    given = [p for p in (sc.plugins.planner if args.planner_class else None,
-                         sc.plugins.controller if args.controller_class else None) if p is not None]
+    # the classes named on the command line (--planner-class, --set planner.class=...) are the user's own;
+    # the file's need --allow-plugins
+    typed = {str(t).split("=", 1)[0].strip() for t in (getattr(args, "set", None) or [])}
+    given = [p for p in (sc.plugins.planner if args.planner_class or "planner.class" in typed else None,
+                         sc.plugins.controller if args.controller_class or "controller.class" in typed else None)
+             if p is not None]
     allow: Consent = True if getattr(args, "allow_plugins", False) else [p.path for p in given]
     with plugins_allowed(allow):
         if case != "open-loop":

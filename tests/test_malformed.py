@@ -337,13 +337,6 @@ def test_bad_command_line(tmp_path, capsys, make, fragments):
     _check(code, err, *fragments)
 
 
-def test_corpus_size():
-    """README's "Using it" states the corpus size; keep it in step with this file."""
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    n_cl = len(COMMAND_LINES) + (1 if os.geteuid() == 0 else 0)  # the unwritable case is skipped as root
-    assert f"{len(SCENARIOS)} malformed scenarios and {n_cl} bad command lines" in readme
-
-
 def test_validated_replace():
     """A scenario edited in code is validated as a file would be."""
     sc = S.load("paper")

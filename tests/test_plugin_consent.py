@@ -197,3 +197,12 @@ def test_the_allowlist_hint_of_the_message_works(scene, monkeypatch, tmp_path_fa
     assert entry == f"{(scene / 'marked.py').resolve()}:Marked"
     with plugins_allowed([entry]):
         require_consent(sc)
+
+
+def test_a_class_set_on_the_command_line_is_consent_for_it(scene, capsys):
+    """``--set planner.class=...`` is typed by the user, as ``--planner-class`` is."""
+    (scene / "plain.toml").write_text((scene / "scene.toml").read_text().replace('class = "marked.py:Marked"\n', ""))
+    rc = main(["run", "--scenario", str(scene / "plain.toml"), "--case", "preop", "--no-video",
+               "--out", str(scene / "o"), "--set", f"planner.class={scene / 'marked.py'}:Marked"])
+    assert rc == 0, capsys.readouterr().err
+    assert (scene / "imported.txt").exists()

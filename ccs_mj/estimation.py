@@ -27,8 +27,8 @@ estimated by weighted least squares from the innovations since j, and
 is χ²₃ when nothing jumped (the innovations of a consistent filter are white with covariance S_i).
 A jump is declared when max_j T_j > χ²₃ quantile at 1 − α/W (α = ``false_alarm`` per sample, W
 the window: a Bonferroni bound, so the test fires on at most a fraction α of the samples of a
-jump-free run). A 3 mm jump at 0.9 mm noise adds (3/0.9)² ≈ 11 to T per sample: seen after 4-6
-samples at 40 Hz (0.1-0.15 mm of insertion at 1 mm/s). **Re-acquisition**: the filter returns to
+jump-free run). A 3 mm jump at 0.9 mm noise adds (3/0.9)² ≈ 11 to T per sample: seen after 1-7
+samples at 40 Hz (0.03-0.18 mm of insertion at 1 mm/s; docs/sensing.md). **Re-acquisition**: the filter returns to
 its state before the onset sample ĵ (the arg max), inflates the position covariance by |b̂|²·I
 (a jump of the estimated size in an unknown direction), and re-applies every sample since, so the
 estimate is at once the (weighted) mean of the post-jump samples and the angles keep what the

@@ -19,6 +19,7 @@ from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem, StartState
 from ccs_mj.planning.protocol import Planner, RRTStarPlanner
 from ccs_mj.planning.result import PlanResult
+from ccs_mj.planning.verified import VerifiedPlanner
 from ccs_mj.plugins import controller_from_scenario, planner_from_scenario
 from ccs_mj.robot.plant import robot_joint_limits
 from ccs_mj.scenario import Scenario, ScenarioError
@@ -141,8 +142,11 @@ def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
     plan.info["motion_aware"] = False
     if plan.best_trajectory is None and safety == "tip":
         if sc.plugins.planner is not None:
+            why = plan.info.get("check_rejected")
             raise UserError(f"{sc.source}: [planner] class = \"{sc.plugins.planner.path}\" found no trajectory to "
-                            f"target {target_index} (status {plan.status.value}): change the planner or the scene")
+                            f"target {target_index} (status {plan.status.value}"
+                            + (f"; its plan failed the independent clearance check: {why}" if why else "")
+                            + "): change the planner or the scene")
         raise UserError(
             f"no feasible trajectory to target {target_index} of scenario '{sc.name}' "
             f"(planner status {plan.status.value}, {len(plan.trajectories)} trees of {params.max_iterations} "
@@ -172,13 +176,16 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
     if sc.needle.speed > rate:
         raise UserError(f"{sc.source}: [needle].speed {sc.needle.speed} mm/s is above the cannula's rate limit "
                         f"{rate} mm/s (actuator ctrlrange in models/ccs_robot.xml): lower the speed")
-    planner = planner_from_scenario(sc)
+    # no plan is trusted unchecked: the built-in's and a plugin's alike pass the independent checker
+    planner = VerifiedPlanner(planner_from_scenario(sc), sc.planner, ctrl.safety)
     problem, plan = preoperative_plan(sc, target_index, rng, sc.planner, env, ctrl.replan.motion_aware, ctrl.safety,
                                       planner, world=world)
     if plan.best_trajectory is None:
         trees = len(plan.trajectories)
+        why = plan.info.get("check_rejected")
         reason = (f"no preoperative plan keeps the whole needle clear ({trees} trees of "
-                  f"{sc.planner.max_iterations} iterations, status {plan.status.value})")
+                  f"{sc.planner.max_iterations} iterations, status {plan.status.value})" if why is None else
+                  f"the preoperative plan failed the independent clearance check: {why}")
         return AbortBeforeInsertion(plan, reason, ctrl.gains)
     if sc.plugins.controller is not None:
         known = world if world is not None else OracleWorld(env)
@@ -200,4 +207,4 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
                                       sc.needle.speed, radius + amplitude, p0)
     return ChainedTracker(env, problem, plan, case, ctrl, sc.planner, rng,
                           k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt, supervisor=supervisor,
-                          world=world, planner=None if sc.plugins.planner is None else planner)
+                          world=world, planner=planner)

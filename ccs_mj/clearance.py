@@ -4,7 +4,8 @@ Units: mm, s; world frame W. The needle in tissue follows the leader: the shaft 
 tip has been. It is kept as a polyline of the tip's past positions, one point per
 ``spacing_mm`` of travel (0.1 mm: the chord of an arc of curvature κ ≤ 0.02 mm⁻¹ between two
 points deviates from the arc by κ·spacing²/8 < 3e-5 mm), broken where a disturbance made the
-tip jump (the jump is not needle). Clearance = distance from an obstacle's surface to the
+tip jump (the jump is not needle); the point the tip was pushed to is needle, shaft from then
+on. Clearance = distance from an obstacle's surface to the
 needle's surface: |centre − nearest needle point| − radius − needle radius.
 
 Incremental, because a full-shaft check every tick costs more than the loop: each obstacle i
@@ -110,9 +111,9 @@ class ShaftMonitor:
         """(M,) the shaft's clearances of the last :meth:`tick` [mm]."""
         return self._out[1]
 
-    def _room(self) -> None:
-        """A free segment row (a kernel lays at most one per call)."""
-        if self._ni[_NSEG] < self._cap:
+    def _room(self, rows: int = 1) -> None:
+        """``rows`` free segment rows (a kernel lays at most one per call, :meth:`jump` two)."""
+        if self._ni[_NSEG] + rows <= self._cap:
             return
         self._cap *= 2
         self._seg = np.concatenate([self._seg, np.empty_like(self._seg)])
@@ -127,8 +128,9 @@ class ShaftMonitor:
                  np.asarray(centers, float))
 
     def jump(self, before: np.ndarray, after: np.ndarray, t: float, centers: np.ndarray) -> None:
-        """A disturbance moved the tip from ``before`` to ``after``: close the shaft at ``before``, restart."""
-        self._room()
+        """A disturbance moved the tip from ``before`` to ``after``: close the shaft at ``before``, restart
+        at ``after`` (which is shaft from now on)."""
+        self._room(2)
         _jump(self._obs, self._seg, self._idx, self._ni, self._st, np.asarray(before, float),
               np.asarray(after, float), t, np.asarray(centers, float))
 
@@ -196,6 +198,29 @@ def _jump(obs, seg, idx, ni, st, before, after, t, centers) -> None:
             _lay(obs, seg, idx, ni, st[_LX], st[_LY], st[_LZ], before[0], before[1], before[2], t, centers)
     st[_LX], st[_LY], st[_LZ] = after[0], after[1], after[2]
     ni[_HAS_LAST] = 1
+    _lay_point(obs, seg, idx, ni, after[0], after[1], after[2], t, centers)
+
+
+@numba.njit(cache=True, nogil=True)
+def _lay_point(obs, seg, idx, ni, a0, a1, a2, t, centers) -> None:
+    """Lay the point a (a segment a–a) as shaft: the tip pushed there by a disturbance is needle from
+    now on (the segment the tip then lays from a covers it once it moved ``spacing``). An obstacle's
+    bound is lowered only when the point is nearer than the bound (else it stays as it was: still a
+    valid lower bound, and the same numbers)."""
+    k = ni[_NSEG]
+    laid = False
+    for i in range(obs.shape[0]):
+        if _segment_distance(obs[i, _PX], obs[i, _PY], obs[i, _PZ], a0, a1, a2, a0, a1, a2) > obs[i, _REACH]:
+            continue
+        if not laid:
+            seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3], seg[k, 4], seg[k, 5] = a0, a1, a2, a0, a1, a2
+            ni[_NSEG] += 1
+            laid = True
+        idx[i, ni[2 + i]] = k
+        ni[2 + i] += 1
+        d_now = _segment_distance(centers[i, 0], centers[i, 1], centers[i, 2], a0, a1, a2, a0, a1, a2)
+        if d_now < obs[i, _D] - obs[i, _VMAX] * (t - obs[i, _T0]):
+            obs[i, _D], obs[i, _T0] = d_now, t
 
 
 @numba.njit(cache=True, nogil=True)

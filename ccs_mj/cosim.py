@@ -30,6 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ccs_mj.clearance import ShaftMonitor, array_min
+from ccs_mj.contacts import ContactLog, contacts_json
 from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.estimation import TipEKF
@@ -192,9 +193,7 @@ class _Run:
         ob = env.obstacles
         vmax = 2.0 * math.pi * ob.amplitude / ob.period if len(ob.p0) else np.zeros(0)
         self.monitor = ShaftMonitor(ob.p0, env.obstacle_radius, ob.amplitude, vmax, 0.5 * setup.needle_diameter)
-        self.collision: dict[str, Any] | None = None  # the first contact not caused by a disturbance
-        self.disturbance_contacts = 0
-        self.in_disturbance_contact = False
+        self.contacts = ContactLog(ob.amplitude > 0.0, env.obstacle_radius, 0.5 * setup.needle_diameter)
         self.tip_clearance = self.shaft_clearance = math.inf  # the last tick's minima [mm]
         # what the robot knows of the tip: the truth itself with a perfect sensor, else the EKF's estimate
         self.tracker_sensor: TipTracker | None = None
@@ -206,6 +205,11 @@ class _Run:
                               estimate_k=setup.sensing.estimate_k)
         self.t = 0.0
         self.wall0 = time.perf_counter()
+
+    @property
+    def collision(self) -> dict[str, Any] | None:
+        """The run's first contact (any cause), or None."""
+        return self.contacts.first
 
     def log(self) -> dict[str, np.ndarray]:
         """The log so far: the recorded columns, the obstacle radii and the commander's arrays."""
@@ -230,7 +234,8 @@ class _Run:
             "inserted_length_mm": float(self.joints[0]), "tip_final": q[:5].tolist(),
             "min_clearance_mm": clear, "shaft_clearance_exact_below_mm": self.monitor.exact_below,
             "collided": self.collision is not None, "collision": self.collision,
-            "disturbance_contacts": self.disturbance_contacts,
+            "contacts": contacts_json(self.contacts.episodes), "contacts_by_cause": self.contacts.by_cause(),
+            "disturbance_contacts": self.contacts.count("disturbance"),
             "outcome": outcome(self.stop_reason if done else "interrupted", self.collision, err,
                                self.env.target_tolerance),
             "target_error_mm": err,
@@ -295,7 +300,8 @@ def _observation_error(log: dict[str, np.ndarray]) -> dict[str, dict[str, float]
 
 
 def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm: float, tolerance_mm: float) -> str:
-    """``collided``, ``aborted_unsafe``, ``reached`` (ended within the target tolerance) or ``missed``."""
+    """``collided`` (any contact, whatever its cause), ``aborted_unsafe``, ``reached`` (ended within the target
+    tolerance) or ``missed``."""
     if collision is not None:
         return "collided"
     if stop_reason == "aborted_unsafe":
@@ -304,26 +310,18 @@ def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm:
 
 
 def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray, disturbed: bool,
-                   mins: tuple[float, float] | None = None) -> tuple[float, float]:
-    """Record the first contact (clearance ≤ 0) of the tip or the shaft; a tip pushed in by a
-    disturbance at its own tick is counted apart, for as long as that contact lasts.
+                   mins: tuple[float, float] | None = None, *, phase: str = "insertion",
+                   tip: np.ndarray | None = None, inserted_mm: float = math.nan,
+                   centers_prev: np.ndarray | None = None) -> tuple[float, float]:
+    """Record every contact (clearance ≤ 0) of the tip or the shaft (:class:`~ccs_mj.contacts.ContactLog`:
+    episodes with their cause; ``disturbed``: a disturbance moved the tip at this tick).
     Returns the tick's tip and shaft clearances (the minima over the obstacles, inf without any;
     ``mins`` when the caller has them)."""
     tip_min, shaft_min = (array_min(tip_c), array_min(shaft_c)) if mins is None else mins
     run.tip_clearance, run.shaft_clearance = tip_min, shaft_min
-    tip_in = tip_min <= 0.0
-    if tip_in and (disturbed or run.in_disturbance_contact):
-        if not run.in_disturbance_contact:
-            run.disturbance_contacts += 1
-        run.in_disturbance_contact = True
-        tip_in = False
-    elif not tip_in:
-        run.in_disturbance_contact = False
-    shaft_in = shaft_min <= 0.0
-    if run.collision is None and (tip_in or shaft_in):
-        part, c = ("tip", tip_c) if tip_in else ("shaft", shaft_c)
-        i = int(np.argmin(c))
-        run.collision = {"t_s": t, "obstacle": i, "part": part, "depth_mm": float(-c[i]), "cause": "steering"}
+    if tip_min <= 0.0 or shaft_min <= 0.0 or run.contacts.active:
+        run.contacts.update(t, phase, tip_c, shaft_c, tip_min, shaft_min,
+                            run.q if tip is None else tip, inserted_mm, disturbed, centers_prev)
     return tip_min, shaft_min
 
 
@@ -377,7 +375,8 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                 monitor.jump(before, q[:3], t, obs)
                 disturbed = True
         mins = monitor.tick(q, t, obs)  # extends the shaft to the tip, then both clearances
-        tip_min, shaft_min = _check_contact(run, t, monitor.tip_c, monitor.shaft_c, disturbed, mins)
+        tip_min, shaft_min = _check_contact(run, t, monitor.tip_c, monitor.shaft_c, disturbed, mins, tip=q,
+                                            inserted_mm=jl[0], centers_prev=obs_all[i - 1] if i else None)
         known, sensed = q, None
         if ekf is not None:
             for sample in sensor.observe(t, q):

@@ -194,18 +194,23 @@ def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: s
 
 
 def outcome_line(s: dict) -> str:
-    """The run's outcome on its own line: ``reached``, ``missed``, ``aborted_unsafe`` or ``COLLIDED (tip|shaft)``."""
+    """The run's outcome on its own line: ``reached``, ``missed``, ``aborted_unsafe`` or ``COLLIDED (part, cause)``
+    (every contact counts; the first is described, the count by cause follows)."""
     if s["outcome"] == "collided":
         c = s["collision"]
-        return (f"outcome: COLLIDED ({c['part']}) with obstacle {c['obstacle']} at t = {c['t_s']:.2f} s, "
-                f"{c['depth_mm']:.2f} mm deep")
-    extra = f" ({s['disturbance_contacts']} contact(s) caused by a disturbance at its own tick)" \
-        if s.get("disturbance_contacts") else ""
+        by = s.get("contacts_by_cause") or {}
+        more = f"; contacts by cause: {', '.join(f'{k} {v}' for k, v in sorted(by.items()))}" \
+            if sum(by.values()) > 1 else ""
+        phase = f" during the {c['phase']}" if c.get("phase", "insertion") != "insertion" else ""
+        return (f"outcome: COLLIDED ({c['part']}, cause {c.get('cause', '?')}) with obstacle {c['obstacle']} at "
+                f"t = {c['t_s']:.2f} s{phase}, {c['depth_mm']:.2f} mm deep "
+                f"(deepest {c.get('max_depth_mm', c['depth_mm']):.2f} mm){more}")
+    extra = ""
     reason = (s.get("supervisor") or {}).get("abort_reason")
     if s["outcome"] == "aborted_unsafe" and reason:
-        extra = f": {reason}{extra}"
+        extra = f": {reason}"
     elif s["outcome"] == "missed":
-        extra = f": ended {s['target_error_mm']:.2f} mm from the target{extra}"
+        extra = f": ended {s['target_error_mm']:.2f} mm from the target"
     return f"outcome: {s['outcome']}{extra}"
 
 

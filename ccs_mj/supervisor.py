@@ -140,6 +140,31 @@ class SafetySupervisor:
         hi = lo + self.p.horizon_mm / self.v_d
         return bool(self._gaps(motion, centers, pts, lo, hi).min() < -self.p.margin_mm)
 
+    def shaft_threat_reason(self, t: float, motion: ObstacleMotion | None, centers: np.ndarray,
+                            amplitude: np.ndarray) -> str:
+        """Why :meth:`shaft_threat` holds, in words true to the situation: which obstacle, and whether it
+        moves (``amplitude`` (K,) of the robot's motion model, zeros for static obstacles) or is static
+        and the shaft is already within the margin of it (e.g. the tip pushed there by a disturbance)."""
+        pts = self._shaft_points()
+        lo = np.full(len(pts), t)
+        gaps = self._gaps(motion, centers, pts, lo, lo + self.p.horizon_mm / self.v_d).min(axis=0)
+        k = int(np.argmin(gaps))
+        if np.asarray(amplitude, float).reshape(-1)[k] > 0.0:
+            return f"moving obstacle {k} is predicted to reach the inserted shaft"
+        now = float((row_norms(pts - np.asarray(centers, float)[k]) - self.required[k] + self.p.margin_mm).min())
+        where = "inside" if now < 0.0 else f"{now:.2f} mm from"
+        return f"the inserted shaft is {where} static obstacle {k} (within its margin)"
+
+    def threatening(self, t: float, ahead: np.ndarray, motion: ObstacleMotion | None,
+                    centers: np.ndarray) -> np.ndarray:
+        """Indices of the obstacles predicted too close to the points ``ahead`` (as :meth:`tip_threat`)."""
+        if not len(self.required) or not len(ahead):
+            return np.zeros(0, int)
+        s = np.concatenate([[0.0], np.cumsum(row_norms(np.diff(ahead, axis=0)))])
+        lo = np.maximum(t + s / self.v_d - self.p.slack_s, t)
+        hi = t + s / self.v_d + self.p.slack_s
+        return np.flatnonzero(self._gaps(motion, centers, ahead, lo, hi).min(axis=0) < 0.0)
+
     # -- pauses ----------------------------------------------------------------------------
 
     def pause(self, t: float) -> None:

@@ -169,6 +169,8 @@ class ReplanStats:
     failures: int = 0
     failure_t: list[float] = field(default_factory=list)  # times of failed replans (the tick that asked) [s]
     failure_status: list[str] = field(default_factory=list)
+    # replans refused by the independent clearance check: (time [s], the checker's reason)
+    check_rejections: list[tuple[float, str]] = field(default_factory=list)
 
 
 class ChainedTracker:
@@ -234,7 +236,9 @@ class ChainedTracker:
         if traj is None:
             self.stats.failures += 1
             self.stats.failure_t.append(tick.t)
-            self.stats.failure_status.append(res.status.value)
+            self.stats.failure_status.append("failed_check" if "check_rejected" in res.info else res.status.value)
+            if "check_rejected" in res.info:
+                self.stats.check_rejections.append((tick.t, res.info["check_rejected"]))
             return
         self.pending = (tick.index + self.ctrl.replan.handover_ticks, traj, reference_from_trajectory(traj))
 
@@ -282,7 +286,7 @@ class ChainedTracker:
             return None
         motion = self._motion(tick.t)
         if sup.shaft_threat(tick.t, motion, tick.obstacles):
-            sup.stats.abort_reason = "an obstacle is predicted to reach the inserted shaft"
+            sup.stats.abort_reason = sup.shaft_threat_reason(tick.t, motion, tick.obstacles, self._amplitude(tick))
             return self._hold(tick, "aborted_unsafe")
         if not sup.tip_threat(tick.t, ahead, motion, tick.obstacles):
             return None
@@ -290,10 +294,25 @@ class ChainedTracker:
         if self.case == "intraop" and self.pending is None:
             self._replan(tick, (0.0, 0.0, 0.0))
         if self.pending is None:
+            # waiting helps only if a threatening obstacle moves: past static ones there is no way on
+            threats = sup.threatening(tick.t, ahead, motion, tick.obstacles)
+            amp = self._amplitude(tick)
+            if len(threats) and not np.any(amp[threats] > 0.0):
+                names = ", ".join(str(int(k)) for k in threats)
+                sup.stats.abort_reason = (f"no safe way on past static obstacle {names}"
+                                          + (" (no replan found)" if self.case == "intraop" else
+                                             " (the plan runs into it)") + ": waiting cannot clear it")
+                return self._hold(tick, "aborted_unsafe")
             sup.pause(tick.t)
             self.sigma_paused = sigma
             return self._hold(tick, None)
         return None
+
+    def _amplitude(self, tick: Tick) -> np.ndarray:
+        """(K,) how far each obstacle can move from its centre of oscillation, as the robot knows it (zeros:
+        static), whether or not the plans are motion-aware."""
+        b = self.world.motion_bounds(tick.t) if self.world is not None else None
+        return np.asarray(b[1], float) if b is not None else np.zeros(len(tick.obstacles))
 
     def _paused(self, tick: Tick) -> Command:
         """Hold still; every retry period look again (Case II: replan); resume or, after the limit, abort."""
@@ -306,7 +325,8 @@ class ChainedTracker:
         if (tick.index - int(round(sup.paused_since / self.dt))) % every == 0:
             motion = self._motion(tick.t)
             if sup.shaft_threat(tick.t, motion, tick.obstacles):
-                sup.stats.abort_reason = "an obstacle is predicted to reach the inserted shaft"
+                sup.stats.abort_reason = sup.shaft_threat_reason(tick.t, motion, tick.obstacles,
+                                                                 self._amplitude(tick))
                 return self._hold(tick, "aborted_unsafe")
             if self.case == "intraop":
                 if self.pending is None:
@@ -417,6 +437,17 @@ def _stats(x: np.ndarray) -> dict[str, float]:
             "median": float(np.median(x)), "p99": float(np.percentile(x, 99))}
 
 
+def _reasons(stats: ReplanStats) -> dict[str, Any]:
+    """{status: count} of the failed replans (``failed_check``: refused by the independent clearance check,
+    with the first reason)."""
+    out: dict[str, Any] = {}
+    for st in stats.failure_status:
+        out[st] = out.get(st, 0) + 1
+    if stats.check_rejections:
+        out["first_check_rejection"] = {"t_s": stats.check_rejections[0][0], "reason": stats.check_rejections[0][1]}
+    return out
+
+
 def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats,
                         gains: ChainedGains | None) -> dict[str, Any]:
     """The closed-loop fields of ``summary.json`` (names documented in README); ``gains`` None (another
@@ -429,6 +460,7 @@ def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats,
         "tracking_error_mm": _stats(err),
         "replans": len(stats.replan_t),
         "replan_failures": stats.failures,
+        "replan_failure_reasons": _reasons(stats),
         "replan_ms": ({"median": float(np.median(rt)), "p95": float(np.percentile(rt, 95)), "max": float(rt.max())}
                       if rt.size else {"median": None, "p95": None, "max": None}),
         "stylet_rotation_total_deg": float(np.degrees(np.abs(np.diff(joints[:, 2])).sum())),

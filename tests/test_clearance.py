@@ -68,22 +68,46 @@ def test_bound_never_overestimates_a_moving_obstacle():
 
 
 def test_contact_bookkeeping():
+    """Every contact counts, as an episode with its cause; the first is the run's collision."""
+    from ccs_mj.contacts import ContactLog
+
     class R:
-        collision = None
-        disturbance_contacts = 0
-        in_disturbance_contact = False
+        contacts = ContactLog(np.array([False, True]), np.array([2.0, 2.0]), NEEDLE_R)
+        q = np.zeros(7)
 
     r = R()
-    _check_contact(r, 1.0, np.array([-0.2]), np.array([1.0]), disturbed=True)  # pushed in by a disturbance
-    _check_contact(r, 1.01, np.array([-0.1]), np.array([1.0]), disturbed=False)  # still the same contact
-    assert r.collision is None and r.disturbance_contacts == 1
-    _check_contact(r, 2.0, np.array([0.5]), np.array([-0.3]), disturbed=False)
-    assert r.collision == {"t_s": 2.0, "obstacle": 0, "part": "shaft", "depth_mm": pytest.approx(0.3),
-                           "cause": "steering"}
-    assert outcome("target_depth", r.collision, 0.1, 1.0) == "collided"
+    far = np.array([9.0, 9.0])
+    _check_contact(r, 1.0, np.array([-0.2, 5.0]), far, disturbed=True)  # pushed in by a disturbance
+    _check_contact(r, 1.01, np.array([-0.4, 5.0]), far, disturbed=False)  # still the same contact
+    _check_contact(r, 1.02, np.array([0.1, 5.0]), far, disturbed=False)  # out again
+    first = r.contacts.first
+    assert (first["cause"], first["part"], first["t_s"], first["end_t_s"]) == ("disturbance", "tip", 1.0, 1.02)
+    assert first["depth_mm"] == pytest.approx(0.2) and first["max_depth_mm"] == pytest.approx(0.4)
+    # the moving obstacle 1 sweeps into the shaft; the static obstacle 0 is met by the needle's own motion
+    _check_contact(r, 2.0, np.array([0.5, 3.0]), np.array([1.0, -0.3]), disturbed=False)
+    _check_contact(r, 3.0, np.array([-0.1, 3.0]), np.array([1.0, 1.0]), disturbed=False)
+    assert [(e["obstacle"], e["part"], e["cause"]) for e in r.contacts.episodes] == [
+        (0, "tip", "disturbance"), (1, "shaft", "obstacle_motion"), (0, "tip", "plan")]
+    _check_contact(r, 4.0, np.array([-0.05, 3.0]), np.array([-0.1, 1.0]), disturbed=False)
+    assert r.contacts.episodes[-1]["cause"] == "plan"  # the shaft follows the tip's open contact in obstacle 0
+    _check_contact(r, 5.0, np.array([1.0, 3.0]), np.array([1.0, 1.0]), disturbed=False)
+    _check_contact(r, 6.0, np.array([-0.1, 3.0]), np.array([1.0, 1.0]), disturbed=False, phase="retraction")
+    assert r.contacts.episodes[-1]["cause"] == "retraction"
+    assert r.contacts.by_cause() == {"disturbance": 1, "obstacle_motion": 1, "plan": 2, "retraction": 1}
+    assert outcome("target_depth", r.contacts.first, 0.1, 1.0) == "collided"
     assert outcome("aborted_unsafe", None, 9.0, 1.0) == "aborted_unsafe"
     assert outcome("target_depth", None, 0.4, 1.0) == "reached"
     assert outcome("max_time", None, 4.0, 1.0) == "missed"
+
+
+def test_disturbed_tip_point_is_shaft():
+    """The point a disturbance pushed the tip to is shaft at once (not only after the next spacing)."""
+    m = ShaftMonitor(np.array([[5.0, 3.0, 0.0]]), np.array([2.0]), np.zeros(1), np.zeros(1), NEEDLE_R)
+    c = np.array([[5.0, 3.0, 0.0]])
+    for i in range(51):
+        m.advance(np.array([0.1 * i, 0.0, 0.0]), 0.01 * i, c)
+    m.jump(np.array([5.0, 0.0, 0.0]), np.array([5.0, 1.2, 0.0]), 0.5, c)
+    assert m.shaft_clearance(0.5, c)[0] == pytest.approx(3.0 - 1.2 - 2.0 - NEEDLE_R, abs=1e-12)
 
 
 def _sweeping_scene() -> S.Scenario:
@@ -123,7 +147,7 @@ def test_a_shaft_contact_is_reported_loudly(swept):
     assert s["min_clearance_mm"]["shaft"] < 0 < s["min_clearance_mm"]["tip"]
     assert s["collided"] and s["outcome"] == "collided" and s["collision"]["part"] == "shaft"
     assert s["collision"]["depth_mm"] >= 0 and s["collision"]["obstacle"] == 0
-    assert outcome_line(s).startswith("outcome: COLLIDED (shaft)")
+    assert outcome_line(s).startswith("outcome: COLLIDED (shaft, cause obstacle_motion)")
 
 
 def test_array_min_is_numpy_min_with_nan_and_empty():

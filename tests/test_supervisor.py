@@ -36,14 +36,16 @@ def _tracker(env: Environment, params: SupervisorParams) -> ChainedTracker:
                           k=3e-3, v_d=1.0, dt=0.01, reference=ref, supervisor=sup)
 
 
-def test_a_static_obstacle_on_the_path_pauses_then_aborts_before_contact():
-    """Case I cannot replan: the supervisor stops in front of the obstacle and gives up after the limit."""
+def test_a_static_obstacle_on_the_path_aborts_at_once_before_contact():
+    """Case I cannot replan and the obstacle does not move: waiting cannot help, so the supervisor aborts at
+    the first threat (no pause), in front of the obstacle, and says why in words true to the scene."""
     env = _env([30.0, 0.0, 0.0], 2.0)
     tr = _tracker(env, SupervisorParams(pause_limit_s=2.0))
     res = run_commander(_scene([30.0, 0.0, 0.0], 2.0), 1, tr, np.random.default_rng(0), case="preop", env=env)
     s, st = res.summary, tr.supervisor.stats
     assert s["stop_reason"] == "aborted_unsafe" and s["outcome"] == "aborted_unsafe" and not s["collided"]
-    assert st.pauses == 1 and st.pause_time_s == pytest.approx(2.0, abs=0.02)
+    assert st.pauses == 0 and st.pause_time_s == 0.0 and st.threats == 1
+    assert "static obstacle 0" in st.abort_reason and "predicted to reach" not in st.abort_reason
     assert 27.5 - 5.5 < s["tip_final"][0] < 27.5  # stopped within the horizon in front of the surface
     assert s["min_clearance_mm"]["tip"] > 0.0
 

@@ -64,11 +64,13 @@ def _resample(start: np.ndarray, t: np.ndarray, n: np.ndarray, rho: float, lengt
     return arc_position(start, t, n, rho, s, np), arc_tangent(t, n, rho, s, np)
 
 
-def _moving_distance(pts: np.ndarray, arclen: np.ndarray, problem: Problem, hold_until: float | None) -> np.ndarray:
+def _moving_distance(pts: np.ndarray, arclen: np.ndarray, problem: Problem, hold_until: float | None,
+                     only: np.ndarray | None = None) -> np.ndarray:
     """Worst-case effective centre distance (n, K) [mm] of samples ``pts`` (n,3) at path arc lengths
     ``arclen`` (n,) to the moving obstacles of ``problem.motion``: the minimum over each sample's timing
     window of |sample − centre(t)| − growth(t) (growth = |A sin| after the zero crossing), so that
     the clearance is this minus the required distance. ``hold_until`` [s]: whole-needle window end.
+    ``only``: the obstacles to evaluate (the others' columns are +inf).
 
     Brute force over time: every ≤ 0.25 s over the part of the window before the next zero crossing
     (where the centre moves along its known line), plus the window's ends, the crossing, the horizon and
@@ -88,8 +90,8 @@ def _moving_distance(pts: np.ndarray, arclen: np.ndarray, problem: Problem, hold
         hi = np.maximum(hi, hold_until)
     h_end = t_now + mo.horizon_s
     cur = mo.p0 + (mo.amplitude * np.sin(w * t_now))[:, None] * mo.direction
-    out = np.empty((len(pts), len(t_c)))
-    for k in range(len(t_c)):
+    out = np.full((len(pts), len(t_c)), np.inf)
+    for k in (range(len(t_c)) if only is None else only):
         rel = pts - mo.p0[k]
         r2 = np.einsum("nj,nj->n", rel, rel)[:, None]
         u = (rel @ mo.direction[k])[:, None]
@@ -113,8 +115,12 @@ def _moving_distance(pts: np.ndarray, arclen: np.ndarray, problem: Problem, hold
 
 
 def check_trajectory(traj: Trajectory, problem: Problem, params: PlannerParams,
-                     spacing: float = 0.1, clearance: str | None = None) -> CheckReport:
+                     spacing: float = 0.1, clearance: str | None = None,
+                     obstacles: np.ndarray | None = None) -> CheckReport:
     """Check ``traj`` against ``problem`` and the limits in ``params``; never raises on bad input.
+
+    ``obstacles``: indices of the obstacles whose clearance is checked (None: all); the caller vouches
+    for the others (e.g. no sample comes within their reach: centre distance − amplitude − required > 0).
 
     ``clearance`` ("tip" | "whole-needle"): the clearance mode to check, by default the motion
     model's (``problem.motion.clearance``); without a motion model both modes are the static check.
@@ -174,12 +180,16 @@ def check_trajectory(traj: Trajectory, problem: Problem, params: PlannerParams,
             v.append(f"{tag}: |beta| or |gamma| exceeds {params.max_angle_deg} deg")
         if np.any(pts < problem.workspace_min - 1e-9) or np.any(pts > problem.workspace_max + 1e-9):
             v.append(f"{tag}: leaves the workspace")
-        if problem.obstacle_centers.size:
+        if problem.obstacle_centers.size and (obstacles is None or len(obstacles)):
             arclen = s_cum + np.linspace(0.0, L, len(pts))
             if mo is None:
                 dist = np.linalg.norm(pts[:, None, :] - problem.obstacle_centers[None, :, :], axis=2)
             else:
-                dist = _moving_distance(pts, arclen, problem, hold_until)
+                dist = _moving_distance(pts, arclen, problem, hold_until, obstacles)
+            if obstacles is not None and mo is None:
+                keep = np.zeros(dist.shape[1], bool)
+                keep[obstacles] = True
+                dist = np.where(keep[None, :], dist, np.inf)
             need = np.where((i == 0) & (arclen < params.escape_mm)[:, None], escape[None, :], required[None, :])
             gap = float((dist - need).min())
             min_gap = min(min_gap, gap)

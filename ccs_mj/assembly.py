@@ -23,6 +23,7 @@ from ccs_mj.planning.verified import VerifiedPlanner
 from ccs_mj.plugins import controller_from_scenario, planner_from_scenario
 from ccs_mj.robot.plant import robot_joint_limits
 from ccs_mj.scenario import Scenario, ScenarioError
+from ccs_mj.supervised import SupervisedCommander
 from ccs_mj.supervisor import SafetySupervisor
 from ccs_mj.tracker import AbortBeforeInsertion, ChainedTracker
 from ccs_mj.world_model import ObservedWorld, OracleWorld, motion_from_environment
@@ -79,6 +80,7 @@ def cosim_setup(sc: Scenario) -> CosimSetup:
         workspace_min=sc.workspace.min, workspace_max=sc.workspace.max,
         physics_dt=sc.sim.physics_dt, control_dt=sc.sim.control_dt, max_time=sc.sim.max_time,
         gains=sc.joints, tissue=sc.tissue, sensing=sc.sensing,
+        post_time_s=sc.procedure.post_time_s(robot_joint_limits().cannula_mm[1]),
     )
 
 
@@ -155,6 +157,40 @@ def preoperative_plan(sc: Scenario, target_index: int, rng: np.random.Generator,
     return problem, plan
 
 
+def supervised_commander(sc: Scenario, inner: Commander, env: Environment,
+                         world: ObservedWorld | None = None) -> SupervisedCommander:
+    """``inner`` (the built-in tracker, a plugin controller, :class:`AbortBeforeInsertion`) inside the
+    supervisor and the procedure's end (:class:`~ccs_mj.supervised.SupervisedCommander`): the built-in
+    tracker keeps its own plan-aware supervisor; any other commander is supervised by the wrapper when
+    ``[controller] safety`` is whole-needle and the supervisor is on."""
+    ctrl = sc.controller
+    known = world if world is not None else OracleWorld(env)
+
+    def motion(t: float) -> ObstacleMotion | None:
+        return known.motion(t, sc.needle.speed) if ctrl.replan.motion_aware else None
+
+    def amplitude(t: float) -> np.ndarray:
+        b = known.motion_bounds(t)
+        return np.asarray(b[1], float) if b is not None else np.zeros(len(env.obstacle_radius))
+
+    own = isinstance(inner, ChainedTracker)
+    sup = inner.supervisor if own else (_supervisor(sc, env, world) if ctrl.supervised else None)
+    return SupervisedCommander(inner, sc.procedure, k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt,
+                               limits=robot_joint_limits(), max_time=sc.sim.max_time, supervisor=sup,
+                               own_supervision=own, motion=motion, amplitude=amplitude)
+
+
+def _supervisor(sc: Scenario, env: Environment, world: ObservedWorld | None) -> SafetySupervisor:
+    """The scenario's safety supervisor, on the obstacles the robot knows (the estimate at t = 0 with imaging)."""
+    if world is None:
+        radius, amplitude, p0 = env.obstacle_radius, env.obstacles.amplitude, env.obstacles.p0
+    else:  # the estimate at t = 0: its uncertainty only shrinks later (motion_estimation)
+        e = world.estimate(0.0)
+        radius, amplitude, p0 = world.radii(0.0), e.amplitude_bound[:-1], e.p0[:-1]
+    return SafetySupervisor(sc.controller.supervisor, radius, 0.5 * sc.needle.diameter,
+                            sc.needle.speed, radius + amplitude, p0)
+
+
 def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environment,
                         rng: np.random.Generator, world: ObservedWorld | None = None
                         ) -> ChainedTracker | AbortBeforeInsertion | Commander:
@@ -162,8 +198,9 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
 
     The scenario's planner and controller: the paper's (Algorithms 1-2, :class:`ChainedTracker`), or
     those named by ``[planner] class`` / ``[controller] class`` (:mod:`ccs_mj.plugins`, checked here,
-    before the simulation). A plugin controller is not supervised (the supervisor is part of the
-    chained-form tracker). ``world``: estimated obstacles (:func:`observed_world`); the plan, the
+    before the simulation). The run wraps what this returns in :func:`supervised_commander` (the
+    supervisor around a plugin controller, the dwell and the retraction after any).
+    ``world``: estimated obstacles (:func:`observed_world`); the plan, the
     replans, the supervisor and a plugin controller's motion model then use only the estimate."""
     if case not in ("preop", "intraop"):
         raise ValueError(f"case must be 'preop' or 'intraop', got {case!r}")
@@ -196,15 +233,7 @@ def closed_loop_tracker(sc: Scenario, target_index: int, case: str, env: Environ
         ctx = CommanderContext(case, plan, problem, planner, sc.planner, rng, k=sc.needle.k, v_d=sc.needle.speed,
                                dt=sc.sim.control_dt, limits=robot_joint_limits(), motion=motion, safety=ctrl.safety)
         return controller_from_scenario(sc, ctx)
-    supervisor = None
-    if ctrl.supervised:
-        if world is None:
-            radius, amplitude, p0 = env.obstacle_radius, env.obstacles.amplitude, env.obstacles.p0
-        else:  # the estimate at t = 0: its uncertainty only shrinks later (motion_estimation)
-            e = world.estimate(0.0)
-            radius, amplitude, p0 = world.radii(0.0), e.amplitude_bound[:-1], e.p0[:-1]
-        supervisor = SafetySupervisor(ctrl.supervisor, radius, 0.5 * sc.needle.diameter,
-                                      sc.needle.speed, radius + amplitude, p0)
+    supervisor = _supervisor(sc, env, world) if ctrl.supervised else None
     return ChainedTracker(env, problem, plan, case, ctrl, sc.planner, rng,
                           k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt, supervisor=supervisor,
                           world=world, planner=planner)

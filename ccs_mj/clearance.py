@@ -277,3 +277,59 @@ def _tip_clearance(tip: np.ndarray, centers: np.ndarray, radius: np.ndarray, nee
     for i in range(centers.shape[0]):
         dx, dy, dz = centers[i, 0] - tip[0], centers[i, 1] - tip[1], centers[i, 2] - tip[2]
         out[i] = math.sqrt(dx * dx + dy * dy + dz * dz) - radius[i] - needle_r
+
+
+class RetainedShaft:
+    """The shaft still inside while the needle dwells and is pulled out: the insertion's path up to the
+    inserted length now (follow-the-leader backwards: the needle leaves its own channel).
+
+    Built from the insertion's true tip positions ``tips`` (n, 3) [mm] and measured cannula insertions
+    ``s`` (n,) [mm] of its ticks; ``jumps``: the ticks at which a disturbance moved the tip (the path is
+    broken there, and the pushed tip point is shaft). One vertex per ``spacing_mm`` of travel, as
+    :class:`ShaftMonitor` lays them. :meth:`clearance` is exact (every retained segment, every call).
+    """
+
+    def __init__(self, tips: np.ndarray, s: np.ndarray, jumps: set[int] | frozenset[int], radius: np.ndarray,
+                 needle_radius: float, *, spacing_mm: float = 0.1) -> None:
+        tips = np.asarray(tips, float).reshape(-1, 3)
+        s_max = np.maximum.accumulate(np.asarray(s, float)) if len(s) else np.zeros(0)
+        segs, seg_s = [], []
+        last = None
+        for i in range(len(tips)):
+            p = tips[i]
+            if i in jumps:  # the jump is not needle; the point it reached is
+                last = None
+            if last is None:
+                segs.append((*p, *p))
+                seg_s.append(s_max[i])
+                last = p
+                continue
+            if math.dist(p, last) >= spacing_mm or i == len(tips) - 1:
+                segs.append((*last, *p))
+                seg_s.append(s_max[i])
+                last = p
+        self.seg = np.array(segs, float).reshape(-1, 6)
+        self.seg_s = np.array(seg_s, float)
+        self.radius = np.ascontiguousarray(np.asarray(radius, float).reshape(-1))
+        self.needle_r = float(needle_radius)
+
+    def clearance(self, s_now: float, centers: np.ndarray) -> np.ndarray:
+        """(M,) clearance of the part of the path inserted up to ``s_now`` [mm] to the obstacles at
+        ``centers`` (M, 3) [mm] (inf when nothing is inside)."""
+        n = int(np.searchsorted(self.seg_s, s_now + 1e-9, side="right"))
+        out = np.empty(len(self.radius))
+        _segments_clearance(self.seg, n, np.asarray(centers, float), self.radius, self.needle_r, out)
+        return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _segments_clearance(seg: np.ndarray, n: int, centers: np.ndarray, radius: np.ndarray, needle_r: float,
+                        out: np.ndarray) -> None:
+    """``out`` (M,) = min over the first ``n`` segments of the distance to each centre − radius − needle radius."""
+    for i in range(centers.shape[0]):
+        m = math.inf
+        for j in range(n):
+            d = _segment_distance(centers[i, 0], centers[i, 1], centers[i, 2], seg[j, 0], seg[j, 1], seg[j, 2],
+                                  seg[j, 3], seg[j, 4], seg[j, 5])
+            m = min(m, d)
+        out[i] = m - radius[i] - needle_r

@@ -23,13 +23,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Generator
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ccs_mj.clearance import ShaftMonitor, array_min
+from ccs_mj.clearance import RetainedShaft, ShaftMonitor, array_min
 from ccs_mj.contacts import ContactLog, contacts_json
 from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
@@ -40,6 +40,7 @@ from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 from ccs_mj.planning.protocol import Planner
 from ccs_mj.planning.result import PlanResult
+from ccs_mj.procedure import OUT_MM
 from ccs_mj.robot import plant
 from ccs_mj.runlog import Recorder, atomic_write_json, atomic_write_npz
 from ccs_mj.sensing import SensingParams, TipTracker
@@ -62,14 +63,22 @@ class Tick:
     k: float | None = None  # the estimated steering coefficient [mm⁻²] ([sensing] estimate_k), else None
 
 
+PHASES = ("insertion", "dwell", "retraction")  # the log's ``phase`` column: the index of the phase
+
+
 @dataclass(frozen=True)
 class Command:
-    """Joint references for the next tick; ``desired`` is the tracked point (or None)."""
+    """Joint references for the next tick; ``desired`` is the tracked point (or None).
+
+    ``phase``: what the references do until the next tick, one of :data:`PHASES`. The first command
+    that is not ``"insertion"`` ends the insertion at its tick (the arrival: what the summary judges the
+    insertion on); the loop then runs on, up to the scenario's ``[procedure]`` room, until a ``stop``."""
 
     q_ref: np.ndarray  # (3,) [s mm, δ mm, θ rad]
     qd_ref: np.ndarray  # (3,) [mm/s, mm/s, rad/s]
     desired: np.ndarray | None = None  # (3,) [mm]
     stop: str | None = None  # a stop reason, e.g. "target_depth"
+    phase: str = "insertion"
 
 
 @runtime_checkable
@@ -142,6 +151,7 @@ class CosimSetup:
     gains: PDGains = field(default_factory=PDGains)
     tissue: TissueParams = field(default_factory=TissueParams)
     sensing: SensingParams = field(default_factory=SensingParams)
+    post_time_s: float = 0.0  # [s] room after the insertion for the dwell and the retraction (the log's rows)
 
     @property
     def steps_per_tick(self) -> int:
@@ -175,8 +185,9 @@ class _Run:
         self.meta, self.setup_s = meta, setup_s
         m = len(env.obstacle_radius)
         # the truth of every tick is known ahead: time, obstacle centres and target (world frame, mm)
-        self.max_ticks = int(round(setup.max_time / setup.control_dt))
-        self.times = np.arange(self.max_ticks + 1) * setup.control_dt
+        self.max_ticks = int(round(setup.max_time / setup.control_dt))  # of the insertion
+        self.total_ticks = self.max_ticks + int(math.ceil(setup.post_time_s / setup.control_dt))
+        self.times = np.arange(self.total_ticks + 1) * setup.control_dt
         self.obstacles_at = env.obstacles.at_many(self.times)
         self.target_at = env.target.at_many(self.times)[:, 0]
         self.rec = Recorder({"t": (), "tip": (5,), "delta": (2,), "joints": (3,), "joints_ref": (3,),
@@ -184,8 +195,9 @@ class _Run:
                              "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": (),
                              **({"tip_measured": (5,), "tip_estimate": (5,)} if setup.sensing.filtered else {}),
                              **({"k_estimate": ()} if setup.sensing.estimate_k else {}),
-                             **({} if world is None else {"obstacles_observed": (m, 3), "target_observed": (3,)})},
-                            capacity=self.max_ticks + 1,
+                             **({} if world is None else {"obstacles_observed": (m, 3), "target_observed": (3,)}),
+                             "phase": ()},
+                            capacity=self.total_ticks + 1,
                             fixed={"t": self.times, "target": self.target_at, "obstacles": self.obstacles_at})
         self.q = np.array([*setup.entry, 0.0, 0.0])
         self.joints, _ = plant.read_joints(sim)
@@ -194,6 +206,11 @@ class _Run:
         vmax = 2.0 * math.pi * ob.amplitude / ob.period if len(ob.p0) else np.zeros(0)
         self.monitor = ShaftMonitor(ob.p0, env.obstacle_radius, ob.amplitude, vmax, 0.5 * setup.needle_diameter)
         self.contacts = ContactLog(ob.amplitude > 0.0, env.obstacle_radius, 0.5 * setup.needle_diameter)
+        # the end of the insertion (the first command of another phase): its row count, time, tip, joints
+        self.n_insertion: int | None = None
+        self.arrival: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.jump_rows: set[int] = set()  # rows at which a disturbance moved the tip
+        self.retained: RetainedShaft | None = None  # the shaft still inside after the insertion
         self.tip_clearance = self.shaft_clearance = math.inf  # the last tick's minima [mm]
         # what the robot knows of the tip: the truth itself with a perfect sensor, else the EKF's estimate
         self.tracker_sensor: TipTracker | None = None
@@ -223,15 +240,20 @@ class _Run:
     def summary(self, log: dict[str, np.ndarray], done: bool) -> dict[str, Any]:
         """``summary.json`` of the run so far (fields documented in README)."""
         wall = time.perf_counter() - self.wall0
-        t_now, q = self.t, self.q
-        clear = {part: float(np.min(log[f"{part}_clearance"], initial=math.inf)) for part in ("tip", "shaft")}
+        t_total = self.t
+        # the insertion is judged at its end (the arrival); dwell and retraction rows come after it
+        n = len(log["t"]) if self.n_insertion is None else self.n_insertion
+        t_now, q, joints = (self.t, self.q, self.joints) if self.arrival is None else self.arrival
+        ins = log if self.n_insertion is None else {k: (v[:n] if k in self.rec_keys else v) for k, v in log.items()}
+        clear = {part: float(np.min(ins[f"{part}_clearance"], initial=math.inf)) for part in ("tip", "shaft")}
         err = float(np.linalg.norm(q[:3] - self.env.target_position(t_now)))
         out = {
             **self.meta,
             "complete": done, "stop_reason": self.stop_reason if done else "interrupted",
-            "sim_time_s": t_now, "wall_time_s": wall, "realtime_factor": t_now / wall if wall > 0 else None,
+            "sim_time_s": t_now, "procedure_time_s": t_total, "wall_time_s": wall,
+            "realtime_factor": t_total / wall if wall > 0 else None,
             "setup_time_s": self.setup_s,
-            "inserted_length_mm": float(self.joints[0]), "tip_final": q[:5].tolist(),
+            "inserted_length_mm": float(joints[0]), "tip_final": q[:5].tolist(),
             "min_clearance_mm": clear, "shaft_clearance_exact_below_mm": self.monitor.exact_below,
             "collided": self.collision is not None, "collision": self.collision,
             "contacts": contacts_json(self.contacts.episodes), "contacts_by_cause": self.contacts.by_cause(),
@@ -243,15 +265,47 @@ class _Run:
             "physics_dt": self.setup.physics_dt, "control_dt": self.setup.control_dt,
             "sensing": {f.name: getattr(self.setup.sensing, f.name) for f in fields(SensingParams)},
             "k_scale": self.setup.tissue.k_scale,
-            "estimation_error_mm": _estimation_error(log),
-            "observation_error_mm": _observation_error(log),
-            "k_estimate": _k_estimate(log, self.setup.needle_k * self.setup.tissue.k_scale),
+            "estimation_error_mm": _estimation_error(ins),
+            "observation_error_mm": _observation_error(ins),
+            "k_estimate": _k_estimate(ins, self.setup.needle_k * self.setup.tissue.k_scale),
             "mujoco_warnings": plant.warnings(self.sim),
+            "retraction": self._retraction(log, n, t_now, done),
         }
         report = getattr(self.commander, "report", None)
         if report is not None and len(log["t"]):
-            out.update(report(log))
+            out.update(report(ins))
         return out
+
+    def _retraction(self, log: dict[str, np.ndarray], n: int, t_arrival: float, done: bool) -> dict[str, Any] | None:
+        """The summary's ``retraction``: the dwell and the withdrawal after the arrival (None without them)."""
+        if self.n_insertion is None:
+            return None
+        phase = log["phase"][n:]
+        t = log["t"][n:]
+        retracting = np.flatnonzero(phase == PHASES.index("retraction"))
+        t_start = float(t[retracting[0]] - self.setup.control_dt) if len(retracting) else None
+        t_end = float(log["t"][-1])
+        contacts = self.contacts.count(since=t_arrival + 0.5 * self.setup.control_dt)
+        out_now = float(log["joints"][-1, 0]) <= OUT_MM
+        out = {
+            "start_t_s": t_start, "end_t_s": t_end,
+            "dwell_s": (t_start if t_start is not None else t_end) - t_arrival,
+            "time_s": t_end - t_start if t_start is not None else 0.0,
+            "contacts": contacts,
+            "outcome": "collided" if contacts else ("out" if out_now else ("incomplete" if done else "running")),
+            "needle_out": out_now, "inserted_end_mm": float(log["joints"][-1, 0]),
+            "min_clearance_mm": {part: float(np.min(log[f"{part}_clearance"][n:], initial=math.inf))
+                                 for part in ("tip", "shaft")},
+        }
+        extra = getattr(self.commander, "procedure_report", None)
+        if extra is not None:
+            out.update(extra())
+        return out
+
+    @property
+    def rec_keys(self) -> set[str]:
+        """The per-tick columns of the log."""
+        return set(self.rec.columns)
 
     def write(self, out_dir: Path | None, done: bool) -> RunResult:
         """Assemble the log and summary once; write both atomically into ``out_dir`` (if any)."""
@@ -335,7 +389,11 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     sensor, ekf, world = run.tracker_sensor, run.ekf, run.world
     nan5 = np.full(5, np.nan)
     radius = env.obstacle_radius
-    max_ticks = run.max_ticks
+    max_ticks, total_ticks = run.max_ticks, run.total_ticks
+    withdrawing = replace(setup.tissue, cutting_force_n=0.0)  # the cutting force does not resist withdrawal
+    phase, phase_code = "insertion", 0.0  # what the last command did until this tick
+    jumps: list[tuple[float, np.ndarray]] = []  # (inserted length [mm], offset [mm]) of each disturbance
+    needle_r = 0.5 * setup.needle_diameter
     next_ckpt = checkpoint_every_s
     nan3 = np.full(3, np.nan)
     # 1 mm of slack: at the entry point the tip sits on the workspace boundary
@@ -350,7 +408,7 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     q, joints = run.q, run.joints
     j_prev = [float(v) for v in joints]  # the last tick's joints as floats (the tip model's fast path)
     monitor = run.monitor
-    for i in range(max_ticks + 1):
+    for i in range(total_ticks + 1):
         t = run.t = i * dt
         obs = obs_all[i]
         tgt_now = tgt_all[i]
@@ -363,7 +421,7 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         joints = run.joints = joints_new
         j_prev = jl
         disturbed = False
-        if jl[0] >= next_dist_depth:
+        if jl[0] >= next_dist_depth and run.n_insertion is None:
             cb = math.cos(q[3])
             off = dist.offset(jl[0], np.array([math.cos(q[4]) * cb, math.sin(q[4]) * cb, -math.sin(q[3])]))
             next_dist_depth = dist.depths[len(dist.applied)] if len(dist.applied) < len(dist.depths) else math.inf
@@ -374,9 +432,21 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                 offset_total = offset_total + off
                 monitor.jump(before, q[:3], t, obs)
                 disturbed = True
-        mins = monitor.tick(q, t, obs)  # extends the shaft to the tip, then both clearances
-        tip_min, shaft_min = _check_contact(run, t, monitor.tip_c, monitor.shaft_c, disturbed, mins, tip=q,
-                                            inserted_mm=jl[0], centers_prev=obs_all[i - 1] if i else None)
+                run.jump_rows.add(i)
+                jumps.append((jl[0], off))
+        elif jumps and jl[0] < jumps[-1][0] and phase == "retraction":
+            # pulled back past a disturbance: the tip follows its channel back onto the path before the jump
+            q[:3] -= jumps.pop()[1]
+        prev_obs = obs_all[i - 1] if i else None
+        if run.retained is None:
+            mins = monitor.tick(q, t, obs)  # extends the shaft to the tip, then both clearances
+            tip_min, shaft_min = _check_contact(run, t, monitor.tip_c, monitor.shaft_c, disturbed, mins, tip=q,
+                                                inserted_mm=jl[0], centers_prev=prev_obs)
+        else:  # dwell and retraction: the shaft is what is still inside of the insertion's path
+            tip_c = monitor.tip_clearance(q, obs)
+            shaft_c = run.retained.clearance(jl[0], obs)
+            tip_min, shaft_min = _check_contact(run, t, tip_c, shaft_c, False, phase=phase, tip=q,
+                                                inserted_mm=jl[0], centers_prev=prev_obs)
         known, sensed = q, None
         if ekf is not None:
             for sample in sensor.observe(t, q):
@@ -400,28 +470,44 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                 row += (k_est,)
         if world is not None:
             row += (obs_known, tgt_known)
-        rec.append(*row)
+        rec.append(*row, phase_code)
         if on_tick is not None:
             on_tick(tick, cmd)
+        if cmd.phase != phase:
+            if run.n_insertion is None:  # the arrival: the insertion ends at this tick
+                _end_insertion(run, i, t, q, joints, needle_r)
+            phase = cmd.phase
+            phase_code = float(PHASES.index(phase))
         if cmd.stop is not None:
             run.stop_reason = cmd.stop
             return
         x, y, z = q[0], q[1], q[2]
-        if not (ws_lo[0] <= x <= ws_hi[0] and ws_lo[1] <= y <= ws_hi[1] and ws_lo[2] <= z <= ws_hi[2]):
+        inside = ws_lo[0] <= x <= ws_hi[0] and ws_lo[1] <= y <= ws_hi[1] and ws_lo[2] <= z <= ws_hi[2]
+        if not inside and run.n_insertion is None:  # a retraction leaves by the entry, on the boundary
             run.stop_reason = "workspace_exit"
             return
         if not (stylet[0] - 0.05 <= jl[1] <= stylet[1] + 0.05) or jl[0] > cannula[1]:
             run.stop_reason = "joint_limit"
             return
-        if i == max_ticks:
+        if (i == max_ticks and run.n_insertion is None) or i == total_ticks:
             return
-        io.write(cmd.q_ref, cmd.qd_ref, jl[0], q, tissue)
+        io.write(cmd.q_ref, cmd.qd_ref, jl[0], q, withdrawing if phase == "retraction" else tissue)
         if moving or i == 0:
             io.write_scene(obs, tgt_now)
         plant.step(sim, n_sub)
         if out_dir is not None and t >= next_ckpt:
             run.write(out_dir, False)
             next_ckpt += checkpoint_every_s
+
+
+def _end_insertion(run: _Run, i: int, t: float, q: np.ndarray, joints: np.ndarray, needle_r: float) -> None:
+    """The insertion ends at tick ``i``: keep the arrival, and the path the needle now has to leave by."""
+    run.n_insertion = i + 1
+    run.arrival = (t, q.copy(), joints.copy())
+    n = len(run.rec)
+    tips = run.rec.column("tip")[:n, :3]
+    s = run.rec.column("joints")[:n, 0]
+    run.retained = RetainedShaft(tips, s, frozenset(run.jump_rows), run.env.obstacle_radius, needle_r)
 
 
 class Cosim:

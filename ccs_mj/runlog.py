@@ -108,6 +108,15 @@ class Recorder:
     def __len__(self) -> int:
         return self._n
 
+    def column(self, name: str) -> np.ndarray:
+        """The recorded rows of a column (a view of the buffer: read, do not keep)."""
+        return (self._fixed[name] if name in self._fixed else self._buf[name])[: self._n]
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """Every column's name, in the log's order."""
+        return tuple(self._shapes)
+
     def append(self, *values: Any) -> None:
         """One row: a value per column of :attr:`fields`, in that order."""
         if self._n == self._cap:

@@ -28,6 +28,7 @@ from ccs_mj.assembly import (
     environment_from_scenario,
     observed_world,
     problem_from_scenario,  # noqa: F401  (the assembly API, re-exported)
+    supervised_commander,
 )
 from ccs_mj.cosim import Command, Commander, RunResult, Tick, run_cosim
 from ccs_mj.environment import Disturbances, Environment
@@ -183,7 +184,8 @@ def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: s
     # imaging draws from a child of the sensor stream: the tip tracker's samples stay what they were
     world = observed_world(sc, env, sensor_rng.spawn(1)[0])
     tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng, world)
-    res = run_commander(sc, target_index, tracker, run_rng, seed=seed, case=case, out_dir=out_dir,
+    commander = supervised_commander(sc, tracker, env, world)  # the supervisor around it, the retraction after
+    res = run_commander(sc, target_index, commander, run_rng, seed=seed, case=case, out_dir=out_dir,
                         setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng,
                         options=options, world=world, meta=plugin_meta(sc), on_tick=on_tick)
     res.extra["tracker"] = tracker

@@ -6,7 +6,8 @@ names the file, the key and the fix. Units: mm, s, degrees where the key says ``
 
 Sections (all optional; omitted ones take the defaults of ``paper.toml``'s dataclasses):
 ``[needle] [entry] [workspace] [[targets]] [[obstacles]] [disturbance] [planner]
-[controller] [joints] [tissue] [sim]``. ``[planner] class`` and ``[controller] class`` (with their
+[controller] [joints] [tissue] [sim] [sensing] [procedure]`` (``[procedure]``: dwell at the target and
+retraction, :mod:`ccs_mj.procedure`). ``[planner] class`` and ``[controller] class`` (with their
 ``options``) name a user's planner or controller by import path (``docs/plugins.md``).
 """
 
@@ -29,6 +30,7 @@ from ccs_mj.environment import Disturbance, Motion
 from ccs_mj.errors import ScenarioError
 from ccs_mj.open_loop import ProgramStep
 from ccs_mj.planning.params import PlannerParams
+from ccs_mj.procedure import ProcedureParams
 from ccs_mj.sensing import SensingParams
 from ccs_mj.tissue import TissueParams
 from ccs_mj.tracker import TrackerParams
@@ -149,6 +151,7 @@ class Scenario:
     tissue: TissueParams = field(default_factory=TissueParams)
     sensing: SensingParams = field(default_factory=SensingParams)
     plugins: Plugins = Plugins()
+    procedure: ProcedureParams = field(default_factory=ProcedureParams)
     raw: dict = field(default_factory=dict, compare=False, repr=False)
     base_dir: str | None = field(default=None, compare=False, repr=False)  # where plugin files are looked up
 
@@ -283,7 +286,7 @@ def _delegated(ctx: _Ctx, key: str, d: Any, builder: Callable[[dict], Any],
 # --- the loader ---------------------------------------------------------------------
 
 _SECTIONS = {"name", "description", "needle", "entry", "workspace", "targets", "obstacles", "disturbance",
-             "planner", "controller", "joints", "tissue", "sim", "sensing"}
+             "planner", "controller", "joints", "tissue", "sim", "sensing", "procedure"}
 
 
 def builtin_scenarios() -> list[str]:
@@ -391,11 +394,12 @@ def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
     tissue = _delegated(ctx, "tissue", raw.get("tissue", {}), TissueParams.from_dict,
                         {f.name for f in fields(TissueParams)})
     sensing = _delegated(ctx, "sensing", raw.get("sensing", {}), SensingParams.from_dict)
+    procedure = _delegated(ctx, "procedure", raw.get("procedure", {}), ProcedureParams.from_dict)
 
     return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
                     targets=targets, obstacles=obstacles, disturbance=dist, sim=sim,
                     planner=planner, controller=controller, joints=joints, tissue=tissue, sensing=sensing,
-                    plugins=plugins, raw=raw, base_dir=base)
+                    plugins=plugins, procedure=procedure, raw=raw, base_dir=base)
 
 
 def _parse_needle(ctx: _Ctx, raw: dict) -> Needle:

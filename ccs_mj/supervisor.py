@@ -140,6 +140,22 @@ class SafetySupervisor:
         hi = lo + self.p.horizon_mm / self.v_d
         return bool(self._gaps(motion, centers, pts, lo, hi).min() < -self.p.margin_mm)
 
+    def clear_points(self, pts: np.ndarray, p0: np.ndarray, amplitude: np.ndarray) -> bool:
+        """:meth:`clear` for the points ``pts`` (n, 3) alone (not the recorded shaft): e.g. the part of
+        the needle still inside during a retraction."""
+        if not len(self.required) or not len(pts):
+            return True
+        return _clear(np.ascontiguousarray(pts, float), np.zeros((0, 3)), np.ascontiguousarray(p0, float),
+                      np.ascontiguousarray(amplitude, float), self.required, _CLEAR_EPS_MM)
+
+    def points_threat(self, t: float, pts: np.ndarray, motion: ObstacleMotion | None, centers: np.ndarray) -> bool:
+        """:meth:`shaft_threat` for the points ``pts`` (n, 3) alone."""
+        if not len(self.required) or not len(pts):
+            return False
+        lo = np.full(len(pts), t)
+        return bool(self._gaps(motion, centers, np.asarray(pts, float), lo,
+                               lo + self.p.horizon_mm / self.v_d).min() < -self.p.margin_mm)
+
     def shaft_threat_reason(self, t: float, motion: ObstacleMotion | None, centers: np.ndarray,
                             amplitude: np.ndarray) -> str:
         """Why :meth:`shaft_threat` holds, in words true to the situation: which obstacle, and whether it

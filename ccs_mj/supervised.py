@@ -288,6 +288,8 @@ class SupervisedCommander:
             self._zero_since = tick.t if self._zero_since is None else self._zero_since
             if tick.joints[0] <= OUT_MM or tick.t - self._zero_since >= SETTLE_S:
                 stop = self.end_reason
-        idx = int(np.searchsorted(self._retained_s, s0, side="right")) - 1 if len(self._retained_s) else -1
+        # the tracked point: the insertion's path point at the inserted length now (the follow-the-leader error)
+        s_now = float(tick.joints[0])
+        idx = int(np.searchsorted(self._retained_s, s_now, side="right")) - 1 if len(self._retained_s) else -1
         desired = self._retained[idx].copy() if idx >= 0 else None
         return Command(q_ref, qd_ref, desired, stop, "retraction")

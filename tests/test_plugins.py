@@ -85,8 +85,9 @@ def test_the_example_controller_pulls_the_tip_back_after_the_disturbance(tmp_pat
     res = run(S.load(CONTROLLER_TOML), 1, 0, "preop")
     log, s = res.log, res.summary
     assert s["outcome"] == "reached" and s["stop_reason"] == "trajectory_end"
-    err = np.linalg.norm(log["tip"][:, :3] - log["desired"], axis=1)
-    depth = log["joints"][:, 0]
+    ins = log["phase"] == 0  # the insertion's rows (the dwell and the retraction follow)
+    err = np.linalg.norm(log["tip"][ins, :3] - log["desired"][ins], axis=1)
+    depth = log["joints"][ins, 0]
     assert np.nanmax(err[(depth > 29) & (depth < 32)]) > 0.9  # the disturbance
     assert np.nanmax(err[depth > 70]) < 0.1  # corrected (the last tick holds: no desired point)
 

@@ -173,8 +173,8 @@ def supervised_commander(sc: Scenario, inner: Commander, env: Environment,
         b = known.motion_bounds(t)
         return np.asarray(b[1], float) if b is not None else np.zeros(len(env.obstacle_radius))
 
-    own = isinstance(inner, ChainedTracker)
-    sup = inner.supervisor if own else (_supervisor(sc, env, world) if ctrl.supervised else None)
+    own = isinstance(inner, ChainedTracker | AbortBeforeInsertion)  # these need no wrapper's look-ahead
+    sup = getattr(inner, "supervisor", None) if own else (_supervisor(sc, env, world) if ctrl.supervised else None)
     return SupervisedCommander(inner, sc.procedure, k=sc.needle.k, v_d=sc.needle.speed, dt=sc.sim.control_dt,
                                limits=robot_joint_limits(), max_time=sc.sim.max_time, supervisor=sup,
                                own_supervision=own, motion=motion, amplitude=amplitude)

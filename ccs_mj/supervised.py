@@ -93,7 +93,9 @@ class SupervisedCommander:
         out = dict(own(log)) if own is not None else {}
         if not self.own and self.supervisor is not None:
             st = self.supervisor.stats.to_json(now=float(log["t"][-1]), paused_since=self.supervisor.paused_since)
-            out["supervisor"] = {**st, "abort_reason": self.abort_reason or st["abort_reason"], "wraps": "controller"}
+            inner_reason = (out.get("supervisor") or {}).get("abort_reason")
+            out["supervisor"] = {**st, "abort_reason": self.abort_reason or inner_reason or st["abort_reason"],
+                                 "wraps": "controller"}
         elif self.supervisor is not None and "supervisor" in out:
             out["supervisor"] = {**out["supervisor"], "retractions": self.supervisor.stats.retractions}
         return out

@@ -111,6 +111,11 @@ def _num(v: float) -> str:
     return "–" if v is None or not math.isfinite(v) else f"{v:.2f}"
 
 
+def _causes(by_cause: dict[str, int]) -> str:
+    """Collided runs by the cause of their first contact (``–`` for none)."""
+    return ", ".join(f"{k} {v}" for k, v in sorted(by_cause.items())) if by_cause else "–"
+
+
 def markdown(result: dict[str, Any]) -> str:
     """Table 2 layout: ours beside the paper's, then the extra columns."""
     rows = result["rows"]
@@ -131,8 +136,8 @@ def markdown(result: dict[str, Any]) -> str:
         out.append(f"| {name} | " + " | ".join(cells) + " |")
     out += ["", "Extra columns (ours): needle manipulation and replanning.", "",
             "| target | case | replans | failures | replan median ms | stylet rotation deg | stylet travel mm | "
-            "min clearance mm (tip / shaft) | collisions (tip / shaft) |",
-            "|---|---|---|---|---|---|---|---|---|"]
+            "min clearance mm (tip / shaft) | collisions (tip / shaft) | collisions by cause | retracted |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
         for case in CASES:
             c = r.get(case)
@@ -141,8 +146,11 @@ def markdown(result: dict[str, Any]) -> str:
             out.append(f"| {name} | {case} | {c['replans']:.1f} | {c['replan_failures']:.1f} | "
                        f"{_num(c['replan_ms_median'])} | {c['rotation_deg']:.0f} | {c['translation_mm']:.1f} | "
                        f"{c['min_clearance_mm']:.2f} / {shaft_text(c['min_shaft_clearance_mm'])} | "
-                       f"{c['collisions']:.0f}/{c['n']:.0f} / {c['shaft_collisions']:.0f}/{c['n']:.0f} |")
-    out += ["", f"Wall time: {result['time_s']:.1f} s with {result['workers']} worker(s)."]
+                       f"{c['collisions']:.0f}/{c['n']:.0f} / {c['shaft_collisions']:.0f}/{c['n']:.0f} | "
+                       f"{_causes(c.get('collision_causes', {}))} | {c.get('retracted', 0):.0f}/{c['n']:.0f} |")
+    out += ["", "Judged at arrival (the paper's measure): tracking and target error over the insertion; collisions "
+            "over the whole procedure (insertion, dwell, retraction), by the cause of each run's first contact.",
+            "", f"Wall time: {result['time_s']:.1f} s with {result['workers']} worker(s)."]
     return "\n".join(out) + "\n"
 
 

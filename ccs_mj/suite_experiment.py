@@ -174,8 +174,13 @@ def _cell(rows: list[dict[str, Any]], errors: int, scenes: dict[str, dict[str, A
         vals = [v for v in (metric_of(r, m) for r in rows) if v is not None]
         cell["metrics"][m] = {**_est(vals), **({"distribution": _dist(vals)} if m in DISTRIBUTIONS else {})}
     parts = [str(r.get("collision.part")) for r in rows if r["_outcome"] == "collided" and r.get("collision.part")]
+    causes = [str(r.get("collision.cause")) for r in rows if r["_outcome"] == "collided" and r.get("collision.cause")]
     cell["collisions"] = {"count": outs.count("collided"), "by_part": {p: parts.count(p) for p in sorted(set(parts))},
+                          "by_cause": {c: causes.count(c) for c in sorted(set(causes))},
                           "disturbance_contacts": int(sum(_finite(r.get("disturbance_contacts")) or 0 for r in rows))}
+    cell["retracted"] = {"count": sum(_is_true(r.get("retraction.needle_out")) for r in rows),
+                         "during_retraction_contacts": int(sum(_finite(r.get("retraction.contacts")) or 0
+                                                               for r in rows))}
     return cell
 
 
@@ -457,6 +462,11 @@ def _n(v: Any, digits: int = 2) -> str:
     return "–" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
 
 
+def cause_text(by_cause: dict[str, int]) -> str:
+    """Collided runs by the cause of their first contact: ``disturbance 1, plan 2`` (``–`` for none)."""
+    return ", ".join(f"{k} {v}" for k, v in sorted(by_cause.items())) if by_cause else "–"
+
+
 def markdown(result: dict[str, Any]) -> str:
     """The per-level tables of results.json (means ± 95 % CI half-widths; rates with counts)."""
     lv = result["levels"]
@@ -468,15 +478,18 @@ def markdown(result: dict[str, Any]) -> str:
               else "; feasibility check skipped (--feasibility-trees 0)."),
            "", "Mean ± half-width of the 95 % confidence interval (t, n - 1 dof); rates are means of 0/1 outcomes.",
            "", "## Outcomes", "",
-           "| level | case | runs | errors | reached | missed | aborted_unsafe | collided | admits a safe plan | "
-           "reached among feasible |", "|---|---|---|---|---|---|---|---|---|---|"]
+           "| level | case | runs | errors | reached | missed | aborted_unsafe | collided | collided by cause | "
+           "retracted (needle out) | admits a safe plan | reached among feasible |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, cases in lv.items():
         for case, c in cases.items():
             o = c["outcomes"]
             f = c["feasibility"]
             share = "–" if not f["checked"] else f"{_f(f['share'])} ({f['feasible']}/{f['checked']})"
             out.append(f"| {name} | {case} | {c['runs']} | {c['errors']} | " + " | ".join(_rate(o[k]) for k in OUTCOMES)
-                       + f" | {share} | {_rate(c['reached_among_feasible'])} |")
+                       + f" | {cause_text(c['collisions'].get('by_cause', {}))} | "
+                       f"{c.get('retracted', {}).get('count', 0)} / {c['runs']} | {share} | "
+                       f"{_rate(c['reached_among_feasible'])} |")
     out += ["", "## Metrics", "",
             "| level | case | target error mm | tip clearance mm | shaft clearance mm | replans | failures | "
             "replan median ms | pauses | pause time s | stylet rotation deg | stylet travel mm | collisions "

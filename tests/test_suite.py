@@ -161,7 +161,8 @@ def _hand_made() -> tuple[pd.DataFrame, dict[str, dict]]:
     rows = [  # medium: 4 intraop runs, two with the new columns, two with today's float clearance
         {"scenario": "m0", "case": "intraop", "status": "ok", "outcome": "reached", "target_error_mm": 0.1,
          "min_clearance_mm.tip": 2.0, "min_clearance_mm.shaft": 1.0, "min_clearance_mm": nan, "collided": False,
-         "replans": 10, "replan_ms.median": 2.0, "safety.pauses": 1, "safety.pause_time_s": 4.0},
+         "replans": 10, "replan_ms.median": 2.0, "safety.pauses": 1, "safety.pause_time_s": 4.0,
+         "retraction.needle_out": True},
         {"scenario": "m1", "case": "intraop", "status": "ok", "outcome": "aborted_unsafe", "target_error_mm": 50.0,
          "min_clearance_mm.tip": 0.5, "min_clearance_mm.shaft": 0.2, "min_clearance_mm": nan, "collided": False,
          "replans": 20, "replan_ms.median": 4.0, "safety.pauses": 3, "safety.pause_time_s": 30.0},
@@ -170,7 +171,7 @@ def _hand_made() -> tuple[pd.DataFrame, dict[str, dict]]:
          "replans": 30, "replan_ms.median": nan, "safety.pauses": nan, "safety.pause_time_s": nan},
         {"scenario": "m3", "case": "intraop", "status": "ok", "outcome": None, "target_error_mm": 0.2,
          "min_clearance_mm.tip": nan, "min_clearance_mm.shaft": nan, "min_clearance_mm": -0.5, "collided": True,
-         "replans": 40, "replan_ms.median": 6.0, "safety.pauses": nan, "safety.pause_time_s": nan},
+         "collision.cause": "disturbance", "collision.part": "tip", "retraction.needle_out": True, "replans": 40, "replan_ms.median": 6.0, "safety.pauses": nan, "safety.pause_time_s": nan},
         {"scenario": "h0", "case": "intraop", "status": "ok", "outcome": "missed", "target_error_mm": 3.0,
          "min_clearance_mm.tip": 1.0, "min_clearance_mm.shaft": 1.5, "min_clearance_mm": nan, "collided": False,
          "replans": 5, "replan_ms.median": 1.0, "safety.pauses": 0, "safety.pause_time_s": 0.0},
@@ -209,7 +210,8 @@ def test_aggregation_of_a_hand_made_table() -> None:
     assert (f["checked"], f["feasible"]) == (3, 2) and f["share"]["mean"] == pytest.approx(2 / 3)
     assert m["reached_among_feasible"]["count"] == 2 and m["reached_among_feasible"]["mean"] == 1.0
     assert m["reached_among_infeasible"] == {"count": 0, "n": 1}
-    assert m["collisions"]["count"] == 1
+    assert m["collisions"]["count"] == 1 and m["collisions"]["by_cause"] == {"disturbance": 1}
+    assert m["retracted"]["count"] == 2
     h = agg["hard"]["intraop"]
     assert (h["runs"], h["errors"]) == (1, 1)
     assert h["outcomes"]["missed"]["count"] == 1 and math.isnan(h["outcomes"]["missed"]["ci95"])
@@ -218,6 +220,7 @@ def test_aggregation_of_a_hand_made_table() -> None:
                       "workers": 1, "time_s": 1.0, "feasibility_trees": 10, "feasibility_seed": 0, "levels": agg,
                       "scenes": [{"scenario": k, **v} for k, v in scenes.items()]})
     assert "| medium | intraop | 4 | 0 | 0.50 ± 0.92 (2/4) |" in md
+    assert "| disturbance 1 | 2 / 4 |" in md  # collisions by cause and the retracted runs, in their own columns
     assert "| 0.67 ± 1.43 (2/3) | 1.00 ± 0.00 (2/2) |" in md  # share of feasible scenes, reach among them
 
 

@@ -386,3 +386,26 @@ def test_reading_a_folder_while_it_is_rewritten(tmp_path: Path) -> None:
         stop.set()
         th.join()
         store.close()
+
+
+def test_table2_shows_collisions_by_cause_and_the_retracted_runs() -> None:
+    import pandas as pd
+
+    from ccs_mj.sweep.aggregate import table2_markdown, table2_rows
+
+    base = {"status": "ok", "target": 1, "tracking_error_mm.mean": 0.1, "target_error_mm": 0.05,
+            "min_clearance_mm.tip": 1.0, "min_clearance_mm.shaft": 0.5}
+    df = pd.DataFrame([
+        {**base, "case": "intraop", "collided": True, "collision.part": "tip", "collision.cause": "disturbance",
+         "retraction.needle_out": True},
+        {**base, "case": "intraop", "collided": True, "collision.part": "shaft", "collision.cause": "obstacle_motion",
+         "retraction.needle_out": True},
+        {**base, "case": "intraop", "collided": False, "collision.part": None, "collision.cause": None,
+         "retraction.needle_out": False},
+        {**base, "case": "preop", "collided": False, "collision.part": None, "collision.cause": None,
+         "retraction.needle_out": True}])
+    cell = table2_rows(df)["1"]["intraop"]
+    assert cell["collision_causes"] == {"disturbance": 1, "obstacle_motion": 1} and cell["retracted"] == 2
+    md = table2_markdown(df)
+    assert "| 1/3 / 1/3 | disturbance 1, obstacle_motion 1 | 2/3 |" in md
+    assert "| 0/1 / 0/1 | – | 1/1 |" in md

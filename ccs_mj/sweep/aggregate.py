@@ -112,6 +112,12 @@ def _table2_cells(df: Any, agg: Callable[[list[float]], Any]) -> dict[str, dict[
                          else [None] * len(rs), strict=True)]
             cell["collisions"] = float(sum(p == "tip" for p in parts))
             cell["shaft_collisions"] = float(sum(p == "shaft" for p in parts))
+            causes = [c for c, hit in zip(_col(rs, "collision.cause") if "collision.cause" in rs.columns
+                                          else [None] * len(rs), _col(rs, "collided"), strict=True) if bool(hit)]
+            cell["collision_causes"] = {str(c): causes.count(c) for c in sorted({str(c) for c in causes})}
+            cell["retracted"] = float(sum(v is True or str(v).lower() in ("true", "1", "1.0")
+                                          for v in _col(rs, "retraction.needle_out"))
+                                      if "retraction.needle_out" in rs.columns else 0)
             cell["n"] = float(len(rs))
             rows[name][case] = cell
     return rows
@@ -127,6 +133,11 @@ def table2_estimates(df: Any) -> dict[str, dict[str, dict[str, Any]]]:
     return _table2_cells(df, estimate)
 
 
+def _causes(by_cause: dict[str, int]) -> str:
+    """Collided runs by the cause of their first contact (``–`` for none)."""
+    return ", ".join(f"{k} {v}" for k, v in sorted(by_cause.items())) if by_cause else "–"
+
+
 def table2_markdown(df: Any) -> str:
     """Table 2 layout (Case I and II per target), then the extra columns; means ± 95 % CI."""
     est = table2_estimates(df)
@@ -136,15 +147,16 @@ def table2_markdown(df: Any) -> str:
         cells = [r[c][k].format() if c in r else "–" for c in CASES for k in ("mean", "std", "max", "target")]
         out.append(f"| {name} | " + " | ".join(cells) + " |")
     out += ["", "| target | case | n | replans | failures | replan median ms | stylet rotation deg | "
-            "stylet travel mm | min clearance mm (tip / shaft) | collisions (tip / shaft) |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+            "stylet travel mm | min clearance mm (tip / shaft) | collisions (tip / shaft) | collisions by cause | "
+            "retracted |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in est.items():
         for case, c in r.items():
             out.append(f"| {name} | {case} | {c['n']:.0f} | {c['replans'].format(1)} | "
                        f"{c['replan_failures'].format(1)} | {c['replan_ms_median'].format(2)} | "
                        f"{c['rotation_deg'].format(0)} | {c['translation_mm'].format(1)} | "
                        f"{c['min_clearance_mm']:.2f} / {shaft_text(c['min_shaft_clearance_mm'])} | "
-                       f"{c['collisions']:.0f}/{c['n']:.0f} / {c['shaft_collisions']:.0f}/{c['n']:.0f} |")
+                       f"{c['collisions']:.0f}/{c['n']:.0f} / {c['shaft_collisions']:.0f}/{c['n']:.0f} | "
+                       f"{_causes(c.get('collision_causes', {}))} | {c.get('retracted', 0):.0f}/{c['n']:.0f} |")
     return "\n".join(out) + "\n"
 
 

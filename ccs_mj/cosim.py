@@ -232,6 +232,7 @@ class _Run:
         """The log so far: the recorded columns, the obstacle radii and the commander's arrays."""
         log = self.rec.arrays()
         log["obstacle_radius"] = self.env.obstacle_radius.copy()
+        log["needle_radius"] = np.array(0.5 * self.setup.needle_diameter)
         extra = getattr(self.commander, "log_arrays", None)
         if extra is not None:
             log.update(extra())

@@ -23,8 +23,8 @@ STRAIGHT_IN = str(Path(__file__).parent / "data" / "straight_in.py") + ":Straigh
 def short_scene(*, moving: bool = False, procedure: dict | None = None, tissue: dict | None = None,
                 disturbance: dict | None = None, speed: float = 2.5, name: str = "short") -> S.Scenario:
     """A 30 mm insertion at ``speed`` mm/s (below the chained gains' 2.76 mm/s) past two obstacles (moving
-    ones: 2 mm, 6 s)."""
-    motion = {"amplitude": 2.0, "period": 6.0} if moving else {"amplitude": 0.0, "period": 1.0}
+    ones: 1 mm, 10 s)."""
+    motion = {"amplitude": 1.0, "period": 10.0} if moving else {"amplitude": 0.0, "period": 1.0}
     raw = {"needle": {"speed": speed},
            "targets": [{"position": [30.0, 2.0, 0.0], "tolerance": 1.0, "motion": {"amplitude": 0.0, "period": 1.0}}],
            "obstacles": [{"center": [14.0, -4.0, 0.0], "radius": 2.0, "motion": motion},
@@ -164,21 +164,24 @@ def test_an_unsupervised_plugin_into_an_obstacle_is_reported_collided_with_its_c
 
 
 def ring_toml(path: Path) -> Path:
-    """Six static obstacles in a ring round the straight path at x = 20 mm and a 4 mm disturbance there:
-    whatever its direction, it pushes the tip into one (the nearest centre is ≤ 2·4·sin 15° = 2.07 mm from
-    where it lands; the radius is 2.2 mm)."""
-    obs = "".join(f"[[obstacles]]\ncenter = [20.0, {4.0 * math.cos(a):.6f}, {4.0 * math.sin(a):.6f}]\nradius = 2.2\n"
+    """Six static obstacles in a ring of radius 6 mm round the straight path at x = 20 mm and a 6 mm
+    disturbance there: whatever its direction, it pushes the tip into one (the nearest centre is
+    ≤ 2·6·sin 15° = 3.11 mm from where it lands; the radius is 3.2 mm)."""
+    obs = "".join(f"[[obstacles]]\ncenter = [20.0, {6.0 * math.cos(a):.6f}, {6.0 * math.sin(a):.6f}]\nradius = 3.2\n"
                   for a in np.radians(np.arange(0, 360, 60)))
     path.write_text(f"""name = "ring"
 [needle]
-speed = 4.0
+speed = 2.5
 [[targets]]
 position = [40.0, 0.0, 0.0]
 {obs}[disturbance]
 depths = [20.0]
-magnitude = 4.0
+magnitude = 6.0
 [sim]
 max_time = 30.0
+[procedure]
+dwell_s = 1.0
+retract_speed_mm_s = 8.0
 """)
     return path
 

@@ -87,6 +87,8 @@ def aggregate(runs: list[dict[str, Any]], n_targets: int) -> dict[str, dict[str,
                 "min_shaft_clearance_mm": float(min(_clearance(r, "shaft") for r in rs)),
                 "collisions": float(sum(_part(r) == "tip" for r in rs)),
                 "shaft_collisions": float(sum(_part(r) == "shaft" for r in rs)),
+                "collision_causes": _cause_counts(rs),
+                "retracted": float(sum(bool((r.get("retraction") or {}).get("needle_out")) for r in rs)),
                 "n": float(len(rs)),
             }
     return rows
@@ -98,6 +100,12 @@ def _clearance(r: dict[str, Any], part: str) -> float:
     if isinstance(c, dict):
         return math.inf if c.get(part) is None else c[part]
     return c if part == "tip" else math.nan
+
+
+def _cause_counts(rs: list[dict[str, Any]]) -> dict[str, int]:
+    """{cause of the first contact: collided runs}."""
+    causes = [str((r.get("collision") or {}).get("cause")) for r in rs if r.get("collided")]
+    return {c: causes.count(c) for c in sorted(set(causes))}
 
 
 def _part(r: dict[str, Any]) -> str | None:

@@ -190,7 +190,8 @@ def test_case1_stops_at_its_plan_end_not_at_the_moved_target(paper):
     res = run_closed_loop(paper, 1, 0, "preop", np.random.default_rng(0))
     end_x = res.extra["plan"].best_trajectory.segments[-1].end[0]
     assert res.summary["stop_reason"] == "trajectory_end"
-    assert res.log["tip"][-1, 0] >= end_x and res.log["tip"][-2, 0] < end_x
+    tip = res.log["tip"][res.log["phase"] == 0]  # the insertion's rows (the dwell and the retraction follow)
+    assert tip[-1, 0] >= end_x and tip[-2, 0] < end_x
 
 
 def test_whole_needle_preoperative_plan_does_not_fall_back(monkeypatch):

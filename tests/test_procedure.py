@@ -197,3 +197,22 @@ def test_an_unavoidable_disturbance_into_a_static_obstacle_is_reported_collided(
     assert (s["collision"]["cause"], s["collision"]["part"]) == ("disturbance", "tip")
     assert s["disturbance_contacts"] >= 1 and s["contacts_by_cause"]["disturbance"] >= 1
     assert s["min_clearance_mm"]["shaft"] < 0  # the pushed tip point is shaft from then on
+
+
+# --- no plan is trusted unchecked ---------------------------------------------------------------------
+
+
+def test_a_plugin_planners_unsafe_replans_are_refused_by_the_independent_check():
+    """Replans straight ahead, wherever that goes (well-formed, so the plugin's structural check passes them):
+    each fails the independent check, counts as a failed replan with the checker's reason, and is never
+    tracked; the run keeps its checked plan and touches nothing."""
+    raw = copy.deepcopy(short_scene().raw)
+    raw["planner"]["class"] = str(Path(__file__).parent / "data" / "straight_replans.py") + ":StraightReplans"
+    res = run(S.from_dict(raw, source="straight-replans", name="straight-replans"), 1, 0, "intraop")
+    s = res.summary
+    reasons = s["replan_failure_reasons"]
+    assert reasons.get("failed_check", 0) >= 1 and s["replan_failures"] >= reasons["failed_check"]
+    why = reasons["first_check_rejection"]["reason"]
+    assert "clearance violated" in why or "from the goal" in why
+    assert len(res.extra["tracker"].trajectories) == 1 + s["replans"]  # only the checked ones were tracked
+    assert not s["collided"] and s["outcome"] == "reached"

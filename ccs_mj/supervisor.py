@@ -13,9 +13,13 @@ Every ``check_every_ticks`` ticks it predicts, under the obstacles' known motion
 
 A predicted gap below ``margin_mm`` ahead of the tip is a threat the robot can avoid: the tracker
 replans (Case II) and, if no safe plan is found, **pauses** (cannula and stylet hold) until the
-path ahead is safe again or a fresh plan is found; if a pause lasts ``pause_limit_s`` the run ends
+path ahead is safe again or a fresh plan is found — but only if a threatening obstacle moves
+(:meth:`SafetySupervisor.threatening`): past static obstacles waiting cannot clear the way and the
+run ends ``aborted_unsafe`` at once. If a pause lasts ``pause_limit_s`` the run ends
 ``aborted_unsafe``. A threat to the shaft cannot be avoided by waiting: the run ends
-``aborted_unsafe`` at once, before the obstacle reaches the needle.
+``aborted_unsafe`` at once, before the obstacle reaches the needle (the reason says whether a moving
+obstacle is predicted to reach it or the shaft is already within the margin of a static one). An
+aborted needle is then pulled out (:mod:`ccs_mj.supervised`, :mod:`ccs_mj.procedure`).
 """
 
 from __future__ import annotations

@@ -77,7 +77,7 @@ class SupervisedCommander:
         self._retained: np.ndarray = np.zeros((0, 3))
         self._retained_s: np.ndarray = np.zeros(0)
         self._zero_since: float | None = None
-        self.speedups = 0  # retraction checks that found a threat and pulled at the rate limit
+        self.speedups = 0  # times the retraction sped up to the rate limit (a threat to what is still inside)
         self.dwell_cut = False
         self._fast = False
 
@@ -267,8 +267,9 @@ class SupervisedCommander:
     def _retract(self, tick: Tick) -> Command:
         """Pull the cannula back and set the stylet as it was at each length (follow-the-leader, backwards)."""
         assert self._path is not None
+        was_fast = self._fast
         fast = self._threat_inside(tick)
-        if fast:
+        if fast and not was_fast:
             self.speedups += 1
         speed = self.limits.cannula_rate_mm_s if fast else self.p.retract_speed_mm_s
         speed = min(speed, self.limits.cannula_rate_mm_s)

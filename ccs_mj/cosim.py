@@ -23,13 +23,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Generator
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ccs_mj.clearance import ShaftMonitor, array_min
+from ccs_mj.clearance import RetainedShaft, ShaftMonitor, array_min
+from ccs_mj.contacts import ContactLog, contacts_json
 from ccs_mj.controllers.pd import PDGains
 from ccs_mj.environment import Disturbances, Environment
 from ccs_mj.estimation import TipEKF
@@ -39,6 +40,7 @@ from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import Problem
 from ccs_mj.planning.protocol import Planner
 from ccs_mj.planning.result import PlanResult
+from ccs_mj.procedure import OUT_MM
 from ccs_mj.robot import plant
 from ccs_mj.runlog import Recorder, atomic_write_json, write_log
 from ccs_mj.sensing import SensingParams, TipTracker
@@ -61,14 +63,22 @@ class Tick:
     k: float | None = None  # the estimated steering coefficient [mm⁻²] ([sensing] estimate_k), else None
 
 
+PHASES = ("insertion", "dwell", "retraction")  # the log's ``phase`` column: the index of the phase
+
+
 @dataclass(frozen=True)
 class Command:
-    """Joint references for the next tick; ``desired`` is the tracked point (or None)."""
+    """Joint references for the next tick; ``desired`` is the tracked point (or None).
+
+    ``phase``: what the references do until the next tick, one of :data:`PHASES`. The first command
+    that is not ``"insertion"`` ends the insertion at its tick (the arrival: what the summary judges the
+    insertion on); the loop then runs on, up to the scenario's ``[procedure]`` room, until a ``stop``."""
 
     q_ref: np.ndarray  # (3,) [s mm, δ mm, θ rad]
     qd_ref: np.ndarray  # (3,) [mm/s, mm/s, rad/s]
     desired: np.ndarray | None = None  # (3,) [mm]
     stop: str | None = None  # a stop reason, e.g. "target_depth"
+    phase: str = "insertion"
 
 
 @runtime_checkable
@@ -143,6 +153,7 @@ class CosimSetup:
     gains: PDGains = field(default_factory=PDGains)
     tissue: TissueParams = field(default_factory=TissueParams)
     sensing: SensingParams = field(default_factory=SensingParams)
+    post_time_s: float = 0.0  # [s] room after the insertion for the dwell and the retraction (the log's rows)
 
     @property
     def steps_per_tick(self) -> int:
@@ -213,15 +224,17 @@ class _Run:
         self.meta, self.setup_s = meta, setup_s
         m = len(env.obstacle_radius)
         # the truth of every tick, a chunk ahead: obstacle centres and target (world frame, mm)
-        self.max_ticks = int(round(setup.max_time / setup.control_dt))
-        self.truth = Truth(env, setup.control_dt, self.max_ticks)
+        self.max_ticks = int(round(setup.max_time / setup.control_dt))  # of the insertion
+        self.total_ticks = self.max_ticks + int(math.ceil(setup.post_time_s / setup.control_dt))
+        self.truth = Truth(env, setup.control_dt, self.total_ticks)
         self.rec = Recorder({"t": (), "tip": (5,), "delta": (2,), "joints": (3,), "joints_ref": (3,),
                              "joint_force": (3,), "disturbance_offset": (3,), "target": (3,),
                              "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": (),
                              **({"tip_measured": (5,), "tip_estimate": (5,)} if setup.sensing.filtered else {}),
                              **({"k_estimate": ()} if setup.sensing.estimate_k else {}),
-                             **({} if world is None else {"obstacles_observed": (m, 3), "target_observed": (3,)})},
-                            capacity=min(self.max_ticks + 1, LOG_FIRST_TICKS), max_rows=self.max_ticks + 1)
+                             **({} if world is None else {"obstacles_observed": (m, 3), "target_observed": (3,)}),
+                             "phase": ()},
+                            capacity=min(self.total_ticks + 1, LOG_FIRST_TICKS), max_rows=self.total_ticks + 1)
         self.q = np.array([*setup.entry, 0.0, 0.0])
         self.joints, _ = plant.read_joints(sim)
         self.limiter = plant.ReferenceLimiter(sim.limits, setup.control_dt, self.joints)
@@ -229,9 +242,12 @@ class _Run:
         ob = env.obstacles
         vmax = 2.0 * math.pi * ob.amplitude / ob.period if len(ob.p0) else np.zeros(0)
         self.monitor = ShaftMonitor(ob.p0, env.obstacle_radius, ob.amplitude, vmax, 0.5 * setup.needle_diameter)
-        self.collision: dict[str, Any] | None = None  # the first contact not caused by a disturbance
-        self.disturbance_contacts = 0
-        self.in_disturbance_contact = False
+        self.contacts = ContactLog(ob.amplitude > 0.0, env.obstacle_radius, 0.5 * setup.needle_diameter)
+        # the end of the insertion (the first command of another phase): its row count, time, tip, joints
+        self.n_insertion: int | None = None
+        self.arrival: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.jump_rows: set[int] = set()  # rows at which a disturbance moved the tip
+        self.retained: RetainedShaft | None = None  # the shaft still inside after the insertion
         self.tip_clearance = self.shaft_clearance = math.inf  # the last tick's minima [mm]
         # what the robot knows of the tip: the truth itself with a perfect sensor, else the EKF's estimate
         self.tracker_sensor: TipTracker | None = None
@@ -245,12 +261,18 @@ class _Run:
         self.t = 0.0
         self.wall0 = time.perf_counter()
 
+    @property
+    def collision(self) -> dict[str, Any] | None:
+        """The run's first contact (any cause), or None."""
+        return self.contacts.first
+
     def log(self) -> dict[str, np.ndarray]:
         """The log so far: the recorded columns, the obstacle radii and the commander's arrays."""
         log = self.rec.arrays()
         log["obstacle_radius"] = self.env.obstacle_radius.copy()
         if self.ekf is not None:
             log["tip_jump_t"] = np.array([j.t_s for j in self.ekf.jumps], float)
+        log["needle_radius"] = np.array(0.5 * self.setup.needle_diameter)
         extra = getattr(self.commander, "log_arrays", None)
         if extra is not None:
             log.update(extra())
@@ -259,18 +281,24 @@ class _Run:
     def summary(self, log: dict[str, np.ndarray], done: bool) -> dict[str, Any]:
         """``summary.json`` of the run so far (fields documented in README)."""
         wall = time.perf_counter() - self.wall0
-        t_now, q = self.t, self.q
-        clear = {part: float(np.min(log[f"{part}_clearance"], initial=math.inf)) for part in ("tip", "shaft")}
+        t_total = self.t
+        # the insertion is judged at its end (the arrival); dwell and retraction rows come after it
+        n = len(log["t"]) if self.n_insertion is None else self.n_insertion
+        t_now, q, joints = (self.t, self.q, self.joints) if self.arrival is None else self.arrival
+        ins = log if self.n_insertion is None else {k: (v[:n] if k in self.rec_keys else v) for k, v in log.items()}
+        clear = {part: float(np.min(ins[f"{part}_clearance"], initial=math.inf)) for part in ("tip", "shaft")}
         err = float(np.linalg.norm(q[:3] - self.env.target_position(t_now)))
         out = {
             **self.meta,
             "complete": done, "stop_reason": self.stop_reason if done else "interrupted",
-            "sim_time_s": t_now, "wall_time_s": wall, "realtime_factor": t_now / wall if wall > 0 else None,
+            "sim_time_s": t_now, "procedure_time_s": t_total, "wall_time_s": wall,
+            "realtime_factor": t_total / wall if wall > 0 else None,
             "setup_time_s": self.setup_s,
-            "inserted_length_mm": float(self.joints[0]), "tip_final": q[:5].tolist(),
+            "inserted_length_mm": float(joints[0]), "tip_final": q[:5].tolist(),
             "min_clearance_mm": clear, "shaft_clearance_exact_below_mm": self.monitor.exact_below,
             "collided": self.collision is not None, "collision": self.collision,
-            "disturbance_contacts": self.disturbance_contacts,
+            "contacts": contacts_json(self.contacts.episodes), "contacts_by_cause": self.contacts.by_cause(),
+            "disturbance_contacts": self.contacts.count("disturbance"),
             "outcome": outcome(self.stop_reason if done else "interrupted", self.collision, err,
                                self.env.target_tolerance),
             "target_error_mm": err,
@@ -278,17 +306,49 @@ class _Run:
             "physics_dt": self.setup.physics_dt, "control_dt": self.setup.control_dt,
             "sensing": {f.name: getattr(self.setup.sensing, f.name) for f in fields(SensingParams)},
             "k_scale": self.setup.tissue.k_scale,
-            "estimation_error_mm": _estimation_error(log),
-            "observation_error_mm": _observation_error(log),
-            "k_estimate": _k_estimate(log, self.setup.needle_k * self.setup.tissue.k_scale),
-            "tip_jumps": None if self.ekf is None else _tip_jumps(self.ekf, log),
+            "estimation_error_mm": _estimation_error(ins),
+            "observation_error_mm": _observation_error(ins),
+            "k_estimate": _k_estimate(ins, self.setup.needle_k * self.setup.tissue.k_scale),
+            "tip_jumps": None if self.ekf is None else _tip_jumps(self.ekf, ins),
             "mujoco_warnings": plant.warnings(self.sim),
             "joint_limits": self.limiter.report(),
+            "retraction": self._retraction(log, n, t_now, done),
         }
         report = getattr(self.commander, "report", None)
         if report is not None and len(log["t"]):
-            out.update(report(log))
+            out.update(report(ins))
         return out
+
+    def _retraction(self, log: dict[str, np.ndarray], n: int, t_arrival: float, done: bool) -> dict[str, Any] | None:
+        """The summary's ``retraction``: the dwell and the withdrawal after the arrival (None without them)."""
+        if self.n_insertion is None:
+            return None
+        phase = log["phase"][n:]
+        t = log["t"][n:]
+        retracting = np.flatnonzero(phase == PHASES.index("retraction"))
+        t_start = float(t[retracting[0]] - self.setup.control_dt) if len(retracting) else None
+        t_end = float(log["t"][-1])
+        contacts = self.contacts.count(since=t_arrival + 0.5 * self.setup.control_dt)
+        out_now = float(log["joints"][-1, 0]) <= OUT_MM
+        out = {
+            "start_t_s": t_start, "end_t_s": t_end,
+            "dwell_s": (t_start if t_start is not None else t_end) - t_arrival,
+            "time_s": t_end - t_start if t_start is not None else 0.0,
+            "contacts": contacts,
+            "outcome": "collided" if contacts else ("out" if out_now else ("incomplete" if done else "running")),
+            "needle_out": out_now, "inserted_end_mm": float(log["joints"][-1, 0]),
+            "min_clearance_mm": {part: float(np.min(log[f"{part}_clearance"][n:], initial=math.inf))
+                                 for part in ("tip", "shaft")},
+        }
+        extra = getattr(self.commander, "procedure_report", None)
+        if extra is not None:
+            out.update(extra())
+        return out
+
+    @property
+    def rec_keys(self) -> set[str]:
+        """The per-tick columns of the log."""
+        return set(self.rec.columns)
 
     def write(self, out_dir: Path | None, done: bool) -> RunResult:
         """Assemble the log and summary once; write both atomically into ``out_dir`` (if any)."""
@@ -349,8 +409,8 @@ def _observation_error(log: dict[str, np.ndarray]) -> dict[str, dict[str, float]
 
 
 def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm: float, tolerance_mm: float) -> str:
-    """``collided``, ``aborted_unsafe``, ``interrupted`` (the run did not finish: Ctrl-C, SIGTERM, an error),
-    ``reached`` (ended within the target tolerance) or ``missed``."""
+    """``collided`` (any contact, whatever its cause), ``aborted_unsafe``, ``interrupted`` (the run did not
+    finish: Ctrl-C, SIGTERM, an error), ``reached`` (ended within the target tolerance) or ``missed``."""
     if collision is not None:
         return "collided"
     if stop_reason in ("aborted_unsafe", "interrupted"):
@@ -359,26 +419,18 @@ def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm:
 
 
 def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray, disturbed: bool,
-                   mins: tuple[float, float] | None = None) -> tuple[float, float]:
-    """Record the first contact (clearance ≤ 0) of the tip or the shaft; a tip pushed in by a
-    disturbance at its own tick is counted apart, for as long as that contact lasts.
+                   mins: tuple[float, float] | None = None, *, phase: str = "insertion",
+                   tip: np.ndarray | None = None, inserted_mm: float = math.nan,
+                   centers_prev: np.ndarray | None = None) -> tuple[float, float]:
+    """Record every contact (clearance ≤ 0) of the tip or the shaft (:class:`~ccs_mj.contacts.ContactLog`:
+    episodes with their cause; ``disturbed``: a disturbance moved the tip at this tick).
     Returns the tick's tip and shaft clearances (the minima over the obstacles, inf without any;
     ``mins`` when the caller has them)."""
     tip_min, shaft_min = (array_min(tip_c), array_min(shaft_c)) if mins is None else mins
     run.tip_clearance, run.shaft_clearance = tip_min, shaft_min
-    tip_in = tip_min <= 0.0
-    if tip_in and (disturbed or run.in_disturbance_contact):
-        if not run.in_disturbance_contact:
-            run.disturbance_contacts += 1
-        run.in_disturbance_contact = True
-        tip_in = False
-    elif not tip_in:
-        run.in_disturbance_contact = False
-    shaft_in = shaft_min <= 0.0
-    if run.collision is None and (tip_in or shaft_in):
-        part, c = ("tip", tip_c) if tip_in else ("shaft", shaft_c)
-        i = int(np.argmin(c))
-        run.collision = {"t_s": t, "obstacle": i, "part": part, "depth_mm": float(-c[i]), "cause": "steering"}
+    if tip_min <= 0.0 or shaft_min <= 0.0 or run.contacts.active:
+        run.contacts.update(t, phase, tip_c, shaft_c, tip_min, shaft_min,
+                            run.q if tip is None else tip, inserted_mm, disturbed, centers_prev)
     return tip_min, shaft_min
 
 
@@ -392,7 +444,11 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     sensor, ekf, world = run.tracker_sensor, run.ekf, run.world
     nan5 = np.full(5, np.nan)
     radius = env.obstacle_radius
-    max_ticks = run.max_ticks
+    max_ticks, total_ticks = run.max_ticks, run.total_ticks
+    withdrawing = replace(setup.tissue, cutting_force_n=0.0)  # the cutting force does not resist withdrawal
+    phase, phase_code = "insertion", 0.0  # what the last command did until this tick
+    jumps: list[tuple[float, np.ndarray]] = []  # (inserted length [mm], offset [mm]) of each disturbance
+    needle_r = 0.5 * setup.needle_diameter
     next_ckpt = checkpoint_every_s
     nan3 = np.full(3, np.nan)
     # 1 mm of slack: at the entry point the tip sits on the workspace boundary
@@ -409,7 +465,8 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
     j_prev = [float(v) for v in joints]  # the last tick's joints as floats (the tip model's fast path)
     monitor = run.monitor
     limiter = run.limiter
-    for i in range(max_ticks + 1):
+    prev_obs = None  # the last tick's obstacle centres (the truth's chunks do not overlap)
+    for i in range(total_ticks + 1):
         t = run.t = i * dt
         if i >= chunk_end:
             truth.load(i)
@@ -425,7 +482,7 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         joints = run.joints = joints_new
         j_prev = jl
         disturbed = False
-        if jl[0] >= next_dist_depth:
+        if jl[0] >= next_dist_depth and run.n_insertion is None:
             cb = math.cos(q[3])
             off = dist.offset(jl[0], np.array([math.cos(q[4]) * cb, math.sin(q[4]) * cb, -math.sin(q[3])]))
             next_dist_depth = dist.depths[len(dist.applied)] if len(dist.applied) < len(dist.depths) else math.inf
@@ -436,8 +493,21 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                 offset_total = offset_total + off
                 monitor.jump(before, q[:3], t, obs)
                 disturbed = True
-        mins = monitor.tick(q, t, obs)  # extends the shaft to the tip, then both clearances
-        tip_min, shaft_min = _check_contact(run, t, monitor.tip_c, monitor.shaft_c, disturbed, mins)
+                run.jump_rows.add(i)
+                jumps.append((jl[0], off))
+        elif jumps and jl[0] < jumps[-1][0] and phase == "retraction":
+            # pulled back past a disturbance: the tip follows its channel back onto the path before the jump
+            q[:3] -= jumps.pop()[1]
+        if run.retained is None:
+            mins = monitor.tick(q, t, obs)  # extends the shaft to the tip, then both clearances
+            tip_min, shaft_min = _check_contact(run, t, monitor.tip_c, monitor.shaft_c, disturbed, mins, tip=q,
+                                                inserted_mm=jl[0], centers_prev=prev_obs)
+        else:  # dwell and retraction: the shaft is what is still inside of the insertion's path
+            tip_c = monitor.tip_clearance(q, obs)
+            shaft_c = run.retained.clearance(jl[0], obs)
+            tip_min, shaft_min = _check_contact(run, t, tip_c, shaft_c, False, phase=phase, tip=q,
+                                                inserted_mm=jl[0], centers_prev=prev_obs)
+        prev_obs = obs
         known, sensed = q, None
         if ekf is not None:
             for sample in sensor.observe(t, q):
@@ -463,28 +533,44 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
                 row += (k_est,)
         if world is not None:
             row += (obs_known, tgt_known)
-        rec.append(*row)
+        rec.append(*row, phase_code)
         if on_tick is not None:
             on_tick(tick, cmd)
+        if cmd.phase != phase:
+            if run.n_insertion is None:  # the arrival: the insertion ends at this tick
+                _end_insertion(run, i, t, q, joints, needle_r)
+            phase = cmd.phase
+            phase_code = float(PHASES.index(phase))
         if cmd.stop is not None:
             run.stop_reason = cmd.stop
             return
         x, y, z = q[0], q[1], q[2]
-        if not (ws_lo[0] <= x <= ws_hi[0] and ws_lo[1] <= y <= ws_hi[1] and ws_lo[2] <= z <= ws_hi[2]):
+        inside = ws_lo[0] <= x <= ws_hi[0] and ws_lo[1] <= y <= ws_hi[1] and ws_lo[2] <= z <= ws_hi[2]
+        if not inside and run.n_insertion is None:  # a retraction leaves by the entry, on the boundary
             run.stop_reason = "workspace_exit"
             return
         if not (stylet[0] - 0.05 <= jl[1] <= stylet[1] + 0.05) or jl[0] > cannula[1]:
             run.stop_reason = "joint_limit"
             return
-        if i == max_ticks:
+        if (i == max_ticks and run.n_insertion is None) or i == total_ticks:
             return
-        io.write(q_ref, qd_ref, jl[0], q, tissue)
+        io.write(q_ref, qd_ref, jl[0], q, withdrawing if phase == "retraction" else tissue)
         if moving or i == 0:
             io.write_scene(obs, tgt_now)
         plant.step(sim, n_sub)
         if out_dir is not None and t >= next_ckpt:
             run.write(out_dir, False)
             next_ckpt += checkpoint_every_s
+
+
+def _end_insertion(run: _Run, i: int, t: float, q: np.ndarray, joints: np.ndarray, needle_r: float) -> None:
+    """The insertion ends at tick ``i``: keep the arrival, and the path the needle now has to leave by."""
+    run.n_insertion = i + 1
+    run.arrival = (t, q.copy(), joints.copy())
+    n = len(run.rec)
+    tips = run.rec.column("tip")[:n, :3]
+    s = run.rec.column("joints")[:n, 0]
+    run.retained = RetainedShaft(tips, s, frozenset(run.jump_rows), run.env.obstacle_radius, needle_r)
 
 
 class Cosim:

@@ -13,9 +13,13 @@ Every ``check_every_ticks`` ticks it predicts, under the obstacles' known motion
 
 A predicted gap below ``margin_mm`` ahead of the tip is a threat the robot can avoid: the tracker
 replans (Case II) and, if no safe plan is found, **pauses** (cannula and stylet hold) until the
-path ahead is safe again or a fresh plan is found; if a pause lasts ``pause_limit_s`` the run ends
+path ahead is safe again or a fresh plan is found — but only if a threatening obstacle moves
+(:meth:`SafetySupervisor.threatening`): past static obstacles waiting cannot clear the way and the
+run ends ``aborted_unsafe`` at once. If a pause lasts ``pause_limit_s`` the run ends
 ``aborted_unsafe``. A threat to the shaft cannot be avoided by waiting: the run ends
-``aborted_unsafe`` at once, before the obstacle reaches the needle.
+``aborted_unsafe`` at once, before the obstacle reaches the needle (the reason says whether a moving
+obstacle is predicted to reach it or the shaft is already within the margin of a static one). An
+aborted needle is then pulled out (:mod:`ccs_mj.supervised`, :mod:`ccs_mj.procedure`).
 """
 
 from __future__ import annotations
@@ -139,6 +143,47 @@ class SafetySupervisor:
         lo = np.full(len(pts), t)
         hi = lo + self.p.horizon_mm / self.v_d
         return bool(self._gaps(motion, centers, pts, lo, hi).min() < -self.p.margin_mm)
+
+    def clear_points(self, pts: np.ndarray, p0: np.ndarray, amplitude: np.ndarray) -> bool:
+        """:meth:`clear` for the points ``pts`` (n, 3) alone (not the recorded shaft): e.g. the part of
+        the needle still inside during a retraction."""
+        if not len(self.required) or not len(pts):
+            return True
+        return _clear(np.ascontiguousarray(pts, float), np.zeros((0, 3)), np.ascontiguousarray(p0, float),
+                      np.ascontiguousarray(amplitude, float), self.required, _CLEAR_EPS_MM)
+
+    def points_threat(self, t: float, pts: np.ndarray, motion: ObstacleMotion | None, centers: np.ndarray) -> bool:
+        """:meth:`shaft_threat` for the points ``pts`` (n, 3) alone."""
+        if not len(self.required) or not len(pts):
+            return False
+        lo = np.full(len(pts), t)
+        return bool(self._gaps(motion, centers, np.asarray(pts, float), lo,
+                               lo + self.p.horizon_mm / self.v_d).min() < -self.p.margin_mm)
+
+    def shaft_threat_reason(self, t: float, motion: ObstacleMotion | None, centers: np.ndarray,
+                            amplitude: np.ndarray) -> str:
+        """Why :meth:`shaft_threat` holds, in words true to the situation: which obstacle, and whether it
+        moves (``amplitude`` (K,) of the robot's motion model, zeros for static obstacles) or is static
+        and the shaft is already within the margin of it (e.g. the tip pushed there by a disturbance)."""
+        pts = self._shaft_points()
+        lo = np.full(len(pts), t)
+        gaps = self._gaps(motion, centers, pts, lo, lo + self.p.horizon_mm / self.v_d).min(axis=0)
+        k = int(np.argmin(gaps))
+        if np.asarray(amplitude, float).reshape(-1)[k] > 0.0:
+            return f"moving obstacle {k} is predicted to reach the inserted shaft"
+        now = float((row_norms(pts - np.asarray(centers, float)[k]) - self.required[k] + self.p.margin_mm).min())
+        where = "inside" if now < 0.0 else f"{now:.2f} mm from"
+        return f"the inserted shaft is {where} static obstacle {k} (within its margin)"
+
+    def threatening(self, t: float, ahead: np.ndarray, motion: ObstacleMotion | None,
+                    centers: np.ndarray) -> np.ndarray:
+        """Indices of the obstacles predicted too close to the points ``ahead`` (as :meth:`tip_threat`)."""
+        if not len(self.required) or not len(ahead):
+            return np.zeros(0, int)
+        s = np.concatenate([[0.0], np.cumsum(row_norms(np.diff(ahead, axis=0)))])
+        lo = np.maximum(t + s / self.v_d - self.p.slack_s, t)
+        hi = t + s / self.v_d + self.p.slack_s
+        return np.flatnonzero(self._gaps(motion, centers, ahead, lo, hi).min(axis=0) < 0.0)
 
     # -- pauses ----------------------------------------------------------------------------
 

@@ -43,7 +43,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("ccs_mj.plotting", 1),
     ("ccs_mj.controllers", 2), ("ccs_mj.kinematics", 2), ("ccs_mj.tissue", 2), ("ccs_mj.environment", 2),
     ("ccs_mj.kinematic_loop", 2), ("ccs_mj.clearance", 2), ("ccs_mj.sensing", 2), ("ccs_mj.estimation", 2),
-    ("ccs_mj.motion_estimation", 2),
+    ("ccs_mj.motion_estimation", 2), ("ccs_mj.deformable", 2),
     ("ccs_mj.planning", 3), ("ccs_mj.ompl_peer", 3),
     ("ccs_mj.robot", 4), ("ccs_mj.cosim", 4), ("ccs_mj.open_loop", 4), ("ccs_mj.tracker", 4),
     ("ccs_mj.world_model", 4), ("ccs_mj.supervisor", 4),

@@ -5,8 +5,8 @@ Defaults are for liver, linear elastic, small strain:
 * shear modulus mu ~ 1.8 kPa: magnetic resonance elastography of healthy human liver reports a mean
   shear stiffness of about 2 kPa (Yin et al. 2007, Clin. Gastroenterol. Hepatol. 5:1207-1213: 2.20 kPa
   in normal livers at 60 Hz, an upper bound of the quasi-static modulus);
-* Poisson's ratio nu = 0.45: soft tissue is nearly incompressible and needle-insertion FE models use
-  nu = 0.45-0.49 (e.g. DiMaio & Salcudean 2005); 0.45 rather than 0.49 because linear tetrahedra lock
+* Poisson's ratio nu = 0.45: soft tissue is nearly incompressible, and finite-element models of needle
+  insertion commonly take nu between 0.45 and 0.49; 0.45 rather than 0.49 because linear tetrahedra lock
   volumetrically as nu -> 0.5, which would make the finite-element references too stiff at any
   resolution this project can afford;
 * Young's modulus E = 2 mu (1 + nu) = 5.2 kPa (within the 5-6 kPa of the literature range above);

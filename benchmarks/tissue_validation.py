@@ -158,6 +158,24 @@ def reduced_rows(quick: bool) -> list[dict]:
         print(f"  {n_pts:>3} points x {n_loads:>2} coupling points: {us:8.1f} us")
         rows.append({"name": f"tissue reduced eval {n_pts}x{n_loads}", "value": us, "unit": "us", "target": "info",
                      "holds": None})
+    # the cached path: material points and coupling points are fixed in material coordinates, so the
+    # influence matrix is built once (a column block per new coupling point) and a tick is a product
+    P = rng.uniform(10.0, 60.0, (10, 3))
+    Y = rng.uniform(10.0, 60.0, (60, 3))
+    Fs = rng.normal(size=(60, 3)) * 0.01
+    G = model.influence(P, Y).reshape(30, 180)
+    for label, fn in (("one new coupling point's column (10 points)", lambda: model.influence(P, Y[:1])),
+                      ("10 points x 60 coupling points, cached", lambda: G @ Fs.ravel())):
+        fn()
+        times = []
+        for _ in range(5):
+            t = time.perf_counter()
+            for _ in range(500):
+                fn()
+            times.append((time.perf_counter() - t) / 500 * 1e6)
+        us = float(np.median(times))
+        print(f"  {label}: {us:8.1f} us")
+        rows.append({"name": f"tissue reduced {label}", "value": us, "unit": "us", "target": "info", "holds": None})
     rows.append({"name": "tissue reduced build", "value": build_s, "unit": "s", "target": "info", "holds": None})
     return rows
 

@@ -290,3 +290,12 @@ def test_force_on_the_tissue_equals_the_force_the_needle_feels():
     axial = float(np.sum(f * tan))
     assert axial == pytest.approx(tissue_load(params, inserted).cannula_force_n(5e-3), rel=1e-12)
     assert f[-1] @ tan[-1] > f[0] @ tan[0]  # the cutting force is at the tip
+
+
+def test_influence_matrix_reproduces_the_displacement(reduced):
+    rng = np.random.default_rng(3)
+    pts = rng.uniform([0, -50, -50], [100, 50, 50], (7, 3))
+    ys = rng.uniform([5, -40, -40], [90, 40, 40], (5, 3))
+    fs = rng.normal(size=(5, 3)) * 0.05
+    G = reduced.influence(pts, ys)
+    assert np.einsum("piqj,qj->pi", G, fs) == pytest.approx(reduced.displacement(pts, ys, fs), rel=1e-12, abs=1e-15)

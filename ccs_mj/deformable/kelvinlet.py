@@ -134,6 +134,40 @@ def _evaluate(points, loads, forces, a, b, eps, lo, h_x, n_x, h_y, n_y, C, out):
             out[p, 2] += u2
 
 
+@numba.njit(cache=True, nogil=True)
+def _influence(points, loads, a, b, eps, lo, h_x, n_x, h_y, n_y, C, out):
+    """out[p, :, q, :]: the displacement at point p [mm] per unit force [N] at load point q."""
+    ix = np.empty(8, np.int64)
+    wx = np.empty(8)
+    iy = np.empty(8, np.int64)
+    wy = np.empty(8)
+    for q in range(loads.shape[0]):
+        _trilinear(loads[q], lo, h_y, n_y, iy, wy)
+        for p in range(points.shape[0]):
+            r = np.empty(3)
+            for i in range(3):
+                r[i] = points[p, i] - loads[q, i]
+            re2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + eps * eps
+            re = math.sqrt(re2)
+            A = (a - b) / re + a * eps * eps / (2.0 * re * re2)
+            B = b / (re * re2)
+            for i in range(3):
+                for j in range(3):
+                    out[p, i, q, j] = B * r[i] * r[j] + (A if i == j else 0.0)
+            _trilinear(points[p], lo, h_x, n_x, ix, wx)
+            for cy in range(8):
+                if wy[cy] == 0.0:
+                    continue
+                for cx in range(8):
+                    w = wy[cy] * wx[cx]
+                    if w == 0.0:
+                        continue
+                    M = C[iy[cy], ix[cx]]
+                    for i in range(3):
+                        for j in range(3):
+                            out[p, i, q, j] += w * M[i, j]
+
+
 @dataclass(frozen=True)
 class KelvinletTissue:
     """The reduced quasi-static tissue model of one block (see the module docstring).
@@ -186,6 +220,27 @@ class KelvinletTissue:
         n3 = (nl,) * 3
         return cls(params, a, b, mesh, n3, C)
 
+    def _grids(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        lo = np.asarray(self.params.block_min_mm)
+        span = np.asarray(self.params.block_max_mm) - lo
+        nx = np.asarray(self.table_mesh.cells, np.int64)
+        ny = np.asarray(self.load_cells, np.int64)
+        return lo, span / nx, nx, span / ny, ny
+
+    def influence(self, points_mm: np.ndarray, load_points_mm: np.ndarray) -> np.ndarray:
+        """The linear map (n, 3, m, 3) [mm/N] from forces at ``load_points_mm`` (m, 3) [mm] to displacements at
+        ``points_mm`` (n, 3) [mm]: ``displacement(x, y, f) == einsum("piqj,qj->pi", influence(x, y), f)``.
+
+        Material points and coupling points do not move in material coordinates, so a caller can keep
+        this matrix and add a column block per new coupling point; a tick is then one product."""
+        pts = np.ascontiguousarray(np.atleast_2d(points_mm), dtype=float)
+        ys = np.ascontiguousarray(np.atleast_2d(load_points_mm), dtype=float)
+        if pts.shape[1:] != (3,) or ys.shape[1:] != (3,):
+            raise ValueError(f"influence: points (n, 3) and load points (m, 3) expected, got {pts.shape}, {ys.shape}")
+        out = np.empty((len(pts), 3, len(ys), 3))
+        _influence(pts, ys, self.a, self.b, self.params.kelvinlet_radius_mm, *self._grids(), self.correction, out)
+        return out
+
     def displacement(self, points_mm: np.ndarray, load_points_mm: np.ndarray, forces_n: np.ndarray) -> np.ndarray:
         """Displacement (n, 3) [mm] at material points ``points_mm`` (n, 3) [mm, world frame] under forces
         ``forces_n`` (m, 3) [N] applied to the tissue at ``load_points_mm`` (m, 3) [mm]."""
@@ -196,10 +251,5 @@ class KelvinletTissue:
             raise ValueError(f"displacement: points (n, 3), load points (m, 3) and forces (m, 3) expected, got "
                              f"{pts.shape}, {ys.shape}, {fs.shape}")
         out = np.empty_like(pts)
-        lo = np.asarray(self.params.block_min_mm)
-        span = np.asarray(self.params.block_max_mm) - lo
-        nx = np.asarray(self.table_mesh.cells, np.int64)
-        ny = np.asarray(self.load_cells, np.int64)
-        _evaluate(pts, ys, fs, self.a, self.b, self.params.kelvinlet_radius_mm, lo, span / nx, nx,
-                  span / ny, ny, self.correction, out)
+        _evaluate(pts, ys, fs, self.a, self.b, self.params.kelvinlet_radius_mm, *self._grids(), self.correction, out)
         return out

@@ -299,3 +299,14 @@ def test_influence_matrix_reproduces_the_displacement(reduced):
     fs = rng.normal(size=(5, 3)) * 0.05
     G = reduced.influence(pts, ys)
     assert np.einsum("piqj,qj->pi", G, fs) == pytest.approx(reduced.displacement(pts, ys, fs), rel=1e-12, abs=1e-15)
+
+
+def test_flex_reference_refuses_mujoco_3(monkeypatch):
+    import mujoco
+
+    from ccs_mj.deformable.flex import FlexTissue
+    from ccs_mj.errors import UserError
+
+    monkeypatch.setattr(mujoco, "__version__", "3.3.7")
+    with pytest.raises(UserError, match="MuJoCo >= 4.0"):
+        FlexTissue.build(_params(flex_cells=2))

@@ -173,10 +173,10 @@ def test_reduced_model_displacement_scales_as_one_over_young():
 def _reduced_vs_fe(model: KelvinletTissue, cells: int) -> list[tuple[float, float]]:
     """(relative L2 error over the validation points, worst relative error at a point whose displacement
     is >= 25 % of the largest) of ``model`` against quadratic finite elements of ``cells`` per axis,
-    for an axial and a lateral load."""
+    for an axial and a lateral load, at the points >= 2 cells of the 8-cell mesh (25 mm) from the load."""
     from ccs_mj.deformable.reference import fe_solve
 
-    pts = _validation_points(model.params, 100.0 / cells)
+    pts = _validation_points(model.params, 100.0 / 8)
     out = []
     for F in (np.array([[0.1, 0.0, 0.0]]), np.array([[0.0, 0.1, 0.0]])):
         ref = fe_solve(model.params, LOAD, F, cells=cells, order=2).displacement(pts)
@@ -197,7 +197,8 @@ def test_reduced_model_within_15_percent_of_quadratic_finite_elements(reduced):
 @pytest.mark.slow
 @pytest.mark.skipif(not os.environ.get("CCS_MJ_SLOW"), reason="about 3 min; set CCS_MJ_SLOW=1")
 def test_reduced_model_within_15_percent_of_finer_quadratic_finite_elements(reduced):
-    # the 12-cell quadratic solve moves the 8-cell one by 1.5 % (median) at these points
+    # the same points as the 8-cell check; the 12-cell solve differs from the 8-cell one by 3.5-4.8 % (L2)
+    # there; measured (docs/tissue.md): L2 0.089 / 0.101, worst point 0.22 / 0.29
     pytest.importorskip("skfem")
     for l2, worst in _reduced_vs_fe(reduced, 12):
         assert l2 < 0.15 and worst < 0.35, (l2, worst)

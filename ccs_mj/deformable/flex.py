@@ -7,8 +7,8 @@ stiffness-proportional ``damping``, lumped vertex masses of total ``density`` x 
 no contacts. It is stepped by MuJoCo's ``discrete`` integrator (implicit in the flex elasticity).
 
 Supported MuJoCo versions: >= 4.0. MuJoCo 4.0.0 fixed the 3D elastic constants of non-interpolated
-flexes (before it, the first Lame parameter was doubled) and, from 4.0, flex elasticity is integrated
-implicitly only by ``integrator="discrete"``; on MuJoCo 3.x the reference refuses to build. The robot's
+flexes (before it, the first Lame parameter was doubled); since 3.13 flex elasticity is integrated
+implicitly only by ``integrator="discrete"``. On MuJoCo 3.x the reference refuses to build. The robot's
 own model (and its Euler integrator) is separate and unchanged.
 
 Units: the API takes mm, N, kPa, s; the MjModel is SI (m, N, Pa, kg).

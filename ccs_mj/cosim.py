@@ -379,11 +379,11 @@ def _tip_jumps(ekf: TipEKF, log: dict[str, np.ndarray]) -> dict[str, Any]:
     """The tip filter's detected jumps: count, detection and estimated onset times [s], the inserted
     length at detection [mm], the estimated jump sizes [mm], and the test's false-alarm rate per sample."""
     t = log["t"]
-    at = [float(log["joints"][min(int(np.searchsorted(t, j.t_s - 1e-9)), len(t) - 1), 0]) if len(t) else math.nan
-          for j in ekf.jumps]
-    return {"detected": len(ekf.jumps), "t_s": [j.t_s for j in ekf.jumps],
-            "onset_t_s": [j.onset_t_s for j in ekf.jumps], "inserted_mm": at,
-            "size_mm": [float(np.linalg.norm(j.jump_mm)) for j in ekf.jumps],
+    jumps = [j for j in ekf.jumps if len(t) and j.t_s <= t[-1] + 1e-9]  # those of the rows given (the insertion)
+    at = [float(log["joints"][min(int(np.searchsorted(t, j.t_s - 1e-9)), len(t) - 1), 0]) for j in jumps]
+    return {"detected": len(jumps), "t_s": [j.t_s for j in jumps],
+            "onset_t_s": [j.onset_t_s for j in jumps], "inserted_mm": at,
+            "size_mm": [float(np.linalg.norm(j.jump_mm)) for j in jumps],
             "false_alarm_per_sample": ekf.jump_false_alarm}
 
 

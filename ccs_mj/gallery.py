@@ -91,7 +91,7 @@ def composed_frame(run_dir: Path, out: Path, size: tuple[int, int] = (1280, 720)
 
     run = load_run(run_dir)
     tracked, _ = load_trajectories(run_dir)
-    i = int(run.index_at(at * run.t[-1]))
+    i = int(run.index_at(at * run.insertion().t[-1]))  # a moment of the insertion, before any retraction
     with ComposedReplay(run, size, trajectory=tracked) as c:
         img = c.frame(i)
     buf = io.BytesIO()
@@ -122,7 +122,7 @@ def camera_frame(run_dir: Path, out: Path, size: tuple[int, int] = (480, 360), a
 
     run = load_run(run_dir)
     tracked, _ = load_trajectories(run_dir)
-    i = int(run.index_at(at * run.t[-1]))
+    i = int(run.index_at(at * run.insertion().t[-1]))  # a moment of the insertion, before any retraction
     with RunReplay(run, size, camera, trajectory=tracked) as rp:
         img = next(iter_frames(rp, [float(run.t[i])]))
     buf = io.BytesIO()

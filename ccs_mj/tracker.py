@@ -170,7 +170,8 @@ class ReplanStats:
     failures: int = 0
     failure_t: list[float] = field(default_factory=list)  # times of failed replans (the tick that asked) [s]
     failure_status: list[str] = field(default_factory=list)
-    failure_reasons: list[str] = field(default_factory=list)  # a failed replan's stated reason (a plugin's budget)
+    # each failed replan's reason: the planner's own (a plugin over its budget) or its status
+    failure_reasons: list[str] = field(default_factory=list)
     # replans refused by the independent clearance check: (time [s], the checker's reason)
     check_rejections: list[tuple[float, str]] = field(default_factory=list)
 
@@ -238,12 +239,12 @@ class ChainedTracker:
         if traj is None:
             self.stats.failures += 1
             self.stats.failure_t.append(tick.t)
-            self.stats.failure_status.append("failed_check" if "check_rejected" in res.info else res.status.value)
+            status = "failed_check" if "check_rejected" in res.info else res.status.value
+            self.stats.failure_status.append(status)
             if "check_rejected" in res.info:
                 self.stats.check_rejections.append((tick.t, res.info["check_rejected"]))
             reason = res.info.get("failure_reason") if isinstance(res.info, dict) else None
-            if isinstance(reason, str):
-                self.stats.failure_reasons.append(reason)
+            self.stats.failure_reasons.append(reason if isinstance(reason, str) else status)
             return
         self.pending = (tick.index + self.ctrl.replan.handover_ticks, traj, reference_from_trajectory(traj))
 
@@ -443,11 +444,9 @@ def _stats(x: np.ndarray) -> dict[str, float]:
 
 
 def _reasons(stats: ReplanStats) -> dict[str, Any]:
-    """{status: count} of the failed replans (``failed_check``: refused by the independent clearance check,
-    with the first reason)."""
-    out: dict[str, Any] = {}
-    for st in stats.failure_status:
-        out[st] = out.get(st, 0) + 1
+    """{reason: count} of the failed replans: the planner's stated reason (a plugin over its time budget),
+    else the status (``failed_check``: refused by the independent clearance check, with the first reason)."""
+    out: dict[str, Any] = dict(Counter(stats.failure_reasons))
     if stats.check_rejections:
         out["first_check_rejection"] = {"t_s": stats.check_rejections[0][0], "reason": stats.check_rejections[0][1]}
     return out
@@ -474,7 +473,6 @@ def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats,
         "joint_tracking_rms_units": {"cannula_translation": "mm", "stylet_translation": "mm",
                                      "stylet_rotation": "rad"},
         **({} if gains is None else {"controller_gains": gains.to_dict()}),
-        **({"replan_failure_reasons": dict(Counter(stats.failure_reasons))} if stats.failure_reasons else {}),
     }
 
 

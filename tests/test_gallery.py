@@ -44,7 +44,8 @@ def _log_numbers(run_dir: Path) -> dict:
     """The same numbers, computed here straight from the run's own files."""
     summary = json.loads((run_dir / "summary.json").read_text())
     with np.load(run_dir / "log.npz") as z:
-        tip, target, desired = z["tip"][:, :3], z["target"], z["desired"]
+        n = int(np.argmax(z["phase"] > 0)) or len(z["phase"])  # the insertion's rows (dwell and retraction follow)
+        tip, target, desired = z["tip"][:n, :3], z["target"][:n], z["desired"][:n]
     err = np.linalg.norm(tip - desired, axis=1)
     return {"summary": summary, "final": float(np.linalg.norm(tip[-1] - target[-1])),
             "mean": float(np.nanmean(err)), "max": float(np.nanmax(err)), "tip0": tip[0], "target0": target[0]}
@@ -101,8 +102,9 @@ def test_frames_state_the_hud_of_their_sample(gallery, name, at, line):
     with np.load(src / "intraop-t1" / "log.npz") as z:
         t, depth = z["t"], z["joints"][:, 0]
         err = np.linalg.norm(z["tip"][:, :3] - z["desired"], axis=1)
+        t_arrival = t[(int(np.argmax(z["phase"] > 0)) or len(t)) - 1]  # a moment of the insertion
     i = doc["frame_index"]
-    assert doc["t_s"] == float(t[i]) and abs(t[i] - at * t[-1]) <= float(np.max(np.diff(t)))
+    assert doc["t_s"] == float(t[i]) and abs(t[i] - at * t_arrival) <= float(np.max(np.diff(t)))
     assert doc["depth_mm"] == float(depth[i]) and doc["tracking_error_mm"] == pytest.approx(err[i], rel=1e-12)
     assert f"depth {depth[i]:6.1f} mm" in doc["hud"][line]
 

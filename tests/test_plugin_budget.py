@@ -119,7 +119,7 @@ def test_the_built_in_planner_never_depends_on_the_budget():
     for planner in ({"time_budget_s": 1e-6},
                     {"time_budget_s": 1e-6, "class": "ccs_mj.planning.protocol:RRTStarPlanner"}):
         res = run(_short(planner), 1, 0, "intraop")
-        assert "replan_failure_reasons" not in res.summary
+        assert OVER_BUDGET not in res.summary["replan_failure_reasons"]
         for key in ref.log:
             assert np.array_equal(ref.log[key], res.log[key], equal_nan=True), (planner, key)
 

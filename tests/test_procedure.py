@@ -123,7 +123,7 @@ def test_a_bad_procedure_key_is_refused_with_its_name(d, message):
 
 
 def test_a_plugin_steering_into_a_static_obstacle_is_stopped_before_contact_and_pulled_out():
-    res = run(plugin_scene(), 1, 0, "preop", static=True)
+    res = run(plugin_scene(), 1, 0, "preop", static=True, allow_plugins=True)
     s = res.summary
     assert s["outcome"] == "aborted_unsafe" and not s["collided"] and s["contacts"] == []
     sup = s["supervisor"]
@@ -134,7 +134,7 @@ def test_a_plugin_steering_into_a_static_obstacle_is_stopped_before_contact_and_
 
 
 def test_a_plugin_steering_into_moving_obstacles_never_touches_one():
-    s = run(plugin_scene(max_time=120.0), 1, 0, "preop").summary
+    s = run(plugin_scene(max_time=120.0), 1, 0, "preop", allow_plugins=True).summary
     assert not s["collided"] and s["outcome"] == "aborted_unsafe"
     assert s["supervisor"]["pauses"] >= 1  # it waited for the moving obstacle before giving up
     assert min(s["min_clearance_mm"].values()) > 0 and min(s["retraction"]["min_clearance_mm"].values()) > 0
@@ -152,7 +152,7 @@ def test_an_unsupervised_plugin_into_an_obstacle_is_reported_collided_with_its_c
     path.write_text(paper.replace("[sim]", "[sim]\nmax_time = 60.0", 1)
                     + f'\n[controller]\nclass = "{STRAIGHT_IN}"\nsafety = "tip"\n')
     rc = main(["run", "--scenario", str(path), "--case", "preop", "--static", "--no-video", "--out",
-               str(tmp_path / "out")])
+               str(tmp_path / "out"), "--allow-plugins"])
     line = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("outcome:")][0]
     assert rc == 0
     assert line.startswith("outcome: COLLIDED (tip, cause plan) with obstacle 0")
@@ -208,7 +208,8 @@ def test_a_plugin_planners_unsafe_replans_are_refused_by_the_independent_check()
     tracked; the run keeps its checked plan and touches nothing."""
     raw = copy.deepcopy(short_scene().raw)
     raw["planner"]["class"] = str(Path(__file__).parent / "data" / "straight_replans.py") + ":StraightReplans"
-    res = run(S.from_dict(raw, source="straight-replans", name="straight-replans"), 1, 0, "intraop")
+    res = run(S.from_dict(raw, source="straight-replans", name="straight-replans"), 1, 0, "intraop",
+              allow_plugins=True)
     s = res.summary
     reasons = s["replan_failure_reasons"]
     assert reasons.get("failed_check", 0) >= 1 and s["replan_failures"] >= reasons["failed_check"]

@@ -88,9 +88,10 @@ def _runs() -> dict:
                                           open_loop="0,0", length=30.0, out_dir=out),
         "ring-ii-aborted": lambda out: run(S.load(ring_toml(out.parent / f"{out.name}.toml")), 1, 0, "intraop",
                                            out_dir=out),
-        "plugin-aborted": lambda out: run(plugin_scene(), 1, 0, "preop", static=True, out_dir=out),
+        "plugin-aborted": lambda out: run(plugin_scene(), 1, 0, "preop", static=True, out_dir=out,
+                                          allow_plugins=True),
         "plugin-collided": lambda out: run(plugin_scene(safety="tip", max_time=50.0), 1, 0, "preop", static=True,
-                                           out_dir=out),
+                                           out_dir=out, allow_plugins=True),
     }
 
 

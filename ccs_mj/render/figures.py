@@ -150,7 +150,7 @@ def figure_fig9(run_a: Path | str, run_b: Path | str, out: Path | str | None = N
     out = Path(out) if out else DEFAULT_DIR / "fig9.png"
     panels, numbers = [], []
     for tag, rd in (("(a)", run_a), ("(b)", run_b)):
-        run = load_run(rd)
+        run = load_run(rd).insertion()  # judged at arrival, as the paper does
         case = run.summary.get("case")
         img, num = _fig9_panel(run, f"{tag} {case_label(case)}" if case else f"{tag} {Path(rd).name}", camera,
                                width, height)
@@ -170,7 +170,7 @@ def figure_errors(run_a: Path | str, run_b: Path | str, out: Path | str | None =
     numbers = []
     try:
         for rd in (run_a, run_b):
-            run = load_run(rd)
+            run = load_run(rd).insertion()
             err = run.tracking_error()
             if err is None:
                 raise UserError(f"{rd}: the log has no 'desired' array, so there is no tracking error to plot "

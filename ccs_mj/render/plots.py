@@ -232,7 +232,7 @@ def figure_fig9_mpl(run_a: Path | str, run_b: Path | str, out: Path | str | None
     """Write Fig. 9 ((a) Case I above (b) Case II) as PNG and PDF (default ``renders/figures/fig9-mpl.*``)."""
     panels = []
     for tag, rd in (("(a)", run_a), ("(b)", run_b)):
-        run = load_run(rd)
+        run = load_run(rd).insertion()
         tracked, _ = load_trajectories(rd)
         case = run.summary.get("case")
         panels.append((run, tracked, f"{tag} {case_label(case)}" if case else f"{tag} {Path(rd).name}"))

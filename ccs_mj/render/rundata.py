@@ -8,7 +8,7 @@ the origin, +x insertion, z up).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -91,7 +91,8 @@ class RunData:
     ``target`` (N×3) [mm]; ``obstacles`` (N×M×3) [mm]; ``obstacle_radius`` (M) [mm];
     ``desired`` (N×3, NaN where none) [mm] or None; ``replan_t`` (R) [s]; optional
     ``tip_clearance`` / ``shaft_clearance`` (N) [mm], inf where no obstacle is near;
-    ``replan_failed_t`` (F) [s] (a log key of the same name, if present).
+    ``replan_failed_t`` (F) [s] (a log key of the same name, if present); ``phase`` (N) the procedure's
+    phase per sample (0 insertion, then dwell and retraction) or None for a log without one.
     """
 
     t: np.ndarray
@@ -106,6 +107,7 @@ class RunData:
     tip_clearance: np.ndarray | None = None
     shaft_clearance: np.ndarray | None = None
     replan_failed_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    phase: np.ndarray | None = None
 
     @classmethod
     def from_log(cls, log: dict[str, np.ndarray], summary: dict[str, Any] | None = None) -> RunData:
@@ -132,6 +134,9 @@ class RunData:
         failed = np.asarray(log.get("replan_failed_t", np.zeros(0)), dtype=float).reshape(-1)
         clear = {k: _arr(log, k, (), n, required=False) for k in ("tip_clearance", "shaft_clearance")}
         clear = {k: (v if v is not None and v.ndim == 1 else None) for k, v in clear.items()}
+        phase = _arr(log, "phase", (), n, required=False)
+        if phase is not None and (phase.ndim != 1 or not np.all(np.isfinite(phase))):
+            raise UserError(f"run log 'phase' must be a finite 1-D array of N values, got shape {phase.shape}")
         joints, target = _arr(log, "joints", (3,), n), _arr(log, "target", (3,), n)
         for key, a in (("tip", tip[:, :3]), ("joints", joints), ("target", target),
                        ("obstacles", obstacles), ("obstacle_radius", radius)):
@@ -139,7 +144,22 @@ class RunData:
         return cls(t=t, tip=tip[:, :3].copy(), joints=joints,
                    target=target, obstacles=obstacles, obstacle_radius=radius,
                    desired=desired, replan_t=replan[np.isfinite(replan)], summary=dict(summary or {}),
-                   replan_failed_t=failed[np.isfinite(failed)], **clear)
+                   replan_failed_t=failed[np.isfinite(failed)], phase=phase, **clear)
+
+    def insertion(self) -> RunData:
+        """The samples of the insertion alone (up to the arrival, before dwell and retraction): what the
+        paper's figures and the target error are judged on. The run itself when it has no later phase."""
+        if self.phase is None or not np.any(self.phase > 0):
+            return self
+        n = int(np.argmax(self.phase > 0))
+        if n == 0:
+            return self
+        cut = {k: (getattr(self, k)[:n] if getattr(self, k) is not None else None)
+               for k in ("t", "tip", "joints", "target", "obstacles", "desired", "tip_clearance", "shaft_clearance",
+                         "phase")}
+        t_end = float(self.t[n - 1])
+        return replace(self, **cut, replan_t=self.replan_t[self.replan_t <= t_end],
+                       replan_failed_t=self.replan_failed_t[self.replan_failed_t <= t_end])
 
     @property
     def n(self) -> int:

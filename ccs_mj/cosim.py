@@ -487,7 +487,10 @@ def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
         if not inside and run.n_insertion is None:  # a retraction leaves by the entry, on the boundary
             run.stop_reason = "workspace_exit"
             return
-        if not (stylet[0] - 0.05 <= jl[1] <= stylet[1] + 0.05) or jl[0] > cannula[1]:
+        # after the arrival the wrapper replays the insertion's own joints backwards: the insertion's stop
+        # reason stands (the joints' ranges are MuJoCo's limits, a servo overshoot there is no new stop)
+        if run.n_insertion is None and (
+                not (stylet[0] - 0.05 <= jl[1] <= stylet[1] + 0.05) or jl[0] > cannula[1]):
             run.stop_reason = "joint_limit"
             return
         if (i == max_ticks and run.n_insertion is None) or i == total_ticks:

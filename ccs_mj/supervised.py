@@ -132,6 +132,7 @@ class SupervisedCommander:
         if cmd.stop == "aborted_unsafe" and self.supervisor is not None:
             self.supervisor.stats.retractions += 1
         self._hold = np.asarray(cmd.q_ref, float).copy()
+        self._keep_path()
         if cmd.stop in DWELL_AFTER and self.p.dwell_s > 0:
             self.phase = "dwell"
             self._dwell_end = tick.t + self.p.dwell_s
@@ -224,17 +225,22 @@ class SupervisedCommander:
 
     def _threat_inside(self, tick: Tick) -> bool:
         """Is an obstacle predicted within the margin of the part of the needle still inside (the
-        insertion's path up to the inserted length now) over the supervisor's horizon?"""
+        insertion's path up to the inserted length now), each point watched until the retraction at its
+        own speed has pulled it out (a point at inserted length s_p leaves (s_now − s_p)/v later; the
+        dwell's time first, while dwelling)?"""
         sup = self.supervisor
         if sup is None or not len(self._retained) or tick.index % sup.p.check_every_ticks:
             return self._fast
-        n = int(np.searchsorted(self._retained_s, float(tick.joints[0]) + 1e-9, side="right"))
+        s_now = float(tick.joints[0])
+        n = int(np.searchsorted(self._retained_s, s_now + 1e-9, side="right"))
         pts = self._retained[:n]
         p0, amp = self._bounds(tick)
         if not len(pts) or sup.clear_points(pts, p0, amp):
             self._fast = False
             return False
-        self._fast = sup.points_threat(tick.t, pts, self.motion(tick.t), tick.obstacles)
+        wait = max(self._dwell_end - tick.t, 0.0) if self.phase == "dwell" else 0.0
+        until = tick.t + wait + (s_now - self._retained_s[:n]) / self.p.retract_speed_mm_s + sup.p.slack_s
+        self._fast = sup.points_threat(tick.t, pts, self.motion(tick.t), tick.obstacles, until)
         return self._fast
 
     def _dwell(self, tick: Tick) -> Command:
@@ -250,11 +256,15 @@ class SupervisedCommander:
 
     def _start_retraction(self, tick: Tick) -> None:
         self.phase = "retraction"
-        self._path = RetractionPath(np.array(self._joints))
         self._s_ref = float(tick.joints[0])
         self._d_ref, self._th_ref = float(tick.joints[1]), float(tick.joints[2])
         if self._hold is not None:  # from the held reference: no step in the servo's reference
             self._s_ref, self._d_ref, self._th_ref = (float(v) for v in self._hold)
+
+    def _keep_path(self) -> None:
+        """At the end of the insertion: the joints to replay and the path still inside (what the robot knew
+        of the tip, one point per ``spacing_mm``, with its inserted lengths)."""
+        self._path = RetractionPath(np.array(self._joints))
         tips = np.array(self._tips).reshape(-1, 3)
         s = np.maximum.accumulate(np.array(self._joints)[:, 0]) if self._joints else np.zeros(0)
         keep = [0] if len(tips) else []

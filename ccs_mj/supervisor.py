@@ -152,13 +152,15 @@ class SafetySupervisor:
         return _clear(np.ascontiguousarray(pts, float), np.zeros((0, 3)), np.ascontiguousarray(p0, float),
                       np.ascontiguousarray(amplitude, float), self.required, _CLEAR_EPS_MM)
 
-    def points_threat(self, t: float, pts: np.ndarray, motion: ObstacleMotion | None, centers: np.ndarray) -> bool:
-        """:meth:`shaft_threat` for the points ``pts`` (n, 3) alone."""
+    def points_threat(self, t: float, pts: np.ndarray, motion: ObstacleMotion | None, centers: np.ndarray,
+                      until: np.ndarray | None = None) -> bool:
+        """:meth:`shaft_threat` for the points ``pts`` (n, 3) alone, each watched from ``t`` until ``until``
+        (n,) [s] (default: the horizon's time)."""
         if not len(self.required) or not len(pts):
             return False
         lo = np.full(len(pts), t)
-        return bool(self._gaps(motion, centers, np.asarray(pts, float), lo,
-                               lo + self.p.horizon_mm / self.v_d).min() < -self.p.margin_mm)
+        hi = lo + self.p.horizon_mm / self.v_d if until is None else np.maximum(np.asarray(until, float), t)
+        return bool(self._gaps(motion, centers, np.asarray(pts, float), lo, hi).min() < -self.p.margin_mm)
 
     def shaft_threat_reason(self, t: float, motion: ObstacleMotion | None, centers: np.ndarray,
                             amplitude: np.ndarray) -> str:

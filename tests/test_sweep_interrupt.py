@@ -18,7 +18,7 @@ kind = "run"
 scenario = "paper"
 cases = ["intraop"]
 targets = [1]
-seeds = { start = 0, count = 4 }
+seeds = { start = 0, count = 40 }  # many more than finish before the signal, on any machine
 """
 
 
@@ -36,9 +36,9 @@ def test_ctrl_c_of_a_dask_local_sweep_prints_the_resume_hint_only(tmp_path: Path
         assert p.stderr is not None
         for line in p.stderr:  # wait until a run has finished: the others are running in the workers
             lines.append(line)
-            if re.match(r"sweep interrupt: [1-3]/4 runs", line) or time.monotonic() > deadline:
+            if re.match(r"sweep interrupt: ([1-9]|[1-3][0-9])/40 runs", line) or time.monotonic() > deadline:
                 break
-        assert lines and re.match(r"sweep interrupt: [1-3]/4 runs", lines[-1]), "".join(lines)
+        assert lines and re.match(r"sweep interrupt: ([1-9]|[1-3][0-9])/40 runs", lines[-1]), "".join(lines)
         os.killpg(p.pid, signal.SIGINT)
         rest = p.stderr.read()
         p.wait(timeout=60)

@@ -178,8 +178,10 @@ def dask(address: str, workers: int = 2) -> SweepExecutor:
             import dask as dask_core
 
             with dask_core.config.set(LOCAL_CLUSTER_CONFIG):
+                # a free port, localhost only; the workers log errors only (a Ctrl-C reaches them too, and
+                # each would print its cancelled task's warning over the resume hint)
                 cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                                   dashboard_address="127.0.0.1:0")  # a free port, localhost only
+                                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
             client = distributed.Client(cluster)
         else:
             client = distributed.Client(address, timeout="20s")

@@ -1,7 +1,7 @@
 """Co-simulation speed: open-loop RTF, Case II RTF + time shares + replan latency, table2 estimate.
 
 Run ``python benchmarks/bench_cosim.py [--quick]``; ``run(quick)`` returns rows
-{name, value, unit, target, holds} (the implementation lives in :mod:`ccs_mj.bench`, which
+{name, value, unit, target, holds} (the implementation lives in :mod:`ccs_mj.tools.bench`, which
 ``ccs-mj bench`` uses). Targets: open-loop >= 100x, Case II >= 50x real time, replans median
 < 5 ms / p99 < 20 ms, table2 (18 runs, 2 workers) < 2 min (extrapolated from single runs).
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from ccs_mj.bench import RunTiming, bench_closed_loop, bench_open_loop, bench_table2, format_table
+from ccs_mj.tools.bench import RunTiming, bench_closed_loop, bench_open_loop, bench_table2, format_table
 
 
 def run(quick: bool = False) -> list[dict]:

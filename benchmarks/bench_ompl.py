@@ -19,12 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from ccs_mj.assembly import problem_from_scenario
-from ccs_mj.ompl_peer import PlannerUnavailable, plan_ompl
+from ccs_mj.app.assembly import problem_from_scenario
 from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.peers.ompl import PlannerUnavailable, plan_ompl
 from ccs_mj.planning.problem import Problem, random_problem
 from ccs_mj.planning.rrtstar import plan_static
-from ccs_mj.scenario import load
+from ccs_mj.scenario.schema import load
 
 OMPL_PLANNERS = ("rrt", "kpiece1", "est", "sst")
 
@@ -132,7 +132,7 @@ def main() -> int:
     for r in rows:
         print(f"{r['name']:<60} {_f(r['value'])} {r['unit']}")
     if a.json:
-        from ccs_mj.runlog import atomic_write_json
+        from ccs_mj.core.runlog import atomic_write_json
 
         atomic_write_json(a.json, {"rows": rows, "table": table})
     sys.stdout.flush()

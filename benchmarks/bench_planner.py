@@ -14,12 +14,12 @@ import time
 
 import numpy as np
 
-from ccs_mj.assembly import problem_from_scenario
+from ccs_mj.app.assembly import problem_from_scenario
 from ccs_mj.planning.intraop import plan_intraop
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import StartState
 from ccs_mj.planning.rrtstar import plan_static
-from ccs_mj.scenario import load
+from ccs_mj.scenario.schema import load
 
 
 def _parallel_rows(sc, quick: bool) -> list[dict]:
@@ -27,7 +27,7 @@ def _parallel_rows(sc, quick: bool) -> list[dict]:
     import dataclasses
     import os
 
-    from ccs_mj.workers import WORKER_ENV, available_cores
+    from ccs_mj.core.workers import WORKER_ENV, available_cores
 
     prm = dataclasses.replace(sc.planner, parallel_trees=True)
     times: dict[str, list[float]] = {"cores": [], "one": []}
@@ -124,8 +124,8 @@ def _motion_aware_replans(sc, prm: PlannerParams, n_runs: int) -> list[dict]:
     (``motion_from_environment`` at t = depth / speed) and a replan every 1 mm along the
     previous best trajectory. This is where the latency tail comes from (failed replans run
     every tree to max_iterations against the time-aware check)."""
-    from ccs_mj.assembly import environment_from_scenario
-    from ccs_mj.world_model import motion_from_environment
+    from ccs_mj.app.assembly import environment_from_scenario
+    from ccs_mj.sensing.world_model import motion_from_environment
 
     times, fails = [], 0
     v = sc.needle.speed

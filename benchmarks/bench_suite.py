@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ccs_mj.workers import WORKER_ENV
+from ccs_mj.core.workers import WORKER_ENV
 
 Row = dict[str, Any]
 
@@ -34,8 +34,8 @@ def _row(name: str, value: float, unit: str, target: str, holds: bool | None) ->
 
 
 def run(quick: bool = False, count: int | None = None, workers: int = 2) -> list[Row]:
-    from ccs_mj.suite import generate
-    from ccs_mj.suite_experiment import case2_replan_times
+    from ccs_mj.experiments.suite import case2_replan_times
+    from ccs_mj.scenario.suite import generate
 
     n = count or (4 if quick else 100)
     with tempfile.TemporaryDirectory() as tmp:

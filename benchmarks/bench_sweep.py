@@ -4,13 +4,13 @@ Run ``python benchmarks/bench_sweep.py [--quick] [--runs N] [--no-resume] [--no-
 ``run(quick)`` returns rows {name, value, unit, target, holds} for ``ccs-mj bench --only sweep``
 (not part of the default bench: the full run takes about half an hour on 2 cores).
 
-* rate = runs / wall time of ``ccs_mj.sweep.run`` from call to return (pool or cluster start-up,
+* rate = runs / wall time of ``ccs_mj.experiments.sweep.run`` from call to return (pool or cluster start-up,
   every job, the results table), each configuration into a fresh folder;
 * 1 worker runs in this process; 2 workers are a ``ProcessPoolExecutor``; Dask is a
   ``LocalCluster(n_workers=2, threads_per_worker=1, processes=True)``;
 * the 1-minute load average is sampled during each phase and reported: on a shared machine a
   load above the phase's own workers means other work took cores and the rates are not clean;
-* resume: ``python -m ccs_mj.sweep`` in a subprocess (2 workers) is killed with SIGKILL once half
+* resume: ``python -m ccs_mj.experiments.sweep`` in a subprocess (2 workers) is killed with SIGKILL once half
   the rows are on disk, the sweep is rerun, and its table is compared with the 2-worker table
   (all columns but timings, worker and time stamps).
 
@@ -63,7 +63,7 @@ def timed_sweep(path: Path, out: Path, phase: str, **kw: Any) -> tuple[float, An
     """(wall seconds, table) of one sweep into a fresh folder; records the machine's load meanwhile."""
     import threading
 
-    from ccs_mj.sweep import run as run_sweep
+    from ccs_mj.experiments.sweep import run as run_sweep
 
     samples: list[float] = []
     stop = threading.Event()
@@ -86,11 +86,12 @@ def timed_sweep(path: Path, out: Path, phase: str, **kw: Any) -> tuple[float, An
 
 def resume_demo(path: Path, work: Path, reference: Any, n: int) -> list[Row]:
     """SIGKILL a 2-worker sweep halfway, rerun it, compare the final table with ``reference``."""
-    from ccs_mj.sweep.table import comparable, load_rows
+    from ccs_mj.experiments.sweep.table import comparable, load_rows
 
     out = work / "resume"
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    proc = subprocess.Popen([sys.executable, "-m", "ccs_mj.sweep", str(path), "--out", str(out), "--workers", "2",
+    proc = subprocess.Popen([sys.executable, "-m", "ccs_mj.experiments.sweep", str(path), "--out", str(out),
+                             "--workers", "2",
                              "--progress", "off"], cwd=ROOT, env=env)
     try:
         while len(load_rows(out)[0] if out.is_dir() else {}) < n // 2 and proc.poll() is None:
@@ -114,7 +115,7 @@ def run(quick: bool = False, runs: int | None = None, resume: bool = True, dask:
     The code version is pinned while it runs (``CCS_MJ_CODE_VERSION``): a commit to the checkout in
     the meantime must not make the resumed sweep recompute the rows it already has.
     """
-    from ccs_mj.sweep.project import CODE_VERSION_ENV, code_version
+    from ccs_mj.experiments.sweep.project import CODE_VERSION_ENV, code_version
 
     old = os.environ.get(CODE_VERSION_ENV)
     os.environ[CODE_VERSION_ENV] = code_version()
@@ -168,7 +169,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
     a = ap.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from ccs_mj.bench import format_table
+    from ccs_mj.tools.bench import format_table
 
     t0 = time.perf_counter()
     rows = run(a.quick, a.runs, resume=not a.no_resume, dask=not a.no_dask)

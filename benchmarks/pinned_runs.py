@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ccs_mj import scenario as S
-from ccs_mj import suite
-from ccs_mj.runner import run
+from ccs_mj.app.runner import run
+from ccs_mj.scenario import schema as S
+from ccs_mj.scenario import suite
 
 
 def _suite_scene(index: int) -> S.Scenario:

@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from ccs_mj import scenario as S
-from ccs_mj.runlog import atomic_write_json
-from ccs_mj.runner import run
+from ccs_mj.app.runner import run
+from ccs_mj.core.runlog import atomic_write_json
+from ccs_mj.scenario import schema as S
 
 
 def settings(sc: S.Scenario) -> dict[str, S.Scenario]:

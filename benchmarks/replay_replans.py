@@ -50,10 +50,10 @@ def fingerprint(res: Any, rng: np.random.Generator | None = None) -> str:
 def capture(out: Path, suite: int | None, seeds: int) -> None:
     """Run the Case II runs and pickle every replan's inputs to ``out``."""
     import ccs_mj.planning.protocol as tracker  # RRTStarPlanner.replan calls this module's plan_intraop
-    from ccs_mj.runlog import atomic_write_bytes
-    from ccs_mj.runner import run_closed_loop
-    from ccs_mj.scenario import load
-    from ccs_mj.suite import generate
+    from ccs_mj.app.runner import run_closed_loop
+    from ccs_mj.core.runlog import atomic_write_bytes
+    from ccs_mj.scenario.schema import load
+    from ccs_mj.scenario.suite import generate
 
     plan = tracker.plan_intraop
     calls: list[dict] = []
@@ -84,12 +84,12 @@ def capture(out: Path, suite: int | None, seeds: int) -> None:
 def replay(src: Path, out: Path) -> None:
     """Replay the replans of ``src`` and 6 static plans; print the CPU times, write fingerprints to ``out``."""
     import ccs_mj
-    from ccs_mj.assembly import problem_from_scenario
+    from ccs_mj.app.assembly import problem_from_scenario
+    from ccs_mj.core.runlog import atomic_write_json
     from ccs_mj.planning import validity
     from ccs_mj.planning.intraop import plan_intraop
     from ccs_mj.planning.rrtstar import plan_static
-    from ccs_mj.runlog import atomic_write_json
-    from ccs_mj.scenario import load
+    from ccs_mj.scenario.schema import load
 
     calls = pickle.loads(Path(src).read_bytes())
     count = [0]

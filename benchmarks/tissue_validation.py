@@ -22,10 +22,10 @@ import time
 import mujoco
 import numpy as np
 
-from ccs_mj.deformable.flex import FlexTissue
-from ccs_mj.deformable.kelvinlet import KelvinletTissue, kelvinlet
-from ccs_mj.deformable.params import DeformableTissueParams
-from ccs_mj.deformable.reference import fe_solve
+from ccs_mj.needle.deformable.flex import FlexTissue
+from ccs_mj.needle.deformable.kelvinlet import KelvinletTissue, kelvinlet
+from ccs_mj.needle.deformable.params import DeformableTissueParams
+from ccs_mj.needle.deformable.reference import fe_solve
 
 LOAD = np.array([[50.0, 0.0, 0.0]])
 BLOCK = {"block_min_mm": (0.0, -50.0, -50.0), "block_max_mm": (100.0, 50.0, 50.0)}

@@ -2,6 +2,6 @@
 
 import sys
 
-from ccs_mj.cli import main
+from ccs_mj.cli.entry import main
 
 sys.exit(main())

@@ -1,7 +1,7 @@
 """Chained-form feed-forward + full-state feedback for the CCS needle tip (paper §4, EQUATIONS.md §2-5).
 
 Units: mm, s, rad; the steering coefficient ``k`` is in mm⁻². All quantities are in the world
-frame W of :mod:`ccs_mj.kinematics` (origin at the entry point, x along the insertion direction).
+frame W of :mod:`ccs_mj.needle.kinematics` (origin at the entry point, x along the insertion direction).
 
 State    q = [x, y, z, β, γ, δ_in, δ_off]                       (mm, mm, mm, rad, rad, mm, mm)
 Input    v = [v_x, ω_y, ω_z]                                      (mm/s, mm/s, mm/s)
@@ -46,7 +46,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba.extending import register_jitable
 
-STATE_DIM = 7  # q = [x, y, z, β, γ, δ_in, δ_off] (the tip model's state, ccs_mj.kinematics)
+STATE_DIM = 7  # q = [x, y, z, β, γ, δ_in, δ_off] (the tip model's state, ccs_mj.needle.kinematics)
 CHAINED_DIM = 7
 CHAINED_INPUT_DIM = 3
 

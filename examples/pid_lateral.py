@@ -1,8 +1,8 @@
 """A controller plugin: a PID on the tip's lateral error from the planned path.
 
 Used by ``examples/pid_lateral.toml`` (``[controller] class = "pid_lateral.py:PIDLateral"``); see
-``docs/plugins.md``. It satisfies :class:`ccs_mj.cosim.Commander` and is built from a
-:class:`ccs_mj.cosim.CommanderContext`.
+``docs/plugins.md``. It satisfies :class:`ccs_mj.sim.cosim.Commander` and is built from a
+:class:`ccs_mj.sim.cosim.CommanderContext`.
 
 Every control tick (mm, s, rad; world frame W), with σ the inserted length since the path began:
 
@@ -32,10 +32,16 @@ import time
 import numpy as np
 from ccs_mj.controllers.reference import ArcSampler
 
-from ccs_mj.cosim import Command, CommanderContext, Tick
-from ccs_mj.kinematics import rotation
+from ccs_mj.commanders.tracker import (
+    ReplanStats,
+    continuous_theta,
+    reference_from_trajectory,
+    slew_offsets,
+    start_state_of,
+)
+from ccs_mj.needle.kinematics import rotation
 from ccs_mj.planning.result import Trajectory
-from ccs_mj.tracker import ReplanStats, continuous_theta, reference_from_trajectory, slew_offsets, start_state_of
+from ccs_mj.sim.cosim import Command, CommanderContext, Tick
 
 
 class PIDLateral:

@@ -8,6 +8,6 @@ import pytest
 
 @pytest.fixture(scope="session", autouse=True)
 def _kernels_compiled() -> None:
-    from ccs_mj.warmup import warm_up
+    from ccs_mj.tools.warmup import warm_up
 
     warm_up()

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import ccs_mj
-from ccs_mj import runner
-from ccs_mj.runlog import atomic_write_npz, load_log, load_log_units, log_frame
+from ccs_mj.app import runner
+from ccs_mj.core.runlog import atomic_write_npz, load_log, load_log_units, log_frame
 
 pytest.importorskip("pandas")
 
@@ -92,7 +92,7 @@ def test_an_older_log_without_units_still_reads(short_run, tmp_path: Path) -> No
 
 def test_sweep_tables_carry_units_in_their_parquet_fields(tmp_path: Path) -> None:
     pq = pytest.importorskip("pyarrow.parquet")
-    from ccs_mj.sweep.table import ResultsStore, read
+    from ccs_mj.experiments.sweep.table import ResultsStore, read
 
     store = ResultsStore(tmp_path, parameters=("needle.k",))
     store.add({"key": "a", "job": 0, "needle.k": 2.5e-3, "status": "ok", "target_error_mm": 0.4,
@@ -111,13 +111,13 @@ def test_sweep_tables_carry_units_in_their_parquet_fields(tmp_path: Path) -> Non
 # --- dir() is the public API -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("module", ["ccs_mj", "ccs_mj.sweep"])
+@pytest.mark.parametrize("module", ["ccs_mj", "ccs_mj.experiments.sweep"])
 def test_dir_lists_the_public_api_only(module: str) -> None:
     import importlib
 
     mod = importlib.import_module(module)
-    import ccs_mj.sweep.driver  # noqa: F401  (attaches submodules to the packages)
-    import ccs_mj.sweep.table  # noqa: F401
+    import ccs_mj.experiments.sweep.driver  # noqa: F401  (attaches submodules to the packages)
+    import ccs_mj.experiments.sweep.table  # noqa: F401
 
     names = dir(mod)
     assert names == sorted(mod.__all__)

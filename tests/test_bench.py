@@ -9,10 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj import kinematics as kin
-from ccs_mj.cli import main
-from ccs_mj.ompl_peer import controls_cost, propagate_states, propagate_tip, start_state_vector, verify_controls
+from ccs_mj.cli.entry import main
+from ccs_mj.needle import kinematics as kin
 from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.peers.ompl import (
+    controls_cost,
+    propagate_states,
+    propagate_tip,
+    start_state_vector,
+    verify_controls,
+)
 from ccs_mj.planning.problem import random_problem
 
 ROW_KEYS = {"name", "value", "unit", "target", "holds"}
@@ -44,11 +50,11 @@ def test_bench_quick_writes_valid_json(tmp_path: Path, capsys: pytest.CaptureFix
 
 
 def test_planner_work_counts_checks_and_iterations_per_replan() -> None:
-    from ccs_mj.assembly import problem_from_scenario
-    from ccs_mj.bench import planner_work, work_rows
+    from ccs_mj.app.assembly import problem_from_scenario
     from ccs_mj.planning import validity
     from ccs_mj.planning.protocol import RRTStarPlanner
-    from ccs_mj.scenario import load
+    from ccs_mj.scenario.schema import load
+    from ccs_mj.tools.bench import planner_work, work_rows
 
     sc = load("paper")
     prob = problem_from_scenario(sc, 1)
@@ -111,7 +117,7 @@ def test_controls_cost_straightish_path() -> None:
 
 def test_ompl_propagator_agrees_with_tip_model() -> None:
     pytest.importorskip("ompl", reason="the OMPL peer needs the optional 'ompl' extra (pip install ompl)")
-    from ccs_mj.ompl_peer import make_setup
+    from ccs_mj.planning.peers.ompl import make_setup
 
     prob = random_problem(2)
     st = make_setup(prob, PlannerParams(), "rrt")

@@ -7,8 +7,8 @@ import pytest
 from ccs_mj.controllers import chained as ch
 from ccs_mj.controllers.reference import ArcReference, arc_point, rotate_normal, state_on_reference
 
-from ccs_mj import kinematics as kin
-from ccs_mj.kinematic_loop import simulate_kinematic
+from ccs_mj.needle import kinematics as kin
+from ccs_mj.needle.kinematic_loop import simulate_kinematic
 
 K = 3e-3  # mm^-2
 PAPER = ch.ChainedGains()

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.clearance import ShaftMonitor, point_segment_distance
-from ccs_mj.cosim import _check_contact, outcome
-from ccs_mj.runner import outcome_line, run
+from ccs_mj.app.runner import outcome_line, run
+from ccs_mj.scenario import schema as S
+from ccs_mj.sim.cosim import _check_contact, outcome
+from ccs_mj.world.clearance import ShaftMonitor, point_segment_distance
 
 NEEDLE_R = 0.216
 
@@ -69,7 +69,7 @@ def test_bound_never_overestimates_a_moving_obstacle():
 
 def test_contact_bookkeeping():
     """Every contact counts, as an episode with its cause; the first is the run's collision."""
-    from ccs_mj.contacts import ContactLog
+    from ccs_mj.world.contacts import ContactLog
 
     class R:
         contacts = ContactLog(np.array([False, True]), np.array([2.0, 2.0]), NEEDLE_R)
@@ -151,7 +151,7 @@ def test_a_shaft_contact_is_reported_loudly(swept):
 
 
 def test_array_min_is_numpy_min_with_nan_and_empty():
-    from ccs_mj.clearance import array_min
+    from ccs_mj.world.clearance import array_min
 
     rng = np.random.default_rng(4)
     for _ in range(200):

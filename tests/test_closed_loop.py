@@ -7,12 +7,12 @@ import pytest
 from ccs_mj.controllers.chained import ChainedGains, track
 from ccs_mj.controllers.reference import ArcReference, ArcSampler
 
-from ccs_mj import kinematics as kin
-from ccs_mj import scenario as S
-from ccs_mj.errors import UserError
+from ccs_mj.app.runner import run_closed_loop, run_commander
+from ccs_mj.commanders.tracker import ChainedTracker, TrackerParams, start_state_of
+from ccs_mj.core.errors import UserError
+from ccs_mj.needle import kinematics as kin
 from ccs_mj.planning.params import PlannerParams
-from ccs_mj.runner import run_closed_loop, run_commander
-from ccs_mj.tracker import ChainedTracker, TrackerParams, start_state_of
+from ccs_mj.scenario import schema as S
 
 K = 3e-3
 
@@ -140,8 +140,8 @@ def test_infeasible_preoperative_plan_is_a_clear_error_or_an_abort_before_insert
 
 def test_preoperative_plan_falls_back_to_initial_positions(monkeypatch):
     """If no motion-aware trajectory exists, plan against the initial positions and say so."""
-    from ccs_mj import assembly as closed_loop
-    from ccs_mj.assembly import environment_from_scenario
+    from ccs_mj.app import assembly as closed_loop
+    from ccs_mj.app.assembly import environment_from_scenario
     from ccs_mj.planning import protocol  # the built-in planner calls its plan_static at call time
     from ccs_mj.planning.result import PlanResult, Status
 
@@ -162,7 +162,7 @@ def test_preoperative_plan_falls_back_to_initial_positions(monkeypatch):
 
 
 def test_slew_keeps_direction_and_limits_the_extension_step():
-    from ccs_mj.tracker import slew_offsets
+    from ccs_mj.commanders.tracker import slew_offsets
 
     assert slew_offsets((1.0, 0.0), (1.1, 0.0), 0.25) == (1.1, 0.0)  # within the step: unchanged
     d = slew_offsets((1.0, 0.0), (0.0, 3.0), 0.25)
@@ -196,7 +196,7 @@ def test_case1_stops_at_its_plan_end_not_at_the_moved_target(paper):
 
 def test_whole_needle_preoperative_plan_does_not_fall_back(monkeypatch):
     """With whole-needle safety a preoperative plan never silently ignores the motion."""
-    from ccs_mj import assembly
+    from ccs_mj.app import assembly
     from ccs_mj.planning.result import PlanResult, Status
 
     calls = []

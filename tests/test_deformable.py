@@ -14,12 +14,12 @@ import os
 import numpy as np
 import pytest
 
-from ccs_mj.deformable import fem
-from ccs_mj.deformable.coupling import coupling_points, shaft_forces
-from ccs_mj.deformable.kelvinlet import KelvinletTissue, kelvinlet, kelvinlet_constants, kelvinlet_gradient
-from ccs_mj.deformable.mesh import block_mesh
-from ccs_mj.deformable.params import FLEX_MAX_CELLS, LIVER, DeformableTissueParams
-from ccs_mj.tissue import TissueParams, tissue_load
+from ccs_mj.needle.deformable import fem
+from ccs_mj.needle.deformable.coupling import coupling_points, shaft_forces
+from ccs_mj.needle.deformable.kelvinlet import KelvinletTissue, kelvinlet, kelvinlet_constants, kelvinlet_gradient
+from ccs_mj.needle.deformable.mesh import block_mesh
+from ccs_mj.needle.deformable.params import FLEX_MAX_CELLS, LIVER, DeformableTissueParams
+from ccs_mj.needle.tissue import TissueParams, tissue_load
 
 BLOCK = {"block_min_mm": (0.0, -50.0, -50.0), "block_max_mm": (100.0, 50.0, 50.0)}
 LOAD = np.array([[50.0, 0.0, 0.0]])
@@ -112,7 +112,7 @@ def test_the_held_faces_push_back_with_the_applied_force():
 
 def test_scikit_fem_reference_reaction_is_equal_and_opposite():
     pytest.importorskip("skfem")
-    from ccs_mj.deformable.reference import fe_solve
+    from ccs_mj.needle.deformable.reference import fe_solve
 
     F = np.array([[0.05, 0.02, -0.01]])
     sol = fe_solve(_params(), LOAD + [1.0, 2.0, 3.0], F, cells=5)
@@ -174,7 +174,7 @@ def _reduced_vs_fe(model: KelvinletTissue, cells: int) -> list[tuple[float, floa
     """(relative L2 error over the validation points, worst relative error at a point whose displacement
     is >= 25 % of the largest) of ``model`` against quadratic finite elements of ``cells`` per axis,
     for an axial and a lateral load, at the points >= 2 cells of the 8-cell mesh (25 mm) from the load."""
-    from ccs_mj.deformable.reference import fe_solve
+    from ccs_mj.needle.deformable.reference import fe_solve
 
     pts = _validation_points(model.params, 100.0 / 8)
     out = []
@@ -208,8 +208,8 @@ def test_reduced_model_within_15_percent_of_finer_quadratic_finite_elements(redu
 
 def test_flex_within_5_percent_of_finite_elements_on_the_same_mesh():
     pytest.importorskip("skfem")
-    from ccs_mj.deformable.flex import FlexTissue
-    from ccs_mj.deformable.reference import fe_solve
+    from ccs_mj.needle.deformable.flex import FlexTissue
+    from ccs_mj.needle.deformable.reference import fe_solve
 
     p = _params(flex_cells=5)
     F = np.array([[0.05, 0.02, 0.0]])
@@ -229,7 +229,7 @@ def test_flex_within_5_percent_of_finite_elements_on_the_same_mesh():
 def test_flex_at_rest_stays_at_rest_and_balances_its_load():
     import mujoco
 
-    from ccs_mj.deformable.flex import FlexTissue
+    from ccs_mj.needle.deformable.flex import FlexTissue
 
     flex = FlexTissue.build(_params(flex_cells=3))
     d = mujoco.MjData(flex.model)
@@ -248,7 +248,7 @@ def test_flex_at_rest_stays_at_rest_and_balances_its_load():
 def test_flex_energy_decays_with_damping():
     import mujoco
 
-    from ccs_mj.deformable.flex import FlexTissue
+    from ccs_mj.needle.deformable.flex import FlexTissue
 
     def energy_ratio_after_release(damping: float, dt: float = 2e-4) -> float:
         """Mechanical energy 0.4 s after a 0.05 N load is released, over the energy at release."""
@@ -305,8 +305,8 @@ def test_influence_matrix_reproduces_the_displacement(reduced):
 def test_flex_reference_refuses_mujoco_3(monkeypatch):
     import mujoco
 
-    from ccs_mj.deformable.flex import FlexTissue
-    from ccs_mj.errors import UserError
+    from ccs_mj.core.errors import UserError
+    from ccs_mj.needle.deformable.flex import FlexTissue
 
     monkeypatch.setattr(mujoco, "__version__", "3.3.7")
     with pytest.raises(UserError, match="MuJoCo >= 4.0"):

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.assembly import closed_loop_tracker, environment_from_scenario, preoperative_plan
+from ccs_mj.app.assembly import closed_loop_tracker, environment_from_scenario, preoperative_plan
 from ccs_mj.planning.checker import check_trajectory
 from ccs_mj.planning.params import PlannerParams
+from ccs_mj.scenario import schema as S
 
 
 def _paper(**over) -> S.Scenario:

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.assembly import environment_from_scenario
-from ccs_mj.environment import Disturbances, MovingPoints, random_direction
-from ccs_mj.scenario import Disturbance, Motion
+from ccs_mj.app.assembly import environment_from_scenario
+from ccs_mj.scenario import schema as S
+from ccs_mj.scenario.schema import Disturbance, Motion
+from ccs_mj.world.environment import Disturbances, MovingPoints, random_direction
 
 
 def test_motion_follows_eq23_and_is_continuous():

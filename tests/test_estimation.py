@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ccs_mj import scenario as S
-from ccs_mj.estimation import FilterParams, TipEKF
-from ccs_mj.kinematics import advance_tip
-from ccs_mj.runner import run
-from ccs_mj.sensing import SensingParams, TipTracker
+from ccs_mj.app.runner import run
+from ccs_mj.needle.kinematics import advance_tip
+from ccs_mj.scenario import schema as S
+from ccs_mj.sensing.estimation import FilterParams, TipEKF
+from ccs_mj.sensing.sensing import SensingParams, TipTracker
 
 K = 3e-3
 SIGMA = SensingParams(tip_position_noise_mm=0.2, tip_angle_noise_deg=1.0).measurement_sigma

@@ -19,9 +19,9 @@ pytest.importorskip("matplotlib")
 
 from PIL import Image  # noqa: E402
 
-from ccs_mj import experiments  # noqa: E402
-from ccs_mj import planner_experiments as pe  # noqa: E402
-from ccs_mj.plotting import pyplot  # noqa: E402
+from ccs_mj.experiments import planners as pe  # noqa: E402
+from ccs_mj.experiments import table2 as experiments  # noqa: E402
+from ccs_mj.render.mpl import pyplot  # noqa: E402
 
 
 def _bars(container) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +80,7 @@ def test_planners_bar_chart_error_bars():
 def _table2_result() -> dict:
     """A Table 2 result of 2 targets × 2 cases × 3 repeats with known values (no simulation)."""
     pd = pytest.importorskip("pandas")
-    from ccs_mj.sweep.aggregate import table2_rows
+    from ccs_mj.experiments.sweep.aggregate import table2_rows
 
     runs = []
     for target in (1, 2):

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from ccs_mj.cli import main
-from ccs_mj.warmup import CACHED, COMPILING, kernels_cached
+from ccs_mj.cli.entry import main
+from ccs_mj.tools.warmup import CACHED, COMPILING, kernels_cached
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = ["run", "--open-loop", "3,0", "--length", "3"]
@@ -51,7 +51,7 @@ def test_a_missing_gl_backend_is_refused_before_the_simulation(tmp_path, capsys,
 def test_kernels_are_cached_after_the_session_warmup_and_not_in_an_empty_cache(tmp_path):
     assert kernels_cached() is True  # tests/conftest.py warmed them up
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty-cache")}
-    code = "from ccs_mj.warmup import kernels_cached; print(kernels_cached())"
+    code = "from ccs_mj.tools.warmup import kernels_cached; print(kernels_cached())"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
 

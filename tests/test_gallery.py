@@ -19,7 +19,7 @@ pytest.importorskip("matplotlib")
 
 from PIL import Image  # noqa: E402
 
-from ccs_mj.gallery import FIGURES, ITEMS, make_gallery  # noqa: E402
+from ccs_mj.cli.gallery import FIGURES, ITEMS, make_gallery  # noqa: E402
 from ccs_mj.render.paths import trajectory_points  # noqa: E402
 
 pytestmark = pytest.mark.render
@@ -112,7 +112,7 @@ def test_frames_state_the_hud_of_their_sample(gallery, name, at, line):
 def test_pd_tuning_preview_states_paper_toml_gains(gallery):
     out, _ = gallery
     doc = _side(out, "pd_tuning.png")
-    stored = tomllib.loads(resources.files("ccs_mj.scenarios").joinpath("paper.toml").read_text())["joints"]
+    stored = tomllib.loads(resources.files("ccs_mj.scenario.builtin").joinpath("paper.toml").read_text())["joints"]
     for j in doc["joints"]:
         after = next(s for s in j["sets"] if s["label"] == "after")
         assert float(f"{after['kp']:.6g}") == stored[j["joint"]]["kp"]
@@ -137,7 +137,7 @@ def test_a_caption_wider_than_its_panel_wraps_inside_it():
 
 
 def test_gallery_refuses_unknown_items_and_a_file_as_folder_before_any_work(tmp_path, capsys):
-    from ccs_mj.cli import main
+    from ccs_mj.cli.entry import main
 
     assert main(["gallery", "--only", "fig10", "--out", str(tmp_path / "p")]) == 2
     assert "fig10.png" in capsys.readouterr().err

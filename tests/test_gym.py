@@ -1,4 +1,4 @@
-"""The Gymnasium environment (``ccs_mj.gym``): API conformance, determinism, equivalence with ``ccs-mj run``.
+"""The Gymnasium environment (``ccs_mj.app.gym``): API conformance, determinism, equivalence with ``ccs-mj run``.
 
 Skipped without gymnasium (the ``gym`` extra), except the test that the import says how to install it.
 """
@@ -14,28 +14,28 @@ import warnings
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.errors import ScenarioError, UserError
+from ccs_mj.core.errors import ScenarioError, UserError
+from ccs_mj.scenario import schema as S
 
 
 def test_without_gymnasium_the_import_says_how_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
     import importlib
 
     monkeypatch.setitem(sys.modules, "gymnasium", None)  # "import gymnasium" raises ImportError
-    monkeypatch.delitem(sys.modules, "ccs_mj.gym", raising=False)
+    monkeypatch.delitem(sys.modules, "ccs_mj.app.gym", raising=False)
     with pytest.raises(UserError, match=r"pip install 'ccs-mj\[gym\]'"):
-        importlib.import_module("ccs_mj.gym")
+        importlib.import_module("ccs_mj.app.gym")
 
 
 def test_import_ccs_mj_does_not_import_gymnasium() -> None:
-    code = ("import sys, ccs_mj, ccs_mj.runner, ccs_mj.cosim; ccs_mj.run; "
+    code = ("import sys, ccs_mj, ccs_mj.app.runner, ccs_mj.sim.cosim; ccs_mj.run; "
             "assert 'gymnasium' not in sys.modules, 'gymnasium imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
 gymnasium = pytest.importorskip("gymnasium")
 
-from ccs_mj.gym import ENV_ID, OBS_FIELDS, OBSTACLE_FIELDS, NeedleSteeringEnv  # noqa: E402
+from ccs_mj.app.gym import ENV_ID, OBS_FIELDS, OBSTACLE_FIELDS, NeedleSteeringEnv  # noqa: E402
 
 
 def _rollout(env: NeedleSteeringEnv, seed: int, n: int, action_seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -121,8 +121,8 @@ def _short_paper() -> S.Scenario:
 def test_scripted_chained_tracker_matches_ccs_mj_run() -> None:
     """The project's planner + chained-form tracker as a policy (privileged: the env's scenario,
     environment and planner stream) reaches the target error of ``ccs-mj run`` for the same seed."""
-    from ccs_mj.assembly import closed_loop_tracker
-    from ccs_mj.runner import run
+    from ccs_mj.app.assembly import closed_loop_tracker
+    from ccs_mj.app.runner import run
 
     sc = _short_paper()
     ref = run(sc, 1, 0, "intraop").summary
@@ -149,8 +149,8 @@ def test_scripted_chained_tracker_matches_ccs_mj_run() -> None:
 
 
 def test_joint_refs_action_reproduces_an_open_loop_run_exactly() -> None:
-    from ccs_mj.open_loop import OpenLoopProgram, ProgramStep
-    from ccs_mj.runner import run_commander
+    from ccs_mj.app.runner import run_commander
+    from ccs_mj.commanders.open_loop import OpenLoopProgram, ProgramStep
 
     sc = S.load("paper").with_overrides({"sim.max_time": 15.0})
     prog = OpenLoopProgram((ProgramStep(math.inf, 3.0, 60.0),), sc.needle.speed, 100.0)
@@ -203,8 +203,7 @@ def test_truncated_on_time() -> None:
 
 
 def test_suite_scene_is_the_generated_file(tmp_path) -> None:
-    from ccs_mj import suite
-
+    from ccs_mj.scenario import suite
     paths = suite.generate("medium", 3, 5, tmp_path)
     want = S.load(paths[2])
     env = NeedleSteeringEnv()
@@ -258,7 +257,7 @@ def test_rgb_array_render() -> None:
 def test_bench_env_row(tmp_path) -> None:
     import json
 
-    from ccs_mj.cli import main
+    from ccs_mj.cli.entry import main
 
     assert main(["bench", "--quick", "--only", "env", "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "bench.json").read_text())["rows"]

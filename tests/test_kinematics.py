@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ccs_mj import kinematics as kin
+from ccs_mj.needle import kinematics as kin
 
 K = 3e-3  # mm^-2, Table 1
 

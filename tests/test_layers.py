@@ -1,29 +1,33 @@
-"""One-way floors: every module imports only from its own layer or below, and no module graph cycle.
+"""The folders are the layers: every import runs down, peers of a layer do not import each other, the
+decision side never reads the truth, and the module graph has no cycle.
 
-The layers (README, *Architecture*), bottom up:
+A module's layer is its folder's (:data:`FOLDER_LAYERS`; README, *Architecture*): a new file needs no
+entry here, a new folder does. Bottom up:
 
-1. base: errors, units, atomic I/O (``runlog``)
-2. pure math: ``ccs_mj.controllers`` (numpy/math only, nothing else from ccs_mj), kinematics, tissue,
-   environment, the kinematic loop
-3. planning (and the OMPL peer): never sees the scenario or the environment object
-4. the robot (MuJoCo model, servo, loads), the co-simulation loop, commanders, the tracker, the
-   world model given to the planner
-5. scenario (TOML → typed sections from the layers below)
-6. assembly and applications: run, experiments, tuning, bench, render, sweeps
-7. the CLI
+0. ``core``: errors, units, run files and their names, provenance, worker counts
+1. ``controllers``: the control laws and the arc geometry they share with planning and rendering; pure
+   (numpy/math only, nothing else from ccs_mj), hence the geometry layer
+2. ``needle``: tip kinematics, the kinematic loop, tissue, deformable tissue
+3. ``robot`` (the plant loads the needle's tissue forces), ``world`` (the truth), ``planning``
+4. ``sensing``: imaging, estimation and the sensed world model (built from the truth through the imager,
+   and giving the planner its obstacle-motion model)
+5. ``sim``: the ports (Tick, Command, Commander), the loop, the procedure's phases
+6. ``safety``: the supervisor and the supervised wrapper around any commander
+7. ``commanders``: the open loop and the tracker (which uses the supervisor)
+8. ``scenario``: the TOML schema, built from the sections of every layer below, the suite generator
+9. ``render`` · 10. ``app`` (a run renders its video, the Gym environment its frames)
+11. ``experiments``, ``tools`` · 12. ``cli`` (and ``ccs_mj.__main__``)
 
-The package ``ccs_mj`` itself (``ccs_mj/__init__.py``) is a facade with two faces: what it defines
-eagerly (``__version__``) is layer 1, so any module may read ``ccs_mj.__version__``; its lazy
-re-exports of the entry points (``run``, ``load_scenario``, ``log_frame``, ``main``, imported inside
-its module ``__getattr__`` on first access) sit at the top, so its own outgoing edges count as layer
-``FACADE_LAYER`` (7). Edges *to* the bare package are not dependencies on those re-exports (see
-``_edges_without_package_inits``), so they do not create cycles either.
+The package ``ccs_mj`` itself (``ccs_mj/__init__.py``) is a facade: what it defines eagerly
+(``__version__``, the old-name aliases) is light, so any module may read ``ccs_mj.__version__``; its lazy
+re-exports of the entry points (``run``, ``load_scenario``, ``main`` …) sit at the top, so its own
+outgoing edges count as the CLI's layer. Edges *to* the bare package are not dependencies on those
+re-exports (see ``_edges_without_package_inits``), so they do not create cycles either.
 
 The graph is read from the source with an AST walk, so function-local and ``TYPE_CHECKING`` imports
-count; a ``importlib.import_module("ccs_mj...")`` string import is allowed only in the CLI, and an
+count; a ``importlib.import_module("ccs_mj...")`` string import is allowed only in ``cli/``, and an
 import of a computed module name (``import_module(name)``, ``spec_from_file_location``) only in the
-modules of ``DYNAMIC_IMPORTS_ALLOWED``, each with its reason: among them ``ccs_mj.plugins``, the one
-resolver of the user's ``[planner] class`` / ``[controller] class``.
+modules of ``DYNAMIC_IMPORTS_ALLOWED``, each with its reason.
 """
 
 from __future__ import annotations
@@ -35,47 +39,72 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# (module-name prefix, layer); the longest matching prefix wins.
-LAYERS: tuple[tuple[str, int], ...] = (
-    ("ccs_mj", 1),
-    ("ccs_mj.errors", 1), ("ccs_mj.units", 1), ("ccs_mj.runlog", 1), ("ccs_mj.models", 1), ("ccs_mj.provenance", 1),
-    ("ccs_mj.workers", 1), ("ccs_mj.names", 1), ("ccs_mj.run_folder", 1),
-    ("ccs_mj.plotting", 1),
-    ("ccs_mj.controllers", 2), ("ccs_mj.kinematics", 2), ("ccs_mj.tissue", 2), ("ccs_mj.environment", 2),
-    ("ccs_mj.kinematic_loop", 2), ("ccs_mj.clearance", 2), ("ccs_mj.sensing", 2), ("ccs_mj.estimation", 2),
-    ("ccs_mj.motion_estimation", 2), ("ccs_mj.contacts", 2), ("ccs_mj.procedure", 2), ("ccs_mj.deformable", 2),
-    ("ccs_mj.planning", 3), ("ccs_mj.ompl_peer", 3),
-    ("ccs_mj.robot", 4), ("ccs_mj.cosim", 4), ("ccs_mj.open_loop", 4), ("ccs_mj.tracker", 4),
-    ("ccs_mj.world_model", 4), ("ccs_mj.supervisor", 4), ("ccs_mj.supervised", 4),
-    ("ccs_mj.scenario", 5), ("ccs_mj.scenarios", 5), ("ccs_mj.overrides", 5),
-    ("ccs_mj.assembly", 6), ("ccs_mj.runner", 6), ("ccs_mj.experiments", 6), ("ccs_mj.plan_command", 6),
-    ("ccs_mj.planner_experiments", 6), ("ccs_mj.tuning", 6), ("ccs_mj.bench", 6), ("ccs_mj.render", 6),
-    ("ccs_mj.sweep", 6), ("ccs_mj.suite", 6), ("ccs_mj.suite_experiment", 6), ("ccs_mj.sensing_experiment", 6),
-    ("ccs_mj.gym", 6), ("ccs_mj.plugins", 6), ("ccs_mj.warmup", 6), ("ccs_mj.run_progress", 6),
-    ("ccs_mj.gallery", 6),
-    ("ccs_mj.cli", 7), ("ccs_mj.__main__", 7),
-)
-FACADE, FACADE_LAYER = "ccs_mj", 7  # the package __init__'s lazy exports import from the top (see docstring)
+#: folder under ccs_mj/ (its first component) → layer
+FOLDER_LAYERS: dict[str, int] = {
+    "core": 0,
+    "controllers": 1,
+    "needle": 2,
+    "robot": 3, "world": 3, "planning": 3,
+    "sensing": 4,
+    "sim": 5,
+    "safety": 6,
+    "commanders": 7,
+    "scenario": 8,
+    "render": 9,
+    "app": 10,
+    "experiments": 11, "tools": 11,
+    "cli": 12,
+}
+TOP = max(FOLDER_LAYERS.values())
+FACADE = "ccs_mj"  # the package __init__: its lazy exports import from the top (see docstring)
+FLAT_ALLOWED = {"ccs_mj/__init__.py", "ccs_mj/__main__.py", "ccs_mj/_version.py"}
 PURE = "ccs_mj.controllers"  # may import nothing from ccs_mj outside itself
-STRING_IMPORTS_ALLOWED = {"ccs_mj.cli"}
+DECISION = ("planning", "controllers", "commanders", "safety")
+TRUTH = "world"
+#: (importer, imported) pairs of peer folders of one layer; none today
+PEER_EXCEPTIONS: dict[tuple[str, str], str] = {}
+#: decision-side modules that still read the truth, each with its reason
+TRUTH_EXCEPTIONS: dict[tuple[str, str], str] = {
+    ("ccs_mj.commanders.tracker", "ccs_mj.world.environment"):
+        "the tracker takes the true Environment for its default world model (OracleWorld: the paper's setting, "
+        "the obstacles' true motion); it goes when the world model is always handed to it",
+    ("ccs_mj.safety.supervisor", "ccs_mj.world.clearance"):
+        "the supervisor uses the clearance judge's row_norms, a vector-norm helper that reads no truth; it "
+        "goes when that helper moves to the geometry layer",
+}
+STRING_IMPORTS_ALLOWED = "ccs_mj.cli"  # the folder
 # Imports of a module whose name is computed (not a literal): each is a way round the import graph above,
 # so each needs a reason.
 DYNAMIC_IMPORTS_ALLOWED = {
-    "ccs_mj.cli": "imports each subcommand's module lazily, so a missing extra only disables its command",
+    "ccs_mj": "the aliases of the old flat module names import the module of the new name",
+    "ccs_mj.cli.entry": "imports each subcommand's module lazily, so a missing extra only disables its command",
     # the one resolver of user code: [planner] class / [controller] class name the user's modules by
     # import path or file (docs/plugins.md); nothing else in the package imports by a name given as data
-    "ccs_mj.plugins": "resolves the scenario's [planner] class / [controller] class",
-    "ccs_mj.bench": "patches its table of timed functions, and loads the benchmarks/ scripts by file",
+    "ccs_mj.app.plugins": "resolves the scenario's [planner] class / [controller] class",
+    "ccs_mj.tools.bench": "patches its table of timed functions, and loads the benchmarks/ scripts by file",
     "ccs_mj.render.gl": "imports the OpenGL backend MUJOCO_GL names (mujoco.egl, mujoco.osmesa, mujoco.glfw)",
 }
 _DYNAMIC_CALLS = {"import_module", "spec_from_file_location", "__import__"}
 
 
+def folder_of(module: str) -> str | None:
+    """The layer folder of an installed module name (None for the package ``ccs_mj`` itself)."""
+    parts = module.split(".")
+    if parts[0] != "ccs_mj":
+        raise KeyError(module)
+    if len(parts) == 1:
+        return None
+    return "cli" if parts[1] == "__main__" else parts[1]
+
+
 def layer_of(module: str) -> int:
-    best = max((p for p, _ in LAYERS if module == p or module.startswith(p + ".")), key=len, default=None)
-    if best is None:
-        raise KeyError(f"{module} has no layer: add it to LAYERS in tests/test_layers.py and README")
-    return dict(LAYERS)[best]
+    folder = folder_of(module)
+    if folder is None:
+        return 0
+    if folder not in FOLDER_LAYERS:
+        raise KeyError(f"{module} is in no layer folder: put it in one of {sorted(FOLDER_LAYERS)} "
+                       "(a new folder needs its layer in FOLDER_LAYERS, tests/test_layers.py, and README)")
+    return FOLDER_LAYERS[folder]
 
 
 def source_modules(root: Path = ROOT) -> dict[str, Path]:
@@ -90,15 +119,6 @@ def source_modules(root: Path = ROOT) -> dict[str, Path]:
     return out
 
 
-def _resolve(name: str, known: set[str]) -> str | None:
-    """The known module ``name`` refers to (a symbol's module for ``from pkg import symbol``)."""
-    while name:
-        if name in known:
-            return name
-        name = name.rpartition(".")[0]
-    return None
-
-
 def dynamic_imports(path: Path) -> list[int]:
     """Lines of ``importlib.import_module`` / ``spec_from_file_location`` / ``__import__`` calls whose
     module name is not a literal."""
@@ -110,6 +130,15 @@ def dynamic_imports(path: Path) -> list[int]:
             if name in _DYNAMIC_CALLS:
                 lines.append(node.lineno)
     return lines
+
+
+def _resolve(name: str, known: set[str]) -> str | None:
+    """The known module ``name`` refers to (a symbol's module for ``from pkg import symbol``)."""
+    while name:
+        if name in known:
+            return name
+        name = name.rpartition(".")[0]
+    return None
 
 
 def imports_of(module: str, path: Path, known: set[str]) -> tuple[set[str], list[str]]:
@@ -156,11 +185,32 @@ def upward_imports(graph: dict[str, set[str]]) -> list[str]:
     bad = []
     for m, deps in sorted(graph.items()):
         for d in sorted(deps):
-            if m.startswith(PURE) and not (d == PURE or d.startswith(PURE + ".")) and d != "ccs_mj":
+            if d == FACADE:
+                continue
+            if m.startswith(PURE) and not (d == PURE or d.startswith(PURE + ".")):
                 bad.append(f"{m} (pure math) imports {d}")
-            elif layer_of(d) > (FACADE_LAYER if m == FACADE else layer_of(m)):
+            elif layer_of(d) > (TOP if m == FACADE else layer_of(m)):
                 bad.append(f"{m} (layer {layer_of(m)}) imports {d} (layer {layer_of(d)})")
     return bad
+
+
+def peer_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Every edge between two different folders of one layer, less :data:`PEER_EXCEPTIONS`."""
+    bad = []
+    for m, deps in sorted(graph.items()):
+        for d in sorted(deps):
+            fm, fd = folder_of(m), folder_of(d)
+            if (fm is not None and fd is not None and fm != fd and layer_of(m) == layer_of(d)
+                    and (fm, fd) not in PEER_EXCEPTIONS):
+                bad.append(f"{m} ({fm}) imports its peer {d} ({fd}, layer {layer_of(m)})")
+    return bad
+
+
+def truth_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Every edge from the decision side (planning, controllers, commanders, safety) to the truth
+    (``world/``), less :data:`TRUTH_EXCEPTIONS`."""
+    return [f"{m} (decision side) imports the truth {d}" for m, deps in sorted(graph.items()) for d in sorted(deps)
+            if folder_of(m) in DECISION and folder_of(d) == TRUTH and (m, d) not in TRUTH_EXCEPTIONS]
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -208,15 +258,40 @@ def tree():
     return module_graph()
 
 
-def test_every_module_has_a_layer(tree):
+def test_every_module_is_in_a_layer_folder(tree):
     graph, _ = tree
     for m in graph:
         layer_of(m)
 
 
+def test_at_most_three_modules_stay_flat():
+    flat = {f"ccs_mj/{p.name}" for p in (ROOT / "ccs_mj").glob("*.py")}
+    assert flat <= FLAT_ALLOWED
+
+
+def test_every_layer_folder_has_a_caption():
+    for folder in FOLDER_LAYERS:
+        init = (ROOT / folder if folder == "controllers" else ROOT / "ccs_mj" / folder) / "__init__.py"
+        doc = ast.get_docstring(ast.parse(init.read_text()))
+        assert doc and doc.splitlines()[0].strip(), f"{init} has no one-line caption"
+
+
 def test_no_upward_import_in_the_tree(tree):
     graph, _ = tree
     assert upward_imports(graph) == []
+
+
+def test_peer_folders_of_a_layer_do_not_import_each_other(tree):
+    graph, _ = tree
+    assert peer_imports(graph) == []
+
+
+def test_the_decision_side_never_imports_the_truth(tree):
+    graph, _ = tree
+    assert truth_imports(graph) == []
+    # each exception is still needed (else it goes)
+    for m, d in TRUTH_EXCEPTIONS:
+        assert d in graph[m], f"{m} no longer imports {d}: drop it from TRUTH_EXCEPTIONS"
 
 
 def test_no_import_cycle_in_the_tree(tree):
@@ -226,45 +301,124 @@ def test_no_import_cycle_in_the_tree(tree):
 
 def test_no_string_imports_outside_the_cli(tree):
     _, strings = tree
-    assert {m: s for m, s in strings.items() if s and m not in STRING_IMPORTS_ALLOWED} == {}
+    outside = {m: s for m, s in strings.items() if s and folder_of(m) != "cli"}
+    assert outside == {}
 
 
 def test_imports_by_computed_name_only_where_allowed():
     found = {m: lines for m, p in source_modules().items() if (lines := dynamic_imports(p))}
     assert {m: v for m, v in found.items() if m not in DYNAMIC_IMPORTS_ALLOWED} == {}
-    assert "ccs_mj.plugins" in found  # the resolver is seen (the check is not vacuous)
+    assert "ccs_mj.app.plugins" in found  # the resolver is seen (the check is not vacuous)
 
 
 def test_the_checks_catch_a_deliberate_upward_import_and_a_cycle():
-    """A synthetic graph: planning reaching the scenario, the pure controllers reaching kinematics,
-    and a cycle between two layer-4 modules."""
+    """A synthetic graph: planning reaching the scenario, the pure controllers reaching the needle,
+    and a cycle between two commanders."""
     graph = {
-        "ccs_mj.planning.rrtstar": {"ccs_mj.planning.params", "ccs_mj.scenario"},
-        "ccs_mj.controllers.chained": {"ccs_mj.kinematics"},
-        "ccs_mj.cosim": {"ccs_mj.tracker"},
-        "ccs_mj.tracker": {"ccs_mj.cosim"},
-        "ccs_mj.runner": {"ccs_mj.scenario", "ccs_mj.cosim"},
+        "ccs_mj.planning.rrtstar": {"ccs_mj.planning.params", "ccs_mj.scenario.schema"},
+        "ccs_mj.controllers.chained": {"ccs_mj.needle.kinematics"},
+        "ccs_mj.commanders.a": {"ccs_mj.commanders.b"},
+        "ccs_mj.commanders.b": {"ccs_mj.commanders.a", "ccs_mj.sim.cosim"},
+        "ccs_mj.app.runner": {"ccs_mj.scenario.schema", "ccs_mj.sim.cosim"},
+        "ccs_mj": {"ccs_mj.cli.entry"},
     }
     bad = upward_imports(graph)
-    assert "ccs_mj.planning.rrtstar (layer 3) imports ccs_mj.scenario (layer 5)" in bad
-    assert "ccs_mj.controllers.chained (pure math) imports ccs_mj.kinematics" in bad
+    assert "ccs_mj.planning.rrtstar (layer 3) imports ccs_mj.scenario.schema (layer 8)" in bad
+    assert "ccs_mj.controllers.chained (pure math) imports ccs_mj.needle.kinematics" in bad
     assert len(bad) == 2
-    assert cycles(graph) == [["ccs_mj.cosim", "ccs_mj.tracker"]]
+    assert cycles(graph) == [["ccs_mj.commanders.a", "ccs_mj.commanders.b"]]
+
+
+def test_the_peer_check_catches_a_deliberate_peer_import():
+    graph = {"ccs_mj.world.environment": {"ccs_mj.planning.motion", "ccs_mj.core.units"},
+             "ccs_mj.planning.motion": {"ccs_mj.planning.params"},
+             "ccs_mj.experiments.table2": {"ccs_mj.tools.bench", "ccs_mj.app.runner"}}
+    assert peer_imports(graph) == [
+        "ccs_mj.experiments.table2 (experiments) imports its peer ccs_mj.tools.bench (tools, layer 11)",
+        "ccs_mj.world.environment (world) imports its peer ccs_mj.planning.motion (planning, layer 3)"]
+
+
+def test_the_truth_check_catches_a_deliberate_look_at_the_truth():
+    graph = {"ccs_mj.planning.intraop": {"ccs_mj.world.environment"},
+             "ccs_mj.controllers.pd": {"ccs_mj.world.clearance"},
+             "ccs_mj.sensing.world_model": {"ccs_mj.world.environment"},  # not the decision side
+             "ccs_mj.commanders.tracker": {"ccs_mj.world.environment"}}  # a listed exception
+    assert truth_imports(graph) == [
+        "ccs_mj.controllers.pd (decision side) imports the truth ccs_mj.world.clearance",
+        "ccs_mj.planning.intraop (decision side) imports the truth ccs_mj.world.environment"]
+
+
+def test_a_module_outside_the_layer_folders_is_refused():
+    with pytest.raises(KeyError, match="no layer folder"):
+        layer_of("ccs_mj.newthing")
+    with pytest.raises(KeyError, match="no layer folder"):
+        layer_of("ccs_mj.newfolder.module")
+    assert layer_of("ccs_mj.sim.anything_new") == FOLDER_LAYERS["sim"]  # a new file needs no entry
 
 
 def test_the_ast_walk_sees_function_local_and_type_checking_imports(tmp_path):
     pkg = tmp_path / "ccs_mj"
     (pkg / "planning").mkdir(parents=True)
+    (pkg / "scenario").mkdir()
     (tmp_path / "controllers").mkdir()
     (pkg / "__init__.py").write_text("")
-    (pkg / "scenario.py").write_text("")
+    (pkg / "scenario" / "__init__.py").write_text("")
+    (pkg / "scenario" / "schema.py").write_text("")
     (pkg / "planning" / "__init__.py").write_text("")
     (pkg / "planning" / "geometry.py").write_text(
-        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from ccs_mj.scenario import Scenario\n")
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from ccs_mj.scenario.schema import Scenario\n")
     (pkg / "planning" / "rrtstar.py").write_text(
-        "def f():\n    from .. import scenario\n    import importlib\n    importlib.import_module('ccs_mj.scenario')\n")
+        "def f():\n    from ..scenario import schema\n    import importlib\n"
+        "    importlib.import_module('ccs_mj.scenario.schema')\n")
     graph, strings = module_graph(tmp_path)
-    assert graph["ccs_mj.planning.geometry"] == {"ccs_mj.scenario"}
-    assert graph["ccs_mj.planning.rrtstar"] == {"ccs_mj.scenario"}
-    assert strings["ccs_mj.planning.rrtstar"] == ["ccs_mj.scenario"]
+    assert graph["ccs_mj.planning.geometry"] == {"ccs_mj.scenario.schema"}
+    assert graph["ccs_mj.planning.rrtstar"] == {"ccs_mj.scenario.schema"}
+    assert strings["ccs_mj.planning.rrtstar"] == ["ccs_mj.scenario.schema"]
     assert len(upward_imports(graph)) == 2
+
+
+@pytest.mark.parametrize(("old", "new", "name"), [
+    ("ccs_mj.cosim", "ccs_mj.sim.cosim", "Tick"),
+    ("ccs_mj.tracker", "ccs_mj.commanders.tracker", "ChainedTracker"),
+    ("ccs_mj.runlog", "ccs_mj.core.runlog", "atomic_write_json"),
+    ("ccs_mj.sweep.spec", "ccs_mj.experiments.sweep.spec", "shipped_sweeps"),
+])
+def test_an_old_module_path_imports_the_new_module_with_a_warning(old, new, name):
+    import importlib
+    import sys
+
+    sys.modules.pop(old, None)
+    with pytest.warns(DeprecationWarning) as caught:  # a moved package's submodule: the package warns too
+        was = importlib.import_module(old)
+    assert f"{old} moved to {new}" in [str(w.message).split(";")[0] for w in caught]
+    now = importlib.import_module(new)
+    assert was is now
+    assert getattr(was, name) is getattr(now, name)
+
+
+@pytest.mark.parametrize(("pkg", "new", "name"), [
+    ("ccs_mj.scenario", "ccs_mj.scenario.schema", "load"),
+    ("ccs_mj.sensing", "ccs_mj.sensing.sensing", "SensingParams"),
+    ("ccs_mj.cli", "ccs_mj.cli.entry", "main"),
+])
+def test_an_old_module_that_is_now_a_folder_forwards_its_names_with_a_warning(pkg, new, name):
+    import importlib
+
+    old = importlib.import_module(pkg)
+    with pytest.warns(DeprecationWarning, match=f"{pkg}.{name} moved to {new}.{name}"):
+        got = getattr(old, name)
+    assert got is getattr(importlib.import_module(new), name)
+    with pytest.raises(AttributeError):
+        old.no_such_name  # noqa: B018
+
+
+def test_the_aliases_are_hidden_and_the_new_paths_do_not_warn():
+    import subprocess
+    import sys
+
+    code = ("import warnings, sys; warnings.simplefilter('error')\n"
+            "import ccs_mj, ccs_mj.sim.cosim, ccs_mj.scenario.schema, ccs_mj.commanders.tracker\n"
+            "print(sorted(dir(ccs_mj)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == str(['Scenario', 'ScenarioError', 'UserError', '__version__', 'load_scenario',
+                               'log_frame', 'main', 'run'])

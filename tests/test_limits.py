@@ -1,7 +1,7 @@
 """Limits that hold whoever sends the input: the joint boundary, memory bounded by what a run reaches,
 hostile run logs and scenario files, and Gym actions of the wrong shape.
 
-CLI cases go through ``ccs_mj.cli.main`` as in ``tests/test_malformed.py``: exit status 2, the file or
+CLI cases go through ``ccs_mj.cli.entry.main`` as in ``tests/test_malformed.py``: exit status 2, the file or
 argument and the key named, no traceback.
 """
 
@@ -14,14 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj.cli import main
+from ccs_mj.cli.entry import main
 from ccs_mj.robot.plant import JointLimits, ReferenceLimiter, robot_joint_limits
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 RUNAWAY = '''
 import numpy as np
-from ccs_mj.cosim import Command
+from ccs_mj.sim.cosim import Command
 
 
 class Runaway:
@@ -81,7 +81,7 @@ def test_a_plugin_commanding_1e300_moves_at_the_rate_limit_and_stays_in_range(tm
 
 def test_gym_joint_refs_at_the_top_of_the_action_space_move_at_the_rate_limits():
     pytest.importorskip("gymnasium")
-    from ccs_mj.gym import NeedleSteeringEnv
+    from ccs_mj.app.gym import NeedleSteeringEnv
 
     env = NeedleSteeringEnv(action_mode="joint_refs", max_time=1.0, disturbances=False)
     env.reset(seed=0)
@@ -132,8 +132,7 @@ def test_a_jump_becomes_a_ramp_at_the_rate_limit_and_the_range_clamps_it():
 def _many_obstacles(n: int, max_time: float) -> dict:
     import copy
 
-    from ccs_mj import scenario as S
-
+    from ccs_mj.scenario import schema as S
     raw = copy.deepcopy(S.load("paper").raw)
     rng = np.random.default_rng(1)
     obs = []
@@ -147,9 +146,9 @@ def _many_obstacles(n: int, max_time: float) -> dict:
 
 
 def test_a_long_run_with_many_obstacles_computes_the_truth_and_the_log_in_bounded_chunks():
-    from ccs_mj import scenario as S
-    from ccs_mj.assembly import cosim_setup, disturbances_from_scenario, environment_from_scenario
-    from ccs_mj.cosim import LOG_FIRST_TICKS, TRUTH_CHUNK_VALUES, Command, Cosim
+    from ccs_mj.app.assembly import cosim_setup, disturbances_from_scenario, environment_from_scenario
+    from ccs_mj.scenario import schema as S
+    from ccs_mj.sim.cosim import LOG_FIRST_TICKS, TRUTH_CHUNK_VALUES, Command, Cosim
 
     sc = S.from_dict(_many_obstacles(200, 1e4), source="many", name="many")  # 10⁶ ticks × 200 obstacles
     rng = np.random.default_rng(0)
@@ -255,8 +254,7 @@ def test_render_refuses_bad_sizes_and_rates(tmp_path, capsys, argv, option):
 # -- scenario files --------------------------------------------------------------------------------
 
 def _paper_text() -> str:
-    from ccs_mj import scenario as S
-
+    from ccs_mj.scenario import schema as S
     return Path(S.resolve("paper")).read_text()
 
 
@@ -296,8 +294,7 @@ def test_a_hostile_scenario_file_is_a_clean_error(tmp_path, capsys, make, fragme
 
 
 def test_two_physics_steps_per_tick_are_enough():
-    from ccs_mj import scenario as S
-
+    from ccs_mj.scenario import schema as S
     sc = S.load("paper").with_overrides({"sim.physics_dt": 0.005})
     assert sc.sim.steps_per_tick == 2
 
@@ -308,7 +305,7 @@ def test_two_physics_steps_per_tick_are_enough():
                                     np.zeros(2, dtype=object)], ids=["(1,2)", "strings", "bool", "(3,)", "object"])
 def test_gym_refuses_an_action_of_the_wrong_shape_or_dtype(action):
     pytest.importorskip("gymnasium")
-    from ccs_mj.gym import NeedleSteeringEnv
+    from ccs_mj.app.gym import NeedleSteeringEnv
 
     env = NeedleSteeringEnv(max_time=1.0)
     env.reset(seed=0)
@@ -321,7 +318,7 @@ def test_gym_refuses_an_action_of_the_wrong_shape_or_dtype(action):
 
 def test_gym_an_episode_shorter_than_a_tick_is_truncated():
     pytest.importorskip("gymnasium")
-    from ccs_mj.gym import NeedleSteeringEnv
+    from ccs_mj.app.gym import NeedleSteeringEnv
 
     env = NeedleSteeringEnv(max_time=0.004)  # less than the 0.01 s control tick
     env.reset(seed=0)

@@ -1,6 +1,6 @@
 """A corpus of malformed scenarios and bad command lines.
 
-Every case goes through ``ccs_mj.cli.main([...])`` as a user would type it and must end with exit
+Every case goes through ``ccs_mj.cli.entry.main([...])`` as a user would type it and must end with exit
 status 2 and a one-paragraph message on stderr that names the file or the argument, with no
 traceback. README ("Using it") counts the cases: keep the two in step (``test_corpus_size``).
 """
@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.cli import main
+from ccs_mj.cli.entry import main
+from ccs_mj.scenario import schema as S
 
 PAPER = tomllib.loads(Path(S.resolve("paper")).read_text())
 
@@ -243,7 +243,7 @@ def _pair_mismatch(cmd: str):
     def make(tmp: Path) -> list[str]:
         import io
 
-        from ccs_mj.runlog import atomic_write_json, atomic_write_npz
+        from ccs_mj.core.runlog import atomic_write_json, atomic_write_npz
 
         d = tmp / "run"
         old = dict(np.load(io.BytesIO(_good_npz())))
@@ -358,7 +358,7 @@ def test_import_ccs_mj_does_not_import_mujoco():
 
 
 def test_rerun_into_an_old_folder_removes_the_old_runs_files(tmp_path, capsys):
-    from ccs_mj.run_folder import record
+    from ccs_mj.core.run_folder import record
 
     out = tmp_path / "run"
     argv = ["run", "--open-loop", "3,0", "--length", "5", "--no-video", "--out", str(out)]
@@ -370,7 +370,7 @@ def test_rerun_into_an_old_folder_removes_the_old_runs_files(tmp_path, capsys):
     assert main(argv) == 0
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
         "log.npz", "scenario.json", "summary.json", "video-holiday.mp4"]
-    from ccs_mj.runlog import load_log, log_frame
+    from ccs_mj.core.runlog import load_log, log_frame
 
     log, summary = load_log(out)
     assert summary["log_sha256"] and summary["complete"] is True
@@ -395,7 +395,7 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path):
     err = proc.communicate(timeout=60)[1]
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
-    from ccs_mj.runlog import load_log
+    from ccs_mj.core.runlog import load_log
 
     log, summary = load_log(out)
     assert summary["complete"] is False and len(log["t"]) > 0
@@ -403,7 +403,7 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path):
 
 
 def _subcommands() -> list[list[str]]:
-    from ccs_mj.cli import build_parser
+    from ccs_mj.cli.entry import build_parser
 
     parser = build_parser()
     out: list[list[str]] = []
@@ -423,14 +423,14 @@ def test_every_help_shows_its_defaults(cmd, capsys):
         main([*cmd, "--help"])
     assert ei.value.code == 0
     text = capsys.readouterr().out
-    from ccs_mj.cli import build_parser
+    from ccs_mj.cli.entry import build_parser
 
     # every option with a non-trivial default says it
     parser = build_parser()
     for part in cmd:
         sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
         parser = sub.choices[part]
-    from ccs_mj.cli import DefaultsFormatter
+    from ccs_mj.cli.entry import DefaultsFormatter
 
     fmt = DefaultsFormatter("ccs-mj")
     for a in parser._actions:
@@ -446,7 +446,7 @@ def test_every_help_shows_its_defaults(cmd, capsys):
 def test_every_help_reads_as_plain_text_with_true_defaults(cmd, capsys, monkeypatch):
     """What a user reads: no reStructuredText markup, no "(default: True)" on a flag that is off by
     default (or on a --no-x flag), a help text for every option, a description for every command."""
-    from ccs_mj.cli import build_parser
+    from ccs_mj.cli.entry import build_parser
 
     monkeypatch.setenv("COLUMNS", "100")
     with pytest.raises(SystemExit) as ei:
@@ -471,7 +471,7 @@ def test_every_help_reads_as_plain_text_with_true_defaults(cmd, capsys, monkeypa
 
 
 def test_flags_state_no_default_and_on_off_pairs_name_the_default_form():
-    from ccs_mj.cli import DefaultsFormatter
+    from ccs_mj.cli.entry import DefaultsFormatter
 
     p = argparse.ArgumentParser(formatter_class=DefaultsFormatter)
     p.add_argument("--no-hud", dest="hud", action="store_false", help="no heads-up text")
@@ -505,8 +505,8 @@ def test_version(capsys):
 
 
 def test_workers_has_one_default_everywhere():
-    from ccs_mj.cli import build_parser
-    from ccs_mj.sweep.cli import default_workers
+    from ccs_mj.cli.entry import build_parser
+    from ccs_mj.experiments.sweep.cli import default_workers
 
     seen = []
 
@@ -522,15 +522,15 @@ def test_workers_has_one_default_everywhere():
 
 
 def test_run_accepts_a_scenario_name():
-    from ccs_mj.runner import run
+    from ccs_mj.app.runner import run
 
     res = run("paper", 1, 0, "open-loop", open_loop="3,0", length=2.0)
     assert res.summary["scenario"] == "paper"
 
 
 def test_tune_pd_start_scenario_tests_the_gains_the_runs_use():
-    from ccs_mj.cli import build_parser
-    from ccs_mj.tuning.command import _starting_point
+    from ccs_mj.cli.entry import build_parser
+    from ccs_mj.tools.tuning.command import _starting_point
 
     args = build_parser().parse_args(["tune-pd", "--start", "scenario"])
     gains, tissue, dt = _starting_point(args)

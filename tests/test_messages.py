@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from ccs_mj.cli import _fail, main
+from ccs_mj.cli.entry import _fail, main
 
 
 @pytest.mark.parametrize("depth", [1, 7, 23, 61])

@@ -183,9 +183,9 @@ def test_tick_io_writes_what_the_generic_servo_and_load_functions_write():
     """The per-tick float path (TickIO) against the NumPy SI functions of robot.servo and robot.loads."""
     from ccs_mj.controllers.pd import unwrap_near
 
+    from ccs_mj.needle.tissue import TissueParams, tissue_load
     from ccs_mj.robot import loads, servo
     from ccs_mj.robot import plant as mjm
-    from ccs_mj.tissue import TissueParams, tissue_load
 
     tissue = TissueParams()
     a = mjm.build_model([((50.0, 0.0, 0.0), 5.0)], (150.0, 0, 0), 1.0, 0.432)

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from ccs_mj.assembly import closed_loop_tracker, environment_from_scenario, observed_world
-from ccs_mj.environment import Motion, MovingPoints, random_direction
-from ccs_mj.motion_estimation import OscillationEstimator
-from ccs_mj.scenario import load
-from ccs_mj.sensing import Imager, SensingParams
+from ccs_mj.app.assembly import closed_loop_tracker, environment_from_scenario, observed_world
+from ccs_mj.scenario.schema import load
+from ccs_mj.sensing.motion_estimation import OscillationEstimator
+from ccs_mj.sensing.sensing import Imager, SensingParams
+from ccs_mj.world.environment import Motion, MovingPoints, random_direction
 
 ESTIMATED = {"sensing.obstacle_motion": "estimated", "sensing.obstacle_noise_mm": 0.3,
              "sensing.obstacle_rate_hz": 10.0, "sensing.obstacle_latency_ms": 100.0}
@@ -120,7 +120,7 @@ def test_the_plan_depends_on_the_images_not_on_the_truth():
 
 
 def test_no_image_before_the_insertion_is_a_clear_error():
-    from ccs_mj.errors import UserError
+    from ccs_mj.core.errors import UserError
 
     sc = load("paper").with_overrides({**ESTIMATED, "sensing.warmup_s": 0.0})
     env = environment_from_scenario(sc, 1, np.random.default_rng(0))
@@ -129,7 +129,7 @@ def test_no_image_before_the_insertion_is_a_clear_error():
 
 
 def test_a_short_estimated_run_logs_what_the_robot_saw():
-    from ccs_mj.runner import run
+    from ccs_mj.app.runner import run
 
     sc = load("paper").with_overrides({**ESTIMATED, "sim.max_time": 20.0})
     res = run(sc, 1, 0, "intraop")

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from ccs_mj.cli import main
-from ccs_mj.names import printable, safe_component
+from ccs_mj.cli.entry import main
+from ccs_mj.core.names import printable, safe_component
 
 HOSTILE = {
     "dotdot": "../../escaped",
@@ -61,7 +61,7 @@ def test_a_hostile_sweep_name_gives_a_safe_folder_and_an_escaped_line(tmp_path, 
 
 
 def test_a_hostile_plan_name_writes_under_renders(tmp_path, monkeypatch, capsys):
-    from ccs_mj.scenario import resolve
+    from ccs_mj.scenario.schema import resolve
 
     monkeypatch.chdir(tmp_path)
     path = tmp_path / "s.toml"

@@ -21,7 +21,7 @@ def test_a_local_dask_cluster_listens_on_localhost_only():
     pytest.importorskip("distributed")
     import psutil
 
-    from ccs_mj.sweep.executors import dask
+    from ccs_mj.experiments.sweep.executors import dask
 
     ex = dask("local", 1)
     try:

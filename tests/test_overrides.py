@@ -7,13 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from ccs_mj import overrides as keys
-from ccs_mj import scenario as S
-from ccs_mj.cli import main
-from ccs_mj.errors import ScenarioError, UserError
-from ccs_mj.sweep import overrides as sweep_overrides
-from ccs_mj.sweep import spec
-from ccs_mj.sweep.jobs import expand
+from ccs_mj.cli.entry import main
+from ccs_mj.core.errors import ScenarioError, UserError
+from ccs_mj.experiments.sweep import overrides as sweep_overrides
+from ccs_mj.experiments.sweep import spec
+from ccs_mj.experiments.sweep.jobs import expand
+from ccs_mj.scenario import overrides as keys
+from ccs_mj.scenario import schema as S
 
 
 def _err(capsys) -> str:
@@ -123,7 +123,7 @@ def test_plan_takes_set_and_refuses_a_bad_value(tmp_path: Path, capsys) -> None:
 
 
 def test_set_is_parsed_into_args_set_in_order() -> None:
-    from ccs_mj.cli import build_parser
+    from ccs_mj.cli.entry import build_parser
 
     args = build_parser().parse_args(["run", "--set", "needle.k=2e-3", "--set", "sim.max_time=60"])
     assert args.set == ["needle.k=2e-3", "sim.max_time=60"]

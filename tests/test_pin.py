@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.runner import run
+from ccs_mj.app.runner import run
+from ccs_mj.scenario import schema as S
 
 PIN = Path(__file__).parent / "data" / "pin.json"
 EVERY = 50

@@ -5,8 +5,8 @@ import json
 
 import pytest
 
-from ccs_mj import plan_command as commands
-from ccs_mj.planner_experiments import run_experiment
+from ccs_mj.cli import plan_command as commands
+from ccs_mj.experiments.planners import run_experiment
 
 
 def _args(add, argv):
@@ -52,9 +52,9 @@ def _reference_rows(name: str, values: list, repeats: int, trees: int, seed: int
 
     import numpy as np
 
-    from ccs_mj.assembly import problem_from_scenario
+    from ccs_mj.app.assembly import problem_from_scenario
     from ccs_mj.planning.rrtstar import plan_static
-    from ccs_mj.scenario import load
+    from ccs_mj.scenario.schema import load
 
     sc = load("paper")
     prob = problem_from_scenario(sc, 1)
@@ -101,8 +101,8 @@ def test_experiment_resumes_from_its_sweep_folder(tmp_path) -> None:
 
 
 def test_max_iteration_experiment_is_the_paper_grid() -> None:
-    from ccs_mj.planner_experiments import experiment_sweep
-    from ccs_mj.sweep.jobs import expand
+    from ccs_mj.experiments.planners import experiment_sweep
+    from ccs_mj.experiments.sweep.jobs import expand
 
     jobs = expand(experiment_sweep("max-iteration", repeats=3, trees=7, seed=2))
     assert [dict(j.params)["planner.max_iterations"] for j in jobs] == [m for m in range(10, 101, 10) for _ in range(3)]

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ccs_mj import kinematics as kin
+from ccs_mj.needle import kinematics as kin
 from ccs_mj.planning import geometry as g
 
 finite = st.floats(-1.0, 1.0)

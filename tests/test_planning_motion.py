@@ -7,16 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from ccs_mj.assembly import environment_from_scenario, problem_from_scenario
-from ccs_mj.environment import Environment
+from ccs_mj.app.assembly import environment_from_scenario, problem_from_scenario
 from ccs_mj.planning.checker import check_trajectory
 from ccs_mj.planning.intraop import direct_trajectory, plan_intraop
 from ccs_mj.planning.motion import ObstacleMotion, _abs_sin_max, _abs_sin_peak, _capsule_gap
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import StartState, make_problem, random_problem
 from ccs_mj.planning.rrtstar import Planner, plan_static
-from ccs_mj.scenario import load
-from ccs_mj.world_model import motion_from_environment
+from ccs_mj.scenario.schema import load
+from ccs_mj.sensing.world_model import motion_from_environment
+from ccs_mj.world.environment import Environment
 
 X = np.array([1.0, 0.0, 0.0])
 Y = np.array([0.0, 1.0, 0.0])

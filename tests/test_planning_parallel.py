@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.assembly import problem_from_scenario
+from ccs_mj.app.assembly import problem_from_scenario
+from ccs_mj.core.workers import WORKER_ENV
 from ccs_mj.planning import parallel
 from ccs_mj.planning.rrtstar import plan_static
-from ccs_mj.workers import WORKER_ENV
+from ccs_mj.scenario import schema as S
 
 
 def _key(res):

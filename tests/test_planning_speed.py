@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj.assembly import problem_from_scenario
+from ccs_mj.app.assembly import problem_from_scenario
 from ccs_mj.planning.geometry import plane_angle, steer
 from ccs_mj.planning.problem import StartState, make_problem
 from ccs_mj.planning.rrtstar import Planner, Tree, plan_static, random_sampler
 from ccs_mj.planning.space import Sampler
 from ccs_mj.planning.validity import _constraint_rows
-from ccs_mj.scenario import load
+from ccs_mj.scenario.schema import load
 
 PIN = Path(__file__).parent / "data" / "static_plan_pin.json"
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ccs_mj.assembly import problem_from_scenario
+from ccs_mj.app.assembly import problem_from_scenario
 from ccs_mj.planning.checker import check_trajectory
 from ccs_mj.planning.geometry import steer
 from ccs_mj.planning.params import PlannerParams
@@ -13,7 +13,7 @@ from ccs_mj.planning.problem import StartState, make_problem, random_problem
 from ccs_mj.planning.result import Status
 from ccs_mj.planning.rrtstar import Planner, Tree, plan_static, random_sampler
 from ccs_mj.planning.space import Sampler
-from ccs_mj.scenario import load
+from ccs_mj.scenario.schema import load
 
 X = np.array([1.0, 0.0, 0.0])
 

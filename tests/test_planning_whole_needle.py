@@ -19,7 +19,7 @@ from test_planning_motion import (
     _verdicts,
 )
 
-from ccs_mj.assembly import environment_from_scenario, problem_from_scenario
+from ccs_mj.app.assembly import environment_from_scenario, problem_from_scenario
 from ccs_mj.planning.checker import check_trajectory
 from ccs_mj.planning.intraop import direct_trajectory, plan_intraop
 from ccs_mj.planning.motion import ObstacleMotion
@@ -28,8 +28,8 @@ from ccs_mj.planning.problem import StartState, make_problem, random_problem
 from ccs_mj.planning.result import Status
 from ccs_mj.planning.rrtstar import Planner, plan_static
 from ccs_mj.planning.validity import Validator
-from ccs_mj.scenario import load
-from ccs_mj.world_model import motion_from_environment
+from ccs_mj.scenario.schema import load
+from ccs_mj.sensing.world_model import motion_from_environment
 
 WN = "whole-needle"
 REQ = 2.0 + 0.216 + PRM.clearance_margin_mm  # the test obstacle's required centre distance (radius 2 mm)

@@ -18,15 +18,15 @@ pytest.importorskip("matplotlib")
 
 from PIL import Image  # noqa: E402
 
-from ccs_mj import scenario as S  # noqa: E402
-from ccs_mj.assembly import problem_from_scenario  # noqa: E402
-from ccs_mj.cli import main  # noqa: E402
-from ccs_mj.errors import UserError  # noqa: E402
+from ccs_mj.app.assembly import problem_from_scenario  # noqa: E402
+from ccs_mj.cli.entry import main  # noqa: E402
+from ccs_mj.core.errors import UserError  # noqa: E402
 from ccs_mj.planning.rrtstar import plan_static  # noqa: E402
 from ccs_mj.render import plots  # noqa: E402
 from ccs_mj.render.paths import load_plan  # noqa: E402
 from ccs_mj.render.rundata import load_run, scene_run  # noqa: E402
 from ccs_mj.render.synthetic import write_synthetic_run  # noqa: E402
+from ccs_mj.scenario import schema as S  # noqa: E402
 
 
 @pytest.fixture(scope="module")

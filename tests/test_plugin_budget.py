@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.cli import main
+from ccs_mj.app.plugins import OVER_BUDGET, CheckedPlanner
+from ccs_mj.app.runner import run
+from ccs_mj.cli.entry import main
 from ccs_mj.planning.params import PlannerParams
 from ccs_mj.planning.problem import StartState, make_problem
 from ccs_mj.planning.result import PlanResult, Status
-from ccs_mj.plugins import OVER_BUDGET, CheckedPlanner
-from ccs_mj.runner import run
+from ccs_mj.scenario import schema as S
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

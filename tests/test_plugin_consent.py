@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.cli import main
-from ccs_mj.errors import ScenarioError
-from ccs_mj.plugins import current_consent, plugins_allowed, require_consent
-from ccs_mj.runner import run
+from ccs_mj.app.plugins import current_consent, plugins_allowed, require_consent
+from ccs_mj.app.runner import run
+from ccs_mj.cli.entry import main
+from ccs_mj.core.errors import ScenarioError
+from ccs_mj.scenario import schema as S
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -88,7 +88,7 @@ def test_a_module_allowlist_entry_covers_its_submodules_only():
             require_consent(sc)
     builtin = S.from_dict({**S.load("paper").raw, "planner": {"class": "ccs_mj.planning.protocol:RRTStarPlanner"}})
     require_consent(builtin)  # the project's own planner by its documented path
-    other = S.from_dict({**S.load("paper").raw, "planner": {"class": "ccs_mj.runlog:atomic_write_json"}})
+    other = S.from_dict({**S.load("paper").raw, "planner": {"class": "ccs_mj.core.runlog:atomic_write_json"}})
     with pytest.raises(ScenarioError):
         require_consent(other)  # any other callable of the package would be called with the file's options
 
@@ -150,8 +150,8 @@ def test_a_sweep_without_consent_is_refused_before_any_job(scene, capsys):
 
 def test_the_consent_reaches_the_pool_workers(scene):
     """The job carries the consent: the pool's workers (started after the expansion) run the plugin."""
-    from ccs_mj import sweep
-    from ccs_mj.sweep.jobs import execute, expand
+    from ccs_mj.experiments import sweep
+    from ccs_mj.experiments.sweep.jobs import execute, expand
 
     sw = sweep.load(_sweep_file(scene))
     df = sweep.run(sw, workers=2, out_dir=scene / "out", progress="off", allow_plugins=True)
@@ -167,7 +167,7 @@ def test_the_consent_reaches_the_pool_workers(scene):
 
 def test_a_gym_environment_never_imports_plugin_code(scene):
     pytest.importorskip("gymnasium")
-    from ccs_mj.gym import NeedleSteeringEnv
+    from ccs_mj.app.gym import NeedleSteeringEnv
 
     env = NeedleSteeringEnv(str(scene / "scene.toml"))
     env.reset(seed=0)
@@ -178,8 +178,7 @@ def test_a_gym_environment_never_imports_plugin_code(scene):
 def test_the_consent_reaches_dask_workers(scene):
     """Dask's workers are fresh processes (spawned): they import the plugin only because the job says so."""
     pytest.importorskip("distributed")
-    from ccs_mj import sweep
-
+    from ccs_mj.experiments import sweep
     (scene / "imported.txt").unlink(missing_ok=True)
     df = sweep.run(sweep.load(_sweep_file(scene)), dask="local", workers=1, progress="off", allow_plugins=True)
     assert list(df["status"]) == ["ok", "ok"], list(df["error"])

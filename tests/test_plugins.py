@@ -13,15 +13,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.assembly import environment_from_scenario, preoperative_plan
-from ccs_mj.cli import main
+from ccs_mj.app.assembly import environment_from_scenario, preoperative_plan
+from ccs_mj.app.plugins import CheckedPlanner, plugins_allowed
+from ccs_mj.app.plugins import planner_from_scenario as _planner_from_scenario
+from ccs_mj.app.runner import run
+from ccs_mj.cli.entry import main
 from ccs_mj.planning.checker import check_trajectory
 from ccs_mj.planning.protocol import Planner, RRTStarPlanner, plan_problems
-from ccs_mj.plugins import CheckedPlanner, plugins_allowed
-from ccs_mj.plugins import planner_from_scenario as _planner_from_scenario
-from ccs_mj.runner import run
-from ccs_mj.world_model import motion_from_environment
+from ccs_mj.scenario import schema as S
+from ccs_mj.sensing.world_model import motion_from_environment
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PLANNER_TOML = EXAMPLES / "straight_then_arc.toml"
@@ -142,7 +142,7 @@ def test_a_default_scenario_uses_the_built_in_planner_and_the_builtin_by_path_gi
 BAD_MODULE = '''
 import math
 import numpy as np
-from ccs_mj.cosim import Command
+from ccs_mj.sim.cosim import Command
 from ccs_mj.planning.result import PlanResult, Segment, Status, Trajectory
 
 class NoReplan:

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.cli import main
-from ccs_mj.procedure import OUT_MM, ProcedureParams, RetractionPath
-from ccs_mj.runner import run
+from ccs_mj.app.runner import run
+from ccs_mj.cli.entry import main
+from ccs_mj.scenario import schema as S
+from ccs_mj.sim.procedure import OUT_MM, ProcedureParams, RetractionPath
 
 STRAIGHT_IN = str(Path(__file__).parent / "data" / "straight_in.py") + ":StraightIn"
 
@@ -147,7 +147,7 @@ def test_a_plugin_steering_into_moving_obstacles_never_touches_one():
 def test_an_unsupervised_plugin_into_an_obstacle_is_reported_collided_with_its_cause(tmp_path, capsys):
     """The paper's semantics (safety = "tip": nothing supervises): the plugin goes into the obstacle and the
     summary and the CLI line say so, with the cause."""
-    paper = (Path(S.__file__).parent / "scenarios" / "paper.toml").read_text()
+    paper = (Path(S.__file__).parent / "builtin" / "paper.toml").read_text()
     path = tmp_path / "into.toml"  # the paper scene with the plugin, unsupervised, 60 s
     path.write_text(paper.replace("[sim]", "[sim]\nmax_time = 60.0", 1)
                     + f'\n[controller]\nclass = "{STRAIGHT_IN}"\nsafety = "tip"\n')

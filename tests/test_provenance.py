@@ -3,11 +3,11 @@
 import json
 from pathlib import Path
 
-from ccs_mj import provenance as P
-from ccs_mj import runner
-from ccs_mj.scenario import from_dict, load
-from ccs_mj.sweep import spec
-from ccs_mj.sweep.jobs import expand
+from ccs_mj.app import runner
+from ccs_mj.core import provenance as P
+from ccs_mj.experiments.sweep import spec
+from ccs_mj.experiments.sweep.jobs import expand
+from ccs_mj.scenario.schema import from_dict, load
 
 
 def test_run_records_code_scenario_and_options(tmp_path: Path) -> None:

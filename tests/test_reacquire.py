@@ -1,5 +1,5 @@
 """Tip-jump detection and re-acquisition of the tip filter (a χ² GLR test on the position
-innovations, ccs_mj/estimation.py): its false-alarm rate, its delay at clinical tracker noise, no
+innovations, ccs_mj/sensing/estimation.py): its false-alarm rate, its delay at clinical tracker noise, no
 false detection without jumps, and the closed loop on the paper scene seen through a clinical tracker."""
 
 from __future__ import annotations
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ccs_mj import scenario as S
-from ccs_mj.estimation import FilterParams, TipEKF, jump_threshold
-from ccs_mj.kinematics import advance_tip
-from ccs_mj.runner import run
-from ccs_mj.sensing import SensingParams, TipTracker
+from ccs_mj.app.runner import run
+from ccs_mj.needle.kinematics import advance_tip
+from ccs_mj.scenario import schema as S
+from ccs_mj.sensing.estimation import FilterParams, TipEKF, jump_threshold
+from ccs_mj.sensing.sensing import SensingParams, TipTracker
 
 K = 3e-3
 CLINICAL = SensingParams(tip_position_noise_mm=0.9, tip_angle_noise_deg=0.3, tip_rate_hz=40.0, tip_latency_ms=10.0)

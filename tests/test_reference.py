@@ -16,7 +16,7 @@ from ccs_mj.controllers.reference import (
     state_on_reference,
 )
 
-from ccs_mj import kinematics as kin
+from ccs_mj.needle import kinematics as kin
 
 K = 3e-3
 

@@ -18,7 +18,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from ccs_mj.errors import UserError  # noqa: E402
+from ccs_mj.core.errors import UserError  # noqa: E402
 from ccs_mj.render import (  # noqa: E402
     OffscreenRenderer,
     RunData,
@@ -138,7 +138,7 @@ def _has_pyav() -> bool:
 
 @pytest.mark.render
 def test_default_output_and_cli(run_dir, capsys):
-    from ccs_mj.cli import main
+    from ccs_mj.cli.entry import main
 
     rc = main(["render", str(run_dir), "--width", "160", "--height", "120", "--fps", "5", "--duration", "1",
                "--camera", "follow"])

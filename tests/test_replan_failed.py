@@ -12,10 +12,10 @@ import copy
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
+from ccs_mj.app.runner import run
 from ccs_mj.render.charts import EVENT_COLORS, StripCharts, legend_items, run_events
 from ccs_mj.render.rundata import RunData
-from ccs_mj.runner import run
+from ccs_mj.scenario import schema as S
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from ccs_mj.cli import main
-from ccs_mj.run_folder import LOCK, MARKER, read_marker
-from ccs_mj.runner import default_out
+from ccs_mj.app.runner import default_out
+from ccs_mj.cli.entry import main
+from ccs_mj.core.run_folder import LOCK, MARKER, read_marker
 
 QUICK = ["run", "--open-loop", "3,0", "--length", "3", "--no-video"]
 
@@ -68,7 +68,7 @@ def test_readme_static_run_does_not_touch_the_main_jobs_folder(tmp_path, monkeyp
 
 def test_a_hostile_scenario_name_stays_one_folder_under_renders(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    from ccs_mj.scenario import resolve
+    from ccs_mj.scenario.schema import resolve
 
     text = resolve("paper").read_text()
     for name in ("../../escaped", "a/b\\\\c", "\\u0000nul", "x" * 400, "\\u001b[2J\\u001b[31mFAKE"):
@@ -197,7 +197,7 @@ def test_a_second_run_into_a_locked_folder_exits_2(tmp_path, capsys):
 
 @pytest.mark.parametrize("nth", [1, 2, 3, 4, 5])  # the marker, scenario.json, log, summary, marker
 def test_a_full_disk_is_one_line_and_leaves_no_half_written_pair(tmp_path, capsys, monkeypatch, nth):
-    import ccs_mj.runlog as runlog
+    import ccs_mj.core.runlog as runlog
 
     out = tmp_path / "run"
     calls = {"n": 0}
@@ -217,8 +217,8 @@ def test_a_full_disk_is_one_line_and_leaves_no_half_written_pair(tmp_path, capsy
     assert not [n for n in names if n.endswith(".tmp")], names  # no temporary file left behind
     monkeypatch.undo()
     if (out / "log.npz").exists() and (out / "summary.json").exists():
-        from ccs_mj.errors import UserError
-        from ccs_mj.runlog import load_log
+        from ccs_mj.core.errors import UserError
+        from ccs_mj.core.runlog import load_log
 
         try:
             _, summary = load_log(out)  # a pair read back is a pair from one moment
@@ -229,7 +229,7 @@ def test_a_full_disk_is_one_line_and_leaves_no_half_written_pair(tmp_path, capsy
 
 
 def test_an_interrupted_run_exits_130_and_says_interrupted(tmp_path, capsys, monkeypatch):
-    import ccs_mj.cosim as cosim
+    import ccs_mj.sim.cosim as cosim
 
     ticks = {"n": 0}
     real = cosim.Cosim.step

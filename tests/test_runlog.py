@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ccs_mj.runlog import Recorder
+from ccs_mj.core.runlog import Recorder
 
 
 def test_rows_fixed_columns_and_growth():

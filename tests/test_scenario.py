@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj import scenario as S
+from ccs_mj.scenario import schema as S
 
 PAPER = tomllib.loads(Path(S.resolve("paper")).read_text())
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj.cli import main
+from ccs_mj.cli.entry import main
+from ccs_mj.scenario import schema as S
 
 
 def _write(path: Path, text: str) -> Path:
@@ -85,7 +85,7 @@ def test_merge_replaces_lists_and_merges_tables() -> None:
 
 
 def test_a_sweep_over_a_derived_scenario_carries_the_whole_document(tmp_path: Path) -> None:
-    from ccs_mj.sweep import spec
+    from ccs_mj.experiments.sweep import spec
 
     _write(tmp_path / "soft.toml", 'base = "paper"\n[needle]\nk = 2.5e-3\n')
     sw = spec.load(_write(tmp_path / "sw.toml", 'scenario = "soft.toml"\ntargets = [1]\n'))
@@ -128,7 +128,7 @@ def test_scenarios_export_writes_the_file_and_never_overwrites_without_force(tmp
 
 def test_scenarios_show_and_export_only_read_the_text(tmp_path: Path, monkeypatch, capsys) -> None:
     """They never load the scenario (so never resolve, import or run a [planner] / [controller] class)."""
-    import ccs_mj.plugins
+    import ccs_mj.app.plugins
 
     def refuse(*args: object, **kwargs: object) -> None:
         raise AssertionError("a scenario was loaded or a plugin resolved")
@@ -136,7 +136,7 @@ def test_scenarios_show_and_export_only_read_the_text(tmp_path: Path, monkeypatc
     for name in ("load", "from_dict", "resolve"):
         monkeypatch.setattr(S, name, refuse)
     for name in ("check_plugins", "planner_from_scenario", "controller_from_scenario"):
-        monkeypatch.setattr(ccs_mj.plugins, name, refuse)
+        monkeypatch.setattr(ccs_mj.app.plugins, name, refuse)
     assert main(["scenarios", "show", "paper"]) == 0
     assert main(["scenarios", "export", "paper", str(tmp_path / "p.toml")]) == 0
     assert "Traceback" not in capsys.readouterr().err

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ccs_mj import sensing_experiment as se
-from ccs_mj.sweep.jobs import expand
+from ccs_mj.experiments import sensing as se
+from ccs_mj.experiments.sweep.jobs import expand
 
 
 def test_the_sweep_is_the_shipped_grid() -> None:

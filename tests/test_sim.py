@@ -6,14 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from ccs_mj import kinematics as kin
-from ccs_mj import scenario as S
-from ccs_mj.cli import main
-from ccs_mj.kinematics import advance_tip
-from ccs_mj.open_loop import OpenLoopProgram
-from ccs_mj.runlog import load_log
-from ccs_mj.runner import run_commander
-from ccs_mj.scenario import ProgramStep
+from ccs_mj.app.runner import run_commander
+from ccs_mj.cli.entry import main
+from ccs_mj.commanders.open_loop import OpenLoopProgram
+from ccs_mj.core.runlog import load_log
+from ccs_mj.needle import kinematics as kin
+from ccs_mj.needle.kinematics import advance_tip
+from ccs_mj.scenario import schema as S
+from ccs_mj.scenario.schema import ProgramStep
 
 K = 3e-3
 

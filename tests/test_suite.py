@@ -11,13 +11,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ccs_mj import scenario as S
-from ccs_mj import suite
-from ccs_mj import suite_experiment as sx
-from ccs_mj.cli import main
-from ccs_mj.errors import UserError
-from ccs_mj.sweep.aggregate import estimate
-from ccs_mj.sweep.project import CODE_VERSION_ENV
+from ccs_mj.cli.entry import main
+from ccs_mj.core.errors import UserError
+from ccs_mj.experiments import suite as sx
+from ccs_mj.experiments.sweep.aggregate import estimate
+from ccs_mj.experiments.sweep.project import CODE_VERSION_ENV
+from ccs_mj.scenario import schema as S
+from ccs_mj.scenario import suite
 
 
 @pytest.fixture(autouse=True)

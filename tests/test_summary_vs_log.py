@@ -3,7 +3,7 @@ whole log (insertion, dwell, retraction), from ``log.npz`` alone, on short runs 
 moving obstacles, Case I and II, disturbed, collided, aborted and retracted, a plugin controller, the
 opt-out.
 
-The recomputation is written here, independently of :mod:`ccs_mj.clearance`: at every tick the tip
+The recomputation is written here, independently of :mod:`ccs_mj.world.clearance`: at every tick the tip
 point and the shaft polyline (every logged tip position of the insertion so far, broken where a
 disturbance moved the tip, the pushed point kept; after the insertion, the part of it still inside,
 by inserted length) against every obstacle sphere. The run's own monitor lays a vertex every 0.1 mm
@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from test_procedure import STRAIGHT_IN, plugin_scene, ring_toml, short_scene  # noqa: I001
 
-from ccs_mj import scenario as S
-from ccs_mj.runner import run
+from ccs_mj.app.runner import run
+from ccs_mj.scenario import schema as S
 
 ABOVE, BELOW = 0.1, 0.03  # mm: how far the run's shaft clearance may sit above / below the brute force
 EXACT_BELOW = 2.0  # mm: the run's shaft clearances are exact below this, lower bounds above

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-import ccs_mj.sweep as sweep
-from ccs_mj.errors import UserError
-from ccs_mj.scenario import load
-from ccs_mj.sweep import aggregate, executors, jobs, spec
-from ccs_mj.sweep.jobs import expand, run_key, scenario_hash
-from ccs_mj.sweep.rows import flatten
-from ccs_mj.sweep.spec import BaseScenario, RunOptions
+import ccs_mj.experiments.sweep as sweep
+from ccs_mj.core.errors import UserError
+from ccs_mj.experiments.sweep import aggregate, executors, jobs, spec
+from ccs_mj.experiments.sweep.jobs import expand, run_key, scenario_hash
+from ccs_mj.experiments.sweep.rows import flatten
+from ccs_mj.experiments.sweep.spec import BaseScenario, RunOptions
+from ccs_mj.scenario.schema import load
 
 # a few seconds of Case I/II, small preop plan, the paper's (tip-only) semantics
 FAST_RUN = {"sim.max_time": 4.0, "planner.trees_static": 20, "controller.safety": "tip"}
@@ -243,8 +243,8 @@ def test_failed_run_is_an_error_row(tmp_path: Path) -> None:
 
 
 def test_table2_aggregation_equals_experiments_aggregate(tmp_path: Path) -> None:
-    """Same numbers as ccs_mj.experiments.aggregate over the runs' own summary.json files."""
-    from ccs_mj.experiments import aggregate as reference
+    """Same numbers as ccs_mj.experiments.table2.aggregate over the runs' own summary.json files."""
+    from ccs_mj.experiments.table2 import aggregate as reference
 
     sw = spec.make("paper", cases=["preop", "intraop"], targets=[1, 2], seeds=[0, 1], set=FAST_RUN)
     df = sweep.run(sw, out_dir=tmp_path, save_runs=True, progress="off")
@@ -256,7 +256,7 @@ def test_table2_aggregation_equals_experiments_aggregate(tmp_path: Path) -> None
 
 def test_table2_sweep_reproduces_experiment_table2(tmp_path: Path) -> None:
     """``experiment table2``'s own runs and the sweep's give the same Table 2 (short runs, 1 repeat)."""
-    from ccs_mj.experiments import run_table2
+    from ccs_mj.experiments.table2 import run_table2
 
     path = tmp_path / "short.toml"
     raw = copy.deepcopy(load("paper").raw)
@@ -280,7 +280,7 @@ def test_estimate_is_a_t_interval() -> None:
 
 
 def test_cli_dry_run_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from ccs_mj.sweep.cli import main
+    from ccs_mj.experiments.sweep.cli import main
 
     assert main(["table2", "--dry-run", "--out", str(tmp_path)]) == 0
     assert "18 jobs" in capsys.readouterr().out
@@ -291,7 +291,7 @@ def test_cli_dry_run_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
 
 def test_cli_runs_and_prints_the_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from ccs_mj.sweep.cli import main
+    from ccs_mj.experiments.sweep.cli import main
 
     path = write(tmp_path, 'name = "t"\nscenario = "paper"\ncases = ["preop"]\ntargets = [1]\n[set]\n'
                  + "\n".join(f'"{k}" = {json.dumps(v)}' for k, v in FAST_RUN.items()) + "\n")
@@ -317,7 +317,7 @@ def test_an_inline_sweep_does_not_mark_this_process_as_a_worker(monkeypatch: pyt
 
 def test_rows_of_another_code_version_are_recomputed_unless_keep_old(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    from ccs_mj.sweep import project
+    from ccs_mj.experiments.sweep import project
 
     monkeypatch.setattr(jobs, "run_case", lambda *a, **kw: {"x": 1})
     sw = spec.make("paper", cases=["open-loop"], targets=[1], seeds=[0, 1], run={"open_loop": "1,0"})
@@ -340,7 +340,7 @@ def test_rows_of_another_code_version_are_recomputed_unless_keep_old(
 def test_progress_reports_rate_and_eta(mode: str) -> None:
     import io
 
-    from ccs_mj.sweep.progress import Progress
+    from ccs_mj.experiments.sweep.progress import Progress
 
     if mode == "bar":
         pytest.importorskip("tqdm")
@@ -361,7 +361,7 @@ def test_reading_a_folder_while_it_is_rewritten(tmp_path: Path) -> None:
     import threading
     import time
 
-    from ccs_mj.sweep.table import ResultsStore, load_rows
+    from ccs_mj.experiments.sweep.table import ResultsStore, load_rows
 
     store = ResultsStore(tmp_path)
     for i in range(200):
@@ -391,7 +391,7 @@ def test_reading_a_folder_while_it_is_rewritten(tmp_path: Path) -> None:
 def test_table2_shows_collisions_by_cause_and_the_retracted_runs() -> None:
     import pandas as pd
 
-    from ccs_mj.sweep.aggregate import table2_markdown, table2_rows
+    from ccs_mj.experiments.sweep.aggregate import table2_markdown, table2_rows
 
     base = {"status": "ok", "target": 1, "tracking_error_mm.mean": 0.1, "target_error_mm": 0.05,
             "min_clearance_mm.tip": 1.0, "min_clearance_mm.shaft": 0.5}

@@ -11,9 +11,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from ccs_mj import sweep
-from ccs_mj.sweep.project import UserError
-from ccs_mj.sweep.table import comparable
+from ccs_mj.experiments import sweep
+from ccs_mj.experiments.sweep.project import UserError
+from ccs_mj.experiments.sweep.table import comparable
 
 # three open-loop insertions of 5 mm (a few hundredths of a second each)
 SWEEP = """
@@ -146,7 +146,7 @@ def test_another_sweeps_folder_is_refused(reference, tmp_path):
 
 
 def test_the_dry_run_reads_a_damaged_folder(reference, tmp_path, capsys):
-    from ccs_mj.cli import main
+    from ccs_mj.cli.entry import main
 
     out, _ = _damaged(reference, tmp_path, lambda o, k: _truncate(o / "results.parquet"))
     assert main(["sweep", str(reference[0]), "--dry-run", "--out", str(out)]) == 0

@@ -9,12 +9,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from ccs_mj import sweep
-from ccs_mj.cli import main
-from ccs_mj.sweep import spec
-from ccs_mj.sweep.jobs import expand, job_count
-from ccs_mj.sweep.project import UserError
-from ccs_mj.sweep.table import comparable
+from ccs_mj.cli.entry import main
+from ccs_mj.experiments import sweep
+from ccs_mj.experiments.sweep import spec
+from ccs_mj.experiments.sweep.jobs import expand, job_count
+from ccs_mj.experiments.sweep.project import UserError
+from ccs_mj.experiments.sweep.table import comparable
 
 BASE = """
 name = "limits"
@@ -89,7 +89,7 @@ def test_the_job_count_is_the_expansion():
 
 
 def test_a_full_disk_is_a_clean_message_and_a_resumable_folder(tmp_path, monkeypatch, capsys):
-    import ccs_mj.sweep.table as table
+    import ccs_mj.experiments.sweep.table as table
 
     path = tmp_path / "s.toml"
     path.write_text(BASE)
@@ -116,7 +116,7 @@ def test_a_full_disk_is_a_clean_message_and_a_resumable_folder(tmp_path, monkeyp
 
 
 def test_a_full_disk_while_the_table_is_consolidated(tmp_path, monkeypatch):
-    import ccs_mj.sweep.table as table
+    import ccs_mj.experiments.sweep.table as table
 
     path = tmp_path / "s.toml"
     path.write_text(BASE)

@@ -15,10 +15,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-import ccs_mj.sweep as sweep
-from ccs_mj.sweep import jobs, spec
-from ccs_mj.sweep.project import CODE_VERSION_ENV
-from ccs_mj.sweep.table import comparable, load_rows
+import ccs_mj.experiments.sweep as sweep
+from ccs_mj.experiments.sweep import jobs, spec
+from ccs_mj.experiments.sweep.project import CODE_VERSION_ENV
+from ccs_mj.experiments.sweep.table import comparable, load_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,8 +42,8 @@ N_JOBS = 12
 
 def start(path: Path, out: Path, *options: str) -> subprocess.Popen:
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    return subprocess.Popen([sys.executable, "-m", "ccs_mj.sweep", str(path), "--out", str(out), "--progress",
-                             "lines", *options], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "ccs_mj.experiments.sweep", str(path), "--out", str(out),
+                             "--progress", "lines", *options], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
 

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from ccs_mj.needle.tissue import TissueLoad, TissueParams, tissue_load
 from ccs_mj.robot.loads import apply_tissue
 from ccs_mj.robot.plant import apply_tissue_load, build_model, read_joints, set_joint_reference, step
-from ccs_mj.tissue import TissueLoad, TissueParams, tissue_load
 
 
 def test_defaults_valid_and_documented():

@@ -18,12 +18,12 @@ from ccs_mj.controllers.response import (
     step_metrics,
 )
 
-from ccs_mj import scenario
-from ccs_mj.cli import main
+from ccs_mj.cli.entry import main
+from ccs_mj.needle.tissue import TissueParams, tissue_load
 from ccs_mj.robot.plant import build_model
-from ccs_mj.tissue import TissueParams, tissue_load
-from ccs_mj.tuning.command import Objective, TestPlan, auto_tune, evaluate, joints_toml, with_joint
-from ccs_mj.tuning.rig import Conditions, ReplayLog, Rig, ramp_test, replay_test, step_test, sweep_test
+from ccs_mj.scenario import schema as scenario
+from ccs_mj.tools.tuning.command import Objective, TestPlan, auto_tune, evaluate, joints_toml, with_joint
+from ccs_mj.tools.tuning.rig import Conditions, ReplayLog, Rig, ramp_test, replay_test, step_test, sweep_test
 
 IDEAL = Conditions(frictionless=True, freeze_others=True)
 
@@ -225,7 +225,7 @@ def test_the_documented_command_reproduces_paper_toml_gains_to_the_stored_digits
     text = capsys.readouterr().out
     assert "Kp upper bound" in text and "(--start model)" in text
     written = tomllib.loads((out / "joints.toml").read_text())["joints"]
-    stored = tomllib.loads(resources.files("ccs_mj.scenarios").joinpath("paper.toml").read_text())["joints"]
+    stored = tomllib.loads(resources.files("ccs_mj.scenario.builtin").joinpath("paper.toml").read_text())["joints"]
     assert written == stored  # the exact numbers paper.toml stores, nothing rounded differently
     doc = json.loads((out / "tuning.json").read_text())
     assert doc["start"] == "model"
@@ -234,8 +234,8 @@ def test_the_documented_command_reproduces_paper_toml_gains_to_the_stored_digits
 
 
 def test_start_scenario_starts_from_the_scenarios_joints_and_model_is_the_default():
-    from ccs_mj.cli import build_parser
-    from ccs_mj.tuning.command import _starting_point
+    from ccs_mj.cli.entry import build_parser
+    from ccs_mj.tools.tuning.command import _starting_point
 
     model, _, _ = _starting_point(build_parser().parse_args(["tune-pd"]))
     assert model == PDGains()
@@ -245,7 +245,7 @@ def test_start_scenario_starts_from_the_scenarios_joints_and_model_is_the_defaul
 
 
 def test_bounds_hit_names_the_gain_and_the_side():
-    from ccs_mj.tuning.command import Evaluation, JointTuning, bounds_hit
+    from ccs_mj.tools.tuning.command import Evaluation, JointTuning, bounds_hit
 
     ev = Evaluation(1.0, 1.0, 1.0, True, 1.0, 1.0, 0.0, 0.0, True)
     obj = Objective(kp_range=(0.01, 4.0), kd_range=(0.03, 4.0))
@@ -262,7 +262,7 @@ def test_bounds_hit_names_the_gain_and_the_side():
 def test_plot_is_a_150_dpi_png_and_a_pdf_with_gains_in_units_and_the_axis_on_the_response(tmp_path):
     from PIL import Image
 
-    from ccs_mj.tuning.command import plot_responses, report_joint, response_window_s
+    from ccs_mj.tools.tuning.command import plot_responses, report_joint, response_window_s
 
     plan = TestPlan(sweep=False)
     rig = Rig(PDGains(), Conditions())
@@ -279,7 +279,7 @@ def test_plot_is_a_150_dpi_png_and_a_pdf_with_gains_in_units_and_the_axis_on_the
 
 
 def test_settle_window_is_where_the_response_stays_in_its_band():
-    from ccs_mj.tuning.command import settle_window_s
+    from ccs_mj.tools.tuning.command import settle_window_s
 
     t = np.linspace(0.0, 1.0, 1001)
     y = 1.0 - np.exp(-t / 0.05)  # 2 % at t = 0.05 ln 50 = 0.1956 s

@@ -10,7 +10,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from ccs_mj.cli import main  # noqa: E402
+from ccs_mj.cli.entry import main  # noqa: E402
 from ccs_mj.render.cameras import CAMERAS  # noqa: E402
 from ccs_mj.render.synthetic import write_synthetic_run  # noqa: E402
 from ccs_mj.render.video import default_output  # noqa: E402

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccs_mj.errors import UserError
+from ccs_mj.core.errors import UserError
 from ccs_mj.render.synthetic import write_synthetic_run
 from ccs_mj.render.viewer import KEY_END, KEY_HOME, KEY_RIGHT, KEY_SPACE, KEY_UP, PlayState, view_run
 

@@ -18,17 +18,17 @@ import numpy as np
 import pytest
 from test_viewer import xdisplay  # noqa: F401  (the Xvfb fixture)
 
-from ccs_mj.cli import main
+from ccs_mj.cli.entry import main
 from ccs_mj.render.viewer import NO_DISPLAY
 
 _CHILD = r"""
 import os, sys, time
 import numpy as np
 from PIL import ImageGrab
-from ccs_mj import scenario as S
+from ccs_mj.scenario import schema as S
 from ccs_mj.render.rundata import scene_run
 from ccs_mj.render.viewer import LiveViewer
-from ccs_mj.runner import run
+from ccs_mj.app.runner import run
 sc = S.load("paper")
 seen, shots = [], []
 def on_frame(v, i):

@@ -13,7 +13,7 @@ from typing import IO
 from ccs_mj.planning import kernels
 
 # The planner's kernels tell a warm install: they are most of the compile time, and the warm-up
-# (ccs_mj.bench.warm_up) compiles them all; the few small kernels of the clearance monitor, the supervisor
+# (ccs_mj.tools.bench.warm_up) compiles them all; the few small kernels of the clearance monitor, the supervisor
 # and the tip model that only some runs reach compile at their first call, in about a second.
 COMPILING = "compiling kernels, once per install ('ccs-mj warmup' does it ahead)"
 CACHED = "kernels already compiled"

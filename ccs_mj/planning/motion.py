@@ -5,7 +5,7 @@ Units: mm, s; world frame W. An obstacle k moves as
     P_k(τ) = p0_k + A_k sin(2π τ / T_k) · d_h,
 
 where the direction d_h is redrawn at random at every zero crossing (every T_k/2, see
-:mod:`ccs_mj.environment`). The planner knows only the direction in force now
+:mod:`ccs_mj.world.environment`). The planner knows only the direction in force now
 (``direction``: a real system estimates it from the observed velocity), so:
 
 * **known part** — until the next zero crossing t_c = (⌊t_now/(T/2)⌋ + 1)·T/2 the position is
@@ -77,7 +77,7 @@ class ObstacleMotion:
     ``stretch`` (≥ 1), ``slack_s`` [s] and ``horizon_s`` [s]; ``clearance`` ("tip" or
     "whole-needle") and ``t_end`` [s] (end of the insertion for "whole-needle", None = derived from
     the goal depth): see the module docstring. Build with :meth:`make` (validates and normalises);
-    :func:`ccs_mj.world_model.motion_from_environment` adapts an environment.
+    :func:`ccs_mj.sensing.world_model.motion_from_environment` adapts an environment.
     """
 
     p0: np.ndarray

@@ -5,7 +5,7 @@ j only, not on how the trees are spread over processes: the plan is the same on 
 many (``tests/test_planning_parallel.py``). It is another random stream than the default's one
 generator shared by all trees in turn (the paper reproduction), so it makes other plans for the
 same seed. The pool is forked once per process and kept; inside a sweep's worker
-(:func:`ccs_mj.workers.in_worker`) or on one core the trees grow here, one after another.
+(:func:`ccs_mj.core.workers.in_worker`) or on one core the trees grow here, one after another.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
-from ccs_mj.workers import available_cores, in_worker
+from ccs_mj.core.workers import available_cores, in_worker
 
 T = TypeVar("T")
 _POOL: cf.ProcessPoolExecutor | None = None

@@ -42,7 +42,7 @@ class PlannerParams:
     escape_mm: float = 10.0  # path length from a start inside the clearance margin over which it may stay inside
     # plan and supervise with a margin that covers the scene's declared tip disturbances: the scenario
     # loader adds [disturbance] magnitude to clearance_margin_mm and to the supervisor's margin_mm
-    # (ccs_mj.scenario.with_disturbance_margin); false keeps the paper's 1 mm
+    # (ccs_mj.scenario.schema.with_disturbance_margin); false keeps the paper's 1 mm
     disturbance_margin: bool = False
     # preoperative trees each from their own generator (spawned from the run's), grown on the
     # machine's cores: another random stream than the paper reproduction's one shared generator

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ccs_mj.errors import UserError
+from ccs_mj.core.errors import UserError
 
 CAMERAS = ("iso", "side", "top", "follow", "workspace")
 

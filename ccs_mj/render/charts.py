@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ccs_mj.clearance import EXACT_BELOW_MM
 from ccs_mj.render.hud import _font
 from ccs_mj.render.rundata import RunData
+from ccs_mj.world.clearance import EXACT_BELOW_MM
 
 CLEARANCE_CLIP_MM = 10.0
 BG = (22, 24, 30)

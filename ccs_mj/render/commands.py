@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ccs_mj.errors import UserError
+from ccs_mj.core.errors import UserError
 from ccs_mj.render.cameras import CAMERAS
 from ccs_mj.render.decorations import Style
 from ccs_mj.render.layout import LAYOUTS

@@ -19,16 +19,16 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ccs_mj.errors import UserError
-from ccs_mj.plotting import pyplot
+from ccs_mj.core.errors import UserError
+from ccs_mj.core.runlog import atomic_write_bytes
 from ccs_mj.render.cameras import check_camera
 from ccs_mj.render.decorations import Style
 from ccs_mj.render.hud import _font, case_label
+from ccs_mj.render.mpl import pyplot
 from ccs_mj.render.paths import arc_points, load_plan, padded, trajectory_points  # noqa: F401  (re-exported)
 from ccs_mj.render.replay import HIDDEN_GROUP, RunReplay
 from ccs_mj.render.rundata import RunData, load_run, scene_run
 from ccs_mj.render.sidecar import fig9_caption, plan_numbers, run_numbers, write_sidecar
-from ccs_mj.runlog import atomic_write_bytes
 
 DEFAULT_DIR = Path("renders/figures")
 _M = 1.0e-3

@@ -5,7 +5,7 @@ module-level choice: ``mujoco`` reads ``MUJOCO_GL`` once, when it is first impor
 in ``ccs-mj`` it is usually imported (by the simulation modules) before anything asks for a
 picture.  :func:`create_context` honours ``MUJOCO_GL`` (default ``egl``), uses OSMesa when
 libEGL is not installed but libOSMesa is, and raises :class:`GLUnavailable` (a
-:class:`~ccs_mj.errors.UserError`) naming the packages to install when no backend works.
+:class:`~ccs_mj.core.errors.UserError`) naming the packages to install when no backend works.
 It never waits on a display (EGL and OSMesa are headless).
 """
 
@@ -17,7 +17,7 @@ import importlib
 import os
 from typing import Any, Protocol
 
-from ccs_mj.errors import UserError
+from ccs_mj.core.errors import UserError
 
 DEFAULT_BACKEND = "egl"
 # MUJOCO_GL values -> module providing ``GLContext(max_width, max_height)``.

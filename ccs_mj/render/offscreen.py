@@ -21,7 +21,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ccs_mj.errors import UserError  # noqa: E402
+from ccs_mj.core.errors import UserError  # noqa: E402
 from ccs_mj.render import cameras, decorations, gl  # noqa: E402
 
 # Largest framebuffer we ask for (every GL implementation we target supports 8192).

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ccs_mj.controllers.reference import arc_position
-from ccs_mj.errors import UserError
+from ccs_mj.core.errors import UserError
 
 
 def arc_points(start: Sequence[float], tangent: Sequence[float], end: Sequence[float], curvature: float,

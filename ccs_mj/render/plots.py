@@ -1,6 +1,6 @@
 """Matplotlib versions of the paper's figures, for papers: 3-D axes in mm with equal scaling and a legend.
 
-``pyplot`` (:mod:`ccs_mj.plotting`) is re-exported here.
+``pyplot`` (:mod:`ccs_mj.render.mpl`) is re-exported here.
 
 * :func:`figure_fig8_mpl` — Fig. 8: the preoperative planner's feasible trajectories (thin) and
   the chosen one (thick), the obstacles as spheres of their radius, the insertion point and the
@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from ccs_mj.plotting import pyplot, save_figure
 from ccs_mj.render.hud import case_label
+from ccs_mj.render.mpl import pyplot, save_figure
 from ccs_mj.render.paths import load_plan, load_trajectories, trajectory_points
 from ccs_mj.render.rundata import RunData, load_run, scene_run
 from ccs_mj.render.sidecar import final_target_error_mm, plan_numbers, run_numbers, write_sidecar

@@ -17,7 +17,7 @@ from collections.abc import Iterable, Iterator
 import mujoco
 import numpy as np
 
-from ccs_mj.errors import UserError
+from ccs_mj.core.errors import UserError
 from ccs_mj.render.cameras import WORKSPACE_LOOKAT_M, WORKSPACE_VIEW, FollowCamera, check_camera, fixed_camera
 from ccs_mj.render.decorations import Style, arc_keep, polyline_ok, subsample_idx
 from ccs_mj.render.offscreen import OffscreenRenderer

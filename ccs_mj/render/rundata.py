@@ -1,7 +1,7 @@
 """Run logs as the renderer sees them: :class:`RunData` (validated arrays) and :func:`load_run`.
 
 A run directory holds ``log.npz`` + ``summary.json`` (written by ``ccs-mj run``; read by
-:func:`ccs_mj.runlog.load_log`).  Units: mm, s, rad; world frame = needle frame (entry at
+:func:`ccs_mj.core.runlog.load_log`).  Units: mm, s, rad; world frame = needle frame (entry at
 the origin, +x insertion, z up).
 """
 
@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ccs_mj.errors import UserError
+from ccs_mj.core.errors import UserError
 
 if TYPE_CHECKING:
-    from ccs_mj.scenario import Scenario
+    from ccs_mj.scenario.schema import Scenario
 
 
 def _arr(log: dict[str, np.ndarray], key: str, shape_tail: tuple[int, ...], n: int | None,
@@ -40,7 +40,7 @@ def _arr(log: dict[str, np.ndarray], key: str, shape_tail: tuple[int, ...], n: i
     return a
 
 
-# |a coordinate| a run log may hold [mm] (the scenario's own bound, ccs_mj.scenario.COORD_MAX)
+# |a coordinate| a run log may hold [mm] (the scenario's own bound, ccs_mj.scenario.schema.COORD_MAX)
 LOG_COORD_MAX = 1e5
 
 
@@ -191,7 +191,7 @@ class RunData:
 
 def load_run(run_dir: os.PathLike | str) -> RunData:
     """Read and validate a run directory (``log.npz`` + optional ``summary.json``)."""
-    from ccs_mj.runlog import load_log
+    from ccs_mj.core.runlog import load_log
 
     log, summary = load_log(run_dir)
     try:
@@ -207,8 +207,7 @@ def load_run(run_dir: os.PathLike | str) -> RunData:
 def scene_run(scenario: str | os.PathLike | Scenario, target_index: int) -> RunData:
     """A one-sample :class:`RunData` of a scenario's initial scene (robot home, tip at the entry, obstacles
     and target where the scenario puts them at t = 0); ``scenario`` is a name, a path or a ``Scenario``."""
-    from ccs_mj import scenario as sc
-
+    from ccs_mj.scenario import schema as sc
     s = scenario if isinstance(scenario, sc.Scenario) else sc.load(scenario)
     tgt = s.target(target_index)
     obstacles = np.array([[o.center for o in s.obstacles]], float).reshape(1, -1, 3)

@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
+from ccs_mj.core.runlog import atomic_write_json
 from ccs_mj.render.hud import case_label
 from ccs_mj.render.paths import trajectory_points
 from ccs_mj.render.rundata import RunData
-from ccs_mj.runlog import atomic_write_json
 
 
 def sidecar_path(image: Path | str) -> Path:

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from ccs_mj.controllers.reference import arc_offsets
-from ccs_mj.runlog import atomic_write_json, atomic_write_npz
+from ccs_mj.core.runlog import atomic_write_json, atomic_write_npz
 
-# Paper scenario (ccs_mj/scenarios/paper.toml): centre [mm], radius [mm].
+# Paper scenario (ccs_mj/scenario/builtin/paper.toml): centre [mm], radius [mm].
 PAPER_OBSTACLES = (
     ((50.0, 2.0, -1.0), 7.5), ((100.0, -8.0, 5.0), 6.0), ((120.0, 4.0, 8.0), 5.5),
     ((150.0, 0.0, -4.0), 6.5), ((90.0, 10.0, -12.0), 5.0),

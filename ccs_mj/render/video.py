@@ -25,14 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from ccs_mj.errors import UserError
+from ccs_mj.core.errors import UserError
+from ccs_mj.core.run_folder import record
 from ccs_mj.render.cameras import check_camera
 from ccs_mj.render.decorations import Style
 from ccs_mj.render.hud import draw_hud, hud_lines, run_title
 from ccs_mj.render.paths import Tracked, load_trajectories
 from ccs_mj.render.replay import RunReplay, frame_times, n_frames_for
 from ccs_mj.render.rundata import RunData, load_run
-from ccs_mj.run_folder import record
 
 FORMATS = ("mp4", "gif", "png")
 GIF_MAX_BYTES = 1 << 30  # GIF frames are kept (RGB) until the palette is built

@@ -22,7 +22,7 @@ Home / End     jump to the start / end
 (``ccs-mj run --viewer``).
 
 Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) :func:`view_run` and :class:`LiveViewer` fail
-at once with a :class:`~ccs_mj.errors.UserError` saying how to get one (``xvfb-run``) or to use
+at once with a :class:`~ccs_mj.core.errors.UserError` saying how to get one (``xvfb-run``) or to use
 ``ccs-mj render`` (``ccs-mj run --viewer`` checks before the simulation starts).
 """
 
@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from ccs_mj.errors import UserError
+from ccs_mj.core.errors import UserError
 from ccs_mj.render import decorations
 from ccs_mj.render.cameras import WORKSPACE_LOOKAT_M, WORKSPACE_VIEW
 from ccs_mj.render.hud import hud_lines, run_title
@@ -247,7 +247,7 @@ def view_live(run_dir: Path | str, *, max_wall_s: float | None = None,
               on_frame: Callable[[object, int], None] | None = None, poll_s: float = 0.5) -> int:
     """Show a run live while it is being simulated into ``run_dir``.
 
-    The co-simulation writes ``log.npz`` checkpoints (``ccs_mj.cosim.run_cosim(...,
+    The co-simulation writes ``log.npz`` checkpoints (``ccs_mj.sim.cosim.run_cosim(...,
     checkpoint_every_s=...)``, atomically); this viewer waits for the first one, then reloads
     the log whenever the file changes (polled every ``poll_s`` [s]) and shows the newest
     sample.  Space pauses (then the step, speed and scrub keys of :func:`view_run` work on what
@@ -272,7 +272,7 @@ def _import_viewer() -> object:
 class LiveViewer:
     """A co-simulation shown live in MuJoCo's passive viewer (``ccs-mj run --viewer``).
 
-    Pass :meth:`on_tick` as ``run_cosim``'s ``on_tick`` (``ccs_mj.runner.run(..., on_tick=)``): every
+    Pass :meth:`on_tick` as ``run_cosim``'s ``on_tick`` (``ccs_mj.app.runner.run(..., on_tick=)``): every
     tick's joints, tip, obstacles, target and desired point are appended to a growing log, and at
     most ``sync_hz`` times per wall second (and at most a third of the time: a sync waits for the
     viewer's own frame) the viewer shows the newest sample through

@@ -1,4 +1,4 @@
-"""The needle--tissue load (:mod:`ccs_mj.tissue`) written into MuJoCo's joint friction and damping."""
+"""The needle--tissue load (:mod:`ccs_mj.needle.tissue`) written into MuJoCo's joint friction and damping."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import weakref
 import mujoco
 import numpy as np
 
-from ccs_mj.tissue import TissueLoad
+from ccs_mj.needle.tissue import TissueLoad
 
 # Base (tissue-free) dof friction/damping of each model, recorded once.
 _BASE: weakref.WeakKeyDictionary[mujoco.MjModel, tuple[np.ndarray, np.ndarray, np.ndarray]] = (

@@ -4,7 +4,7 @@ MuJoCo runs in SI.  Everything this module takes or returns is in *needle units*
 positions in mm (world = the needle model frame scaled by 1e-3, entry point at the
 origin, insertion along +x, z up), joint vectors ``[s mm, delta mm, theta rad]`` and their
 rates ``[mm/s, mm/s, rad/s]``.  Joint forces are returned in SI (N, N, N*m).  This is the
-only module that converts mm <-> m (through :mod:`ccs_mj.units`).
+only module that converts mm <-> m (through :mod:`ccs_mj.core.units`).
 
 Typical loop::
 
@@ -29,11 +29,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ccs_mj import units
 from ccs_mj.controllers import pd
+from ccs_mj.core import units
+from ccs_mj.needle.tissue import TissueParams, tissue_load
 from ccs_mj.robot import servo
 from ccs_mj.robot.loads import remember_base
-from ccs_mj.tissue import TissueParams, tissue_load
 
 JOINT_NAMES = pd.JOINT_NAMES
 

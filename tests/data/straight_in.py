@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ccs_mj.cosim import Command, CommanderContext, Tick
+from ccs_mj.sim.cosim import Command, CommanderContext, Tick
 
 
 class StraightIn:

@@ -1,0 +1,376 @@
+"""``ccs-mj run``: scenario → co-simulation → log → video.
+
+Cases:
+
+* ``open-loop`` — constant (``--open-loop DELTA_MM,THETA_DEG``) or piecewise (the
+  scenario's ``[sim].program``) stylet at insertion speed v_d; what a researcher uses to
+  calibrate k.
+* ``preop`` (Case I) — the preoperative static plan tracked by the chained-form controller.
+* ``intraop`` (Case II, default) — the same with intraoperative replanning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccs_mj.app.assembly import (
+    closed_loop_tracker,
+    cosim_setup,
+    disturbances_from_scenario,
+    environment_from_scenario,
+    observed_world,
+    problem_from_scenario,  # noqa: F401  (the assembly API, re-exported)
+    supervised_commander,
+)
+from ccs_mj.app.plugins import Consent, check_plugins, plugin_meta, plugins_allowed, require_consent
+from ccs_mj.app.run_progress import InsertionProgress
+from ccs_mj.commanders.open_loop import OpenLoopProgram, ProgramStep
+from ccs_mj.commanders.tracker import trajectories_json
+from ccs_mj.core.errors import UserError, seed_arg
+from ccs_mj.core.names import printable, safe_component, short_hash
+from ccs_mj.core.provenance import provenance, scenario_digest
+from ccs_mj.core.run_folder import out_dir_arg, run_folder
+from ccs_mj.core.runlog import atomic_write_json
+from ccs_mj.planning.kernel_cache import announce
+from ccs_mj.scenario import schema as S
+from ccs_mj.scenario.overrides import add_set_argument
+from ccs_mj.sensing.world_model import ObservedWorld
+from ccs_mj.sim.cosim import Command, Commander, RunResult, Tick, run_cosim
+from ccs_mj.world.environment import Disturbances, Environment
+
+CASES = ("intraop", "preop", "open-loop")
+
+
+def default_out(scenario: str, case: str, target: int, seed: int, *, static: bool = False,
+                disturbances: bool = True, rest: dict[str, Any] | None = None) -> Path:
+    """``renders/<scenario>-<case>-t<target>-s<seed>[-static][-nodist][-HASH]``: readable parts for the
+    scenario's name (made a safe folder name), the case, target, seed, ``--static`` and
+    ``--no-disturbance``, and a short hash of the ``rest`` that changes the run (the scenario file's path,
+    ``--open-loop``, ``--length``, overrides, plugin classes; entries that are None or empty are left
+    out). Every default run is ``renders/paper-intraop-t1-s0``."""
+    name = f"{safe_component(scenario)}-{case}-t{target}-s{seed}"
+    name += "-static" * bool(static) + "-nodist" * (not disturbances)
+    rest = {k: v for k, v in (rest or {}).items() if v not in (None, "", [], ())}
+    if rest:
+        name += "-" + short_hash(json.dumps(rest, sort_keys=True, default=str))
+    return Path("renders") / name
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper", help="built-in scenario name or path to a .toml (default: paper)")
+    p.add_argument("--target", type=int, default=1, help="1-based target index (default: 1)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the run's random generator (default: 0)")
+    p.add_argument("--case", choices=CASES, default=None,
+                   help="intraop (Case II, default), preop (Case I) or open-loop (implied by --open-loop)")
+    p.add_argument("--open-loop", metavar="DELTA_MM,THETA_DEG", default=None,
+                   help="constant stylet offset and angle for an open-loop insertion")
+    p.add_argument("--length", type=float, default=None,
+                   help="open-loop insertion length in mm (default: the target's depth)")
+    p.add_argument("--static", action="store_true", help="freeze obstacles and target (no eq. 23 motion)")
+    p.add_argument("--no-disturbance", action="store_true", help="disable the lateral tip offsets")
+    add_set_argument(p)
+    p.add_argument("--out", type=out_dir_arg, default=None,
+                   help="output directory (default: renders/<scenario>-<case>-t<target>-s<seed>[-static][-nodist]"
+                        "[-HASH]/, HASH of the other options that change the run; docs/outputs.md)")
+    p.add_argument("--no-video", action="store_true", help="do not render video.mp4")
+    p.add_argument("--camera", default="iso", help="camera of the video (iso, side, top, follow)")
+    p.add_argument("--planner-class", metavar="MODULE:CLASS", default=None,
+                   help="your planner by import path, 'mypkg.mod:MyPlanner' or 'file.py:MyPlanner' (sets the "
+                        "scenario's [planner] class; docs/plugins.md)")
+    p.add_argument("--controller-class", metavar="MODULE:CLASS", default=None,
+                   help="your controller by import path (sets [controller] class; closed-loop cases only)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress (the simulation's bar on a terminal, the video's, the kernels' compile line)")
+    p.add_argument("--allow-plugins", action="store_true",
+                   help="let the scenario's [planner] class / [controller] class run (they name Python code; "
+                        "without this flag a scenario runs no code of its own: docs/security.md)")
+    p.add_argument("--viewer", action="store_true",
+                   help="show the run live in MuJoCo's viewer (needs a display; space pauses; the window stays "
+                        "open at the end until closed)")
+
+
+def _parse_open_loop(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise UserError(f"--open-loop expects DELTA_MM,THETA_DEG (e.g. 3.0,90), got '{text}'") from None
+    if not (np.isfinite(a) and np.isfinite(b)):
+        raise UserError(f"--open-loop values must be finite, got '{text}'")
+    return a, b
+
+
+def open_loop_program(sc: S.Scenario, target: int, spec: str | None, length: float | None) -> OpenLoopProgram:
+    """The open-loop commander from ``--open-loop`` or the scenario's ``[sim].program``."""
+    if spec is not None:
+        delta, theta = _parse_open_loop(spec)
+        steps: tuple[ProgramStep, ...] = (ProgramStep(float("inf"), delta, theta),)
+    elif sc.sim.program:
+        steps = sc.sim.program
+    else:
+        raise UserError("case open-loop needs --open-loop DELTA_MM,THETA_DEG or a [sim].program in the scenario")
+    if length is None:
+        length = float(sc.target(target).position[0] - sc.entry.position[0])
+    try:
+        return OpenLoopProgram(steps, sc.needle.speed, length)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def run(sc: S.Scenario | str | Path, target: int = 1, seed: int = 0, case: str = "intraop", *,
+        open_loop: str | None = None, length: float | None = None, static: bool = False, disturbances: bool = True,
+        out_dir: Path | None = None, options: dict[str, Any] | None = None,
+        on_tick: Callable[[Tick, Command], None] | None = None, allow_plugins: Consent = False) -> RunResult:
+    """Run one case and write ``log.npz``/``summary.json`` into ``out_dir`` (if given).
+
+    ``allow_plugins``: consent to the code the scenario's ``[planner] class`` / ``[controller] class``
+    name (True, or an allowlist of module names and ``.py`` paths; added to the consent in force,
+    :func:`ccs_mj.app.plugins.plugins_allowed`); without it such a scenario is refused before any import.
+
+    ``options`` (e.g. the command line's) are recorded in the summary's ``provenance`` block;
+    ``on_tick(tick, command)`` is called every control tick (e.g. ``LiveViewer.on_tick``).
+
+    ``sc`` is a :class:`~ccs_mj.scenario.schema.Scenario`, a built-in scenario name or a path to a TOML file;
+    ``target`` is 1-based, ``case`` one of ``intraop`` (Case II), ``preop`` (Case I), ``open-loop``:
+    ``run("paper")`` is the paper's Case II on its first target with seed 0.
+    ``out_dir`` follows :mod:`ccs_mj.core.run_folder`: the same run again replaces the files its run marker
+    lists (its ``trajectories.json`` and videos must not sit beside the new log); a folder holding another
+    run, or files this tool did not write under the names of its outputs, is refused; nothing else in
+    the folder is touched."""
+    with plugins_allowed(allow_plugins):
+        return _run(sc, target, seed, case, open_loop=open_loop, length=length, static=static,
+                    disturbances=disturbances, out_dir=out_dir, options=options, on_tick=on_tick)
+
+
+def _run(sc: S.Scenario | str | Path, target: int, seed: int, case: str, *, open_loop: str | None,
+         length: float | None, static: bool, disturbances: bool, out_dir: Path | None,
+         options: dict[str, Any] | None, on_tick: Callable[[Tick, Command], None] | None) -> RunResult:
+    if not isinstance(sc, S.Scenario):
+        sc = S.load(sc)
+    if case not in CASES:
+        raise UserError(f"case {case!r} is unknown: use one of {', '.join(CASES)}")
+    sc.target(target)
+    if case != "open-loop":
+        check_plugins(sc)  # a bad [planner]/[controller] class is refused before anything runs
+    rng = np.random.default_rng(seed)
+    if case == "open-loop":
+        cmd = open_loop_program(sc, target, open_loop, length)
+    identity = {"scenario": sc.name, "source": sc.source, "scenario_hash": scenario_digest(sc.name, sc.raw),
+                "case": case, "target": target, "seed": seed, "static": static, "disturbances": disturbances,
+                "open_loop": open_loop, "length": length}
+    with contextlib.ExitStack() as stack:
+        if out_dir is not None:  # the folder's earlier outputs of this same run go; another run's are refused
+            stack.enter_context(run_folder(Path(out_dir), identity, RUN_OUTPUTS))
+        if case == "open-loop":
+            return run_commander(sc, target, cmd, rng, seed=seed, case=case, static=static,
+                                 disturbances=disturbances, out_dir=out_dir, options=options, on_tick=on_tick)
+        return run_closed_loop(sc, target, seed, case, rng, static=static, disturbances=disturbances,
+                               out_dir=out_dir, options=options, on_tick=on_tick)
+
+
+#: the files a run writes into its folder (a video is added by the render that writes it)
+RUN_OUTPUTS = ("log.npz", "summary.json", "trajectories.json", "trajectories.npz", "scenario.json")
+
+
+def run_commander(sc: S.Scenario, target: int, commander: Commander, rng: np.random.Generator, *,
+                  seed: int | None = None, case: str = "open-loop", static: bool = False, disturbances: bool = True,
+                  out_dir: Path | None = None, setup_time_s: float = 0.0, env: Environment | None = None,
+                  dist: Disturbances | None = None, on_tick: Callable[[Tick, Command], None] | None = None,
+                  sensor_rng: np.random.Generator | None = None, options: dict[str, Any] | None = None,
+                  world: ObservedWorld | None = None, meta: dict | None = None) -> RunResult:
+    """Co-simulate ``sc`` with any commander (open-loop program, tracker, your own).
+
+    The environment and the disturbances are drawn from ``rng`` in that order unless given; ``meta``
+    adds fields to the head of the summary. The summary's ``provenance`` records the code (version,
+    git revision), the scenario's hash and ``options``; with ``out_dir``, the resolved scenario is
+    written beside it (``scenario.json``).
+    """
+    sensor_rng = rng.spawn(1)[0] if sensor_rng is None else sensor_rng  # spawning leaves rng's stream as is
+    env = environment_from_scenario(sc, target, rng, static=static) if env is None else env
+    dist = disturbances_from_scenario(sc, rng, disturbances) if dist is None else dist
+    prov = provenance(sc.name, sc.raw, options)
+    meta = {"scenario": sc.name, "seed": seed, "case": case, "target_index": target, **(meta or {}),
+            "provenance": prov}
+    if out_dir is not None:
+        atomic_write_json(Path(out_dir) / "scenario.json", {"hash": prov["scenario_hash"], "name": sc.name,
+                                                            "source": sc.source, "raw": sc.raw})
+    return run_cosim(cosim_setup(sc), env, dist, commander, meta=meta, setup_time_s=setup_time_s,
+                     out_dir=out_dir, on_tick=on_tick, sensor_rng=sensor_rng, world=world)
+
+
+def run_closed_loop(sc: S.Scenario, target_index: int, seed: int | None, case: str, rng: np.random.Generator, *,
+                    static: bool = False, disturbances: bool = True, out_dir: Path | None = None,
+                    options: dict[str, Any] | None = None,
+                    on_tick: Callable[[Tick, Command], None] | None = None) -> RunResult:
+    """Case I (``preop``) or Case II (``intraop``) through the co-simulation; also ``trajectories.json``.
+
+    ``rng`` is split in two: the plan and the tracker's replans draw from one, the environment
+    and the disturbances from the other.
+    """
+    plan_rng, run_rng, sensor_rng = rng.spawn(3)  # the first two are what spawn(2) gave
+    env = environment_from_scenario(sc, target_index, run_rng, static=static)
+    dist = disturbances_from_scenario(sc, run_rng, disturbances)
+    t0 = time.perf_counter()
+    # imaging draws from a child of the sensor stream: the tip tracker's samples stay what they were
+    world = observed_world(sc, env, sensor_rng.spawn(1)[0])
+    tracker = closed_loop_tracker(sc, target_index, case, env, plan_rng, world)
+    commander = supervised_commander(sc, tracker, env, world)  # the supervisor around it, the retraction after
+    res = run_commander(sc, target_index, commander, run_rng, seed=seed, case=case, out_dir=out_dir,
+                        setup_time_s=time.perf_counter() - t0, env=env, dist=dist, sensor_rng=sensor_rng,
+                        options=options, world=world, meta=plugin_meta(sc), on_tick=on_tick)
+    res.extra["tracker"] = tracker
+    res.extra["plan"] = tracker.plan
+    if out_dir is not None:
+        atomic_write_json(Path(out_dir) / "trajectories.json", trajectories_json(tracker))
+    return res
+
+
+def outcome_line(s: dict) -> str:
+    """The run's outcome on its own line: ``reached``, ``missed``, ``aborted_unsafe`` or ``COLLIDED (part, cause)``
+    (every contact counts; the first is described, the count by cause follows)."""
+    if s["outcome"] == "collided":
+        c = s["collision"]
+        by = s.get("contacts_by_cause") or {}
+        more = f"; contacts by cause: {', '.join(f'{k} {v}' for k, v in sorted(by.items()))}" \
+            if sum(by.values()) > 1 else ""
+        phase = f" during the {c['phase']}" if c.get("phase", "insertion") != "insertion" else ""
+        return (f"outcome: COLLIDED ({c['part']}, cause {c.get('cause', '?')}) with obstacle {c['obstacle']} at "
+                f"t = {c['t_s']:.2f} s{phase}, {c['depth_mm']:.2f} mm deep "
+                f"(deepest {c.get('max_depth_mm', c['depth_mm']):.2f} mm){more}")
+    extra = ""
+    reason = (s.get("supervisor") or {}).get("abort_reason")
+    if s["outcome"] == "aborted_unsafe" and reason:
+        extra = f": {reason}"
+    elif s["outcome"] == "missed":
+        extra = f": ended {s['target_error_mm']:.2f} mm from the target"
+    return f"outcome: {s['outcome']}{extra}"
+
+
+def with_plugin_options(sc: S.Scenario, planner_class: str | None, controller_class: str | None) -> S.Scenario:
+    """``sc`` with ``--planner-class`` / ``--controller-class`` set (a relative ``file.py`` path is the
+    working directory's, as on any command line)."""
+    over = {}
+    for key, path in (("planner.class", planner_class), ("controller.class", controller_class)):
+        if path is not None:
+            mod, sep, attr = path.partition(":")
+            if mod.endswith(".py") and not Path(mod).is_absolute():
+                path = f"{Path(mod).resolve()}{sep}{attr}"
+            over[key] = path
+    if not over:
+        return sc
+    try:
+        return sc.with_overrides(over)
+    except S.ScenarioError as exc:
+        opt = "--planner-class" if "[planner." in str(exc) else "--controller-class"
+        raise UserError(f"{opt}: {exc}") from None
+
+
+def scenario_ref(name_or_path: str | Path) -> str | None:
+    """None for a built-in scenario given by its name, else the scenario file's absolute path (as
+    :func:`ccs_mj.scenario.schema.resolve` tells the two apart)."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return str(p.resolve())
+    return None
+
+
+def run_identity(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The options of ``ccs-mj run`` that change the run: (readable, rest), the parts of its default
+    folder name. ``--set`` overrides are read when the command has them."""
+    case = args.case or ("open-loop" if args.open_loop else "intraop")
+    readable = {"case": case, "target": args.target, "seed": args.seed, "static": bool(args.static),
+                "disturbances": not args.no_disturbance}
+    rest = {"scenario_file": scenario_ref(args.scenario), "open_loop": args.open_loop, "length": args.length,
+            "set": [str(x) for x in (getattr(args, "set", None) or [])], "planner_class": args.planner_class,
+            "controller_class": args.controller_class}
+    return readable, rest
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    sc = S.with_settings(S.load(args.scenario), args.set)
+    case = args.case or ("open-loop" if args.open_loop else "intraop")
+    if args.open_loop and case != "open-loop":
+        raise UserError(f"--open-loop contradicts --case {case}")
+    if case == "open-loop" and (args.planner_class or args.controller_class):
+        raise UserError("--planner-class / --controller-class apply to the closed-loop cases (preop, intraop); "
+                        "an open-loop insertion follows its stylet program: drop them or choose --case")
+    sc = with_plugin_options(sc, args.planner_class, args.controller_class)
+    # the classes named on the command line (--planner-class, --set planner.class=...) are the user's own;
+    # the file's need --allow-plugins
+    typed = {str(t).split("=", 1)[0].strip() for t in (getattr(args, "set", None) or [])}
+    given = [p for p in (sc.plugins.planner if args.planner_class or "planner.class" in typed else None,
+                         sc.plugins.controller if args.controller_class or "controller.class" in typed else None)
+             if p is not None]
+    allow: Consent = True if getattr(args, "allow_plugins", False) else [p.path for p in given]
+    with plugins_allowed(allow):
+        if case != "open-loop":
+            require_consent(sc)  # before the viewer opens and before any import
+        readable, rest = run_identity(args)
+        out = args.out or default_out(sc.name, case, args.target, args.seed, static=args.static,
+                                      disturbances=not args.no_disturbance, rest=rest)
+        outputs = RUN_OUTPUTS if args.no_video else (*RUN_OUTPUTS, "video.mp4")
+        with run_folder(out, {"scenario": sc.name, **readable, **rest}, outputs):
+            return _run_into(args, sc, case, out)
+
+
+def _run_into(args: argparse.Namespace, sc: S.Scenario, case: str, out: Path) -> int:
+    viewer = None
+    if getattr(args, "viewer", False):  # opened (or refused) before the simulation starts
+        from ccs_mj.render.rundata import scene_run
+        from ccs_mj.render.viewer import LiveViewer
+
+        viewer = LiveViewer(scene_run(sc, args.target),
+                            title=f"{printable(sc.name)}  {case}  target {args.target}  (live)")
+    options = {"command": "run", **{k: v if isinstance(v, (bool, int, float, str, type(None))) else str(v)
+                                    for k, v in vars(args).items() if not k.startswith("_")}}
+    quiet = bool(getattr(args, "quiet", False))
+    if not quiet:
+        announce()  # one line when the kernels are not compiled yet (the first run of an install)
+    depth = args.length if args.length is not None else float(sc.target(args.target).position[0]
+                                                              - sc.entry.position[0])
+    progress = InsertionProgress(depth, label=case, enabled=False if quiet else None)
+    hooks = [h for h in (progress.on_tick if progress.enabled else None,
+                         None if viewer is None else viewer.on_tick) if h is not None]
+
+    def on_tick(tick: Tick, command: Command) -> None:
+        for h in hooks:
+            h(tick, command)
+
+    try:
+        res = run(sc, args.target, args.seed, case, open_loop=args.open_loop, length=args.length,
+                  static=args.static, disturbances=not args.no_disturbance, out_dir=out, options=options,
+                  on_tick=(hooks[0] if len(hooks) == 1 else on_tick) if hooks else None)
+        progress.close()
+        if viewer is not None:
+            if viewer.running:
+                print("viewer: the run is over; close the window to go on", flush=True)
+            viewer.finish(f"finished: {outcome_line(res.summary)}")
+    finally:
+        progress.close()
+        if viewer is not None:
+            viewer.close()
+    s = res.summary
+    clear = s["min_clearance_mm"]
+    line = (f"{case}: {s['stop_reason']} after {s['sim_time_s']:.1f} s simulated "
+            f"({s['realtime_factor']:.0f}x real time), inserted {s['inserted_length_mm']:.1f} mm, "
+            f"target error {s['target_error_mm']:.3f} mm, min clearance tip {clear['tip']:.2f} mm, "
+            f"shaft {clear['shaft']:.2f} mm")
+    if "tracking_error_mm" in s:
+        te = s["tracking_error_mm"]
+        line += f", tracking error {te['mean']:.3f} ± {te['std']:.3f} (max {te['max']:.3f}) mm"
+    print(line)
+    print(outcome_line(s))
+    if not args.no_video:
+        from ccs_mj.render.video import render_run
+
+        path = render_run(out, camera=args.camera, progress=False if quiet else None)
+        print(f"video: {printable(path)}")
+    print(f"wrote {printable(out / 'summary.json')} and {printable(out / 'log.npz')}")
+    return 0

@@ -1,0 +1,529 @@
+"""Closed loop: planner → arc reference → chained-form controller → joint references.
+
+Case I (``preop``): the preoperative static plan (``trees_static`` trees, Algorithm 1)
+is tracked to its end, and the run stops when the tip reaches the plan's final depth (the original
+target's): Case I never learns where the target went. Case II (``intraop``): every ``replan_interval_mm`` of insertion
+(and at once when the tip is more than ``replan_deviation_mm`` off the desired point,
+e.g. after a disturbance) the intraoperative planner (Algorithm 2) replans from the tip
+state predicted at the hand-over tick, with obstacles and target where they are now; the
+controller switches to the new trajectory at that tick. A failed replan keeps the last
+valid trajectory. With ``motion_aware`` (default) both planners check moving obstacles
+where they can be when the tip gets there (:mod:`ccs_mj.planning.motion`).
+
+Per control tick (mm, s, rad):
+
+    (ξ_d, u_d) from the reference at σ = v_d (t − t0)            (EQUATIONS §4, "arc" timing)
+    v = N(q)·(u_d + e_u(ξ_d − ξ(q)))                               (§2-§5)
+    commanded offsets (δ_in, δ_off) += (ω_y, ω_z)·dt, |δ| ≤ delta_cap   (eq. 7)
+    joint references s += v_x·dt, (δ, θ) = joint map of the commanded offsets
+
+θ is kept where it was while δ ≈ 0 (undefined there) and unwrapped so the reference is
+continuous; the rate references are the finite differences of the next tick's values, so
+the PD servo (inside ``mj_step``) sees continuous ramps.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from ccs_mj.controllers import chained
+from ccs_mj.controllers.chained import ChainedGains
+from ccs_mj.controllers.pd import JOINT_NAMES
+from ccs_mj.controllers.reference import ArcReference, ArcSampler
+from ccs_mj.needle import kinematics as kin
+from ccs_mj.planning.motion import ObstacleMotion
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.problem import Problem, StartState
+from ccs_mj.planning.protocol import Planner, RRTStarPlanner
+from ccs_mj.planning.result import PlanResult, Trajectory
+from ccs_mj.robot.plant import JointLimits, robot_joint_limits
+from ccs_mj.safety.supervisor import SafetySupervisor, SupervisorParams, SupervisorStats
+from ccs_mj.sensing.world_model import ObservedWorld, OracleWorld
+from ccs_mj.sim.cosim import Command, Tick
+from ccs_mj.world.environment import Environment
+
+_GAIN_KEYS = {"k1", "k2", "k3", "k4", "k5", "k6", "k7", "normalised"}
+
+
+def _number(key: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+        raise ValueError(f"'{key}' must be a finite number >= 0, got {v!r}")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class ReplanPolicy:
+    """When Case II replans and what its planner is told (the ``[controller]`` replan keys)."""
+
+    handover_ticks: int = 1  # a replan starts from the state predicted this many ticks ahead
+    stop_replan_mm: float = 2.0  # no replanning within this depth of the target
+    replan_deviation_mm: float = 0.5  # also replan at once when |tip - desired| exceeds this (0: off)
+    motion_aware: bool = True  # plans avoid where moving obstacles can be when the tip gets there
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """The scenario's ``[controller]`` section: chained gains, execution options, the replan policy,
+    the safety semantics and the supervisor.
+
+    ``safety``: ``"whole-needle"`` (default) — plans keep the inserted shaft clear until the end of
+    the insertion and the supervisor watches tip and shaft; ``"tip"`` — the paper's semantics: plans
+    check the tip only and nothing supervises the loop (Table 2 as the paper defines it).
+    """
+
+    gains: ChainedGains = field(default_factory=ChainedGains)
+    delta_cap_mm: float = 7.8  # largest commanded stylet offset (joint range is 0..8 mm)
+    theta_hold_mm: float = 1e-3  # below this commanded δ, θ is held (undefined at δ = 0)
+    replan: ReplanPolicy = field(default_factory=ReplanPolicy)
+    safety: str = "whole-needle"
+    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
+
+    @property
+    def supervised(self) -> bool:
+        return self.safety == "whole-needle" and self.supervisor.enabled
+
+    @classmethod
+    def keys(cls) -> set[str]:
+        """The keys :meth:`from_dict` accepts."""
+        own = {f.name for f in fields(cls)} - {"gains", "replan", "safety", "supervisor"}
+        sup_keys = {f"supervisor_{k}" for k in _SUPERVISOR_KEYS} | {"supervisor", "pause_limit_s"}
+        return own | {f.name for f in fields(ReplanPolicy)} | _GAIN_KEYS | sup_keys | {"safety"}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TrackerParams:
+        """Parse the flat ``[controller]`` table (gains k1..k7, normalised, options, replan and supervisor keys)."""
+        own = {f.name for f in fields(cls)} - {"gains", "replan", "safety", "supervisor"}
+        policy = {f.name for f in fields(ReplanPolicy)}
+        unknown = set(d) - cls.keys()
+        if unknown:
+            import difflib
+
+            names = sorted(cls.keys())
+            bad = sorted(unknown)[0]
+            hint = difflib.get_close_matches(bad, names, n=1, cutoff=0.6)
+            raise ValueError(f"unknown key '{bad}'" + (f"; did you mean '{hint[0]}'?" if hint else "")
+                             + f" (allowed: {', '.join(names)})")
+        gains = ChainedGains.from_dict({k: v for k, v in d.items() if k in _GAIN_KEYS})
+        rp: dict[str, Any] = {}
+        for key in policy & set(d):
+            if key == "handover_ticks" and (isinstance(d[key], bool) or not isinstance(d[key], int)
+                                            or not 0 <= d[key] <= 1000):
+                raise ValueError(f"'handover_ticks' must be a whole number of ticks in [0, 1000], got {d[key]!r}")
+            rp[key] = _flag(key, d[key]) if key == "motion_aware" else (
+                int(_number(key, d[key])) if key == "handover_ticks" else _number(key, d[key]))
+        safety = d.get("safety", "whole-needle")
+        if safety not in ("whole-needle", "tip"):
+            raise ValueError(f"'safety' must be \"whole-needle\" or \"tip\", got {safety!r}")
+        sp: dict[str, Any] = {}
+        if "supervisor" in d:
+            sp["enabled"] = _flag("supervisor", d["supervisor"])
+        if "pause_limit_s" in d:
+            sp["pause_limit_s"] = _number("pause_limit_s", d["pause_limit_s"])
+        for k in _SUPERVISOR_KEYS:
+            if f"supervisor_{k}" in d:
+                sp[k] = _number(f"supervisor_{k}", d[f"supervisor_{k}"])
+        p = cls(gains=gains, replan=ReplanPolicy(**rp), safety=safety, supervisor=SupervisorParams(**sp),
+                **{key: _number(key, d[key]) for key in own & set(d)})
+        stylet = robot_joint_limits().stylet_mm
+        if not 0 < p.delta_cap_mm <= stylet[1]:
+            raise ValueError(f"'delta_cap_mm' must be in (0, {stylet[1]}] mm (the stylet joint range)")
+        return p
+
+
+_SUPERVISOR_KEYS = ("horizon_mm", "margin_mm")
+
+
+def _flag(key: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ValueError(f"'{key}' must be true or false, got {v!r}")
+    return v
+
+
+def reference_from_trajectory(traj: Trajectory) -> ArcReference:
+    """The planner's arcs as an :class:`ArcReference` (start point, tangent, normals)."""
+    segs = traj.segments
+    return ArcReference.from_arcs(segs[0].start, segs[0].start_tangent, np.array([s.normal for s in segs]),
+                                  np.array([s.curvature for s in segs]), np.array([s.length for s in segs]))
+
+
+def start_state_of(q: np.ndarray, k: float) -> StartState:
+    """Planner start state of a tip state: position, tangent and the current bending plane."""
+    beta, gamma, d_in, d_off = q[3], q[4], q[5], q[6]
+    R = kin.rotation(beta, gamma)
+    t, y_t, z_t = R[:, 0], R[:, 1], R[:, 2]
+    curv = k * (d_off * math.cos(beta) * y_t - d_in * z_t)  # dt/ds (EQUATIONS §7)
+    b = np.cross(t, curv) if np.linalg.norm(curv) > 1e-9 else None
+    return StartState.make(q[:3], t, b)
+
+
+@dataclass
+class ReplanStats:
+    times_ms: list[float] = field(default_factory=list)
+    replan_t: list[float] = field(default_factory=list)  # times of successful replans (switch time) [s]
+    failures: int = 0
+    failure_t: list[float] = field(default_factory=list)  # times of failed replans (the tick that asked) [s]
+    failure_status: list[str] = field(default_factory=list)
+    # each failed replan's reason: the planner's own (a plugin over its budget) or its status
+    failure_reasons: list[str] = field(default_factory=list)
+    # replans refused by the independent clearance check: (time [s], the checker's reason)
+    check_rejections: list[tuple[float, str]] = field(default_factory=list)
+
+
+class ChainedTracker:
+    """Commander that tracks planned arcs with the chained-form law (and replans in Case II)."""
+
+    def __init__(self, env: Environment, problem: Problem | None, plan: PlanResult | None, case: str,
+                 ctrl: TrackerParams, params: PlannerParams, rng: np.random.Generator, *,
+                 k: float, v_d: float, dt: float, reference: ArcReference | None = None,
+                 limits: JointLimits | None = None, supervisor: SafetySupervisor | None = None,
+                 world: OracleWorld | ObservedWorld | None = None, planner: Planner | None = None) -> None:
+        """Track ``plan``'s best trajectory (or a given ``reference``, for tests: case ``preop``).
+
+        ``k`` the needle's steering coefficient [mm⁻²], ``v_d`` the insertion speed [mm/s],
+        ``dt`` the control period [s]; ``problem`` is the planning problem replans start from.
+        ``limits``: the joints' ranges and rate limits (default: the shipped robot's, from its model);
+        the commanded stylet offset moves by at most its rate limit per tick. ``supervisor``: the
+        safety supervisor (:mod:`ccs_mj.safety.supervisor`), or None for the paper's unsupervised loop.
+        ``world``: what the robot knows of the obstacles' motion (:mod:`ccs_mj.sensing.world_model`; default:
+        the environment's true motion, the paper's setting).
+        ``planner``: what Case II replans with (:meth:`~ccs_mj.planning.protocol.Planner.replan`;
+        default the paper's Algorithm 2 with ``params``).
+        """
+        self.env, self.problem, self.case, self.plan = env, problem, case, plan
+        self.world = world if world is not None else (OracleWorld(env) if env is not None else None)
+        self.ctrl, self.params, self.rng = ctrl, params, rng
+        self.k, self.v_d, self.dt = k, v_d, dt
+        self.limits = robot_joint_limits() if limits is None else limits
+        self.supervisor = supervisor
+        self.planner: Planner = RRTStarPlanner(params) if planner is None else planner
+        self.sigma_paused = 0.0
+        self.trajectory: Trajectory | None = plan.best_trajectory if plan is not None else None
+        self.reference = reference if reference is not None else reference_from_trajectory(self.trajectory)
+        self.sampler = ArcSampler(self.reference)
+        self.t0 = 0.0
+        self.trajectories: list[tuple[float, Trajectory]] = [(0.0, self.trajectory)] if self.trajectory else []
+        self.pending: tuple[int, Trajectory, ArcReference] | None = None
+        self.stats = ReplanStats()
+        self.next_replan_mm = params.replan_interval_mm
+        self.s_ref = 0.0
+        self.d_cmd: tuple[float, float] = (0.0, 0.0)
+        self.theta_ref = 0.0
+        # arc lengths of the look-ahead's points beyond the tip [mm]
+        self._ahead_steps = (np.arange(0.0, supervisor.p.horizon_mm + 1e-9, 0.5)
+                             if supervisor is not None else np.zeros(0))
+
+    # -- replanning ---------------------------------------------------------------------------
+
+    def _replan(self, tick: Tick, v: tuple[float, float, float]) -> None:
+        """Plan from the tip state predicted ``handover_ticks`` ahead under the current input ``v``."""
+        q = tick.tip.copy()
+        h = self.ctrl.replan.handover_ticks * self.dt
+        if h > 0:
+            q = np.array(kin.rk4_step_floats(q.tolist(), v, self.k, h))  # = rk4_step bit for bit, on floats
+        start = start_state_of(q, self.k)
+        radii = self.world.radii(tick.t) if self.world is not None and self.world.estimated else None
+        base = self.problem if self.problem.k == self.k else self.problem.with_k(self.k)
+        prob = base.with_environment(tick.obstacles, tick.target, start, motion=self._motion(tick.t + h),
+                                     clearance=self.ctrl.safety, obstacle_radii=radii)
+        t_wall = time.perf_counter()
+        res = self.planner.replan(prob, self.rng, self.trajectory)
+        self.stats.times_ms.append(1e3 * (time.perf_counter() - t_wall))
+        traj = res.best_trajectory
+        if traj is None:
+            self.stats.failures += 1
+            self.stats.failure_t.append(tick.t)
+            status = "failed_check" if "check_rejected" in res.info else res.status.value
+            self.stats.failure_status.append(status)
+            if "check_rejected" in res.info:
+                self.stats.check_rejections.append((tick.t, res.info["check_rejected"]))
+            reason = res.info.get("failure_reason") if isinstance(res.info, dict) else None
+            self.stats.failure_reasons.append(reason if isinstance(reason, str) else status)
+            return
+        self.pending = (tick.index + self.ctrl.replan.handover_ticks, traj, reference_from_trajectory(traj))
+
+    def _motion(self, t: float) -> ObstacleMotion | None:
+        """The obstacle motion model the robot is given at ``t`` (None: treat obstacles as static)."""
+        if self.ctrl.replan.motion_aware and self.world is not None:
+            return self.world.motion(t, self.v_d)
+        return None
+
+    def _motion_bounds(self, tick: Tick) -> tuple[np.ndarray, np.ndarray]:
+        """(p0, amplitude) of :meth:`_motion` at the tick without building the model; the obstacles
+        where they are and no motion when it is None."""
+        b = self.world.motion_bounds(tick.t) if self.ctrl.replan.motion_aware and self.world is not None else None
+        return b if b is not None else (tick.obstacles, np.zeros(len(tick.obstacles)))
+
+    # -- the safety supervisor -----------------------------------------------------------------
+
+    def _ahead(self, tick: Tick, sigma: float) -> np.ndarray:
+        """Where the tip will be over the next horizon [mm]: the tracked path when the tip is on it,
+        else the tip under the tracker's own law (the pure kinematics, 0.1 s steps, offsets capped)."""
+        h = self.supervisor.p.horizon_mm
+        if math.dist(self.sampler.point(sigma), tick.tip[:3]) <= 0.2:
+            return self.sampler.points(sigma + self._ahead_steps)
+        step = 0.1
+        q, t = [float(v) for v in tick.tip], tick.t
+        pts = [q[:3]]
+        for _ in range(max(1, int(round(h / (self.v_d * step))))):
+            (vx, wy, wz), _ = chained.track(q, self.sampler, t, self.t0, self.v_d, self.ctrl.gains, self.k)
+            if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
+                break
+            q = kin.rk4_step_floats(q, (max(vx, 0.0), wy, wz), self.k, step)
+            mag = math.hypot(q[5], q[6])
+            if mag > self.ctrl.delta_cap_mm:
+                scale = self.ctrl.delta_cap_mm / mag
+                q[5], q[6] = q[5] * scale, q[6] * scale
+            t += step
+            pts.append(q[:3])
+        return np.array(pts)
+
+    def _supervise(self, tick: Tick, sigma: float) -> Command | None:
+        """Look ahead; replan, pause or abort when the prediction says so (None: carry on)."""
+        sup = self.supervisor
+        ahead = self._ahead(tick, sigma)
+        if sup.clear(ahead, *self._motion_bounds(tick)):  # nothing can come near: no model needed
+            return None
+        motion = self._motion(tick.t)
+        if sup.shaft_threat(tick.t, motion, tick.obstacles):
+            sup.stats.abort_reason = sup.shaft_threat_reason(tick.t, motion, tick.obstacles, self._amplitude(tick))
+            return self._hold(tick, "aborted_unsafe")
+        if not sup.tip_threat(tick.t, ahead, motion, tick.obstacles):
+            return None
+        sup.stats.threats += 1
+        if self.case == "intraop" and self.pending is None:
+            self._replan(tick, (0.0, 0.0, 0.0))
+        if self.pending is None:
+            # waiting helps only if a threatening obstacle moves: past static ones there is no way on
+            threats = sup.threatening(tick.t, ahead, motion, tick.obstacles)
+            amp = self._amplitude(tick)
+            if len(threats) and not np.any(amp[threats] > 0.0):
+                names = ", ".join(str(int(k)) for k in threats)
+                sup.stats.abort_reason = (f"no safe way on past static obstacle {names}"
+                                          + (" (no replan found)" if self.case == "intraop" else
+                                             " (the plan runs into it)") + ": waiting cannot clear it")
+                return self._hold(tick, "aborted_unsafe")
+            sup.pause(tick.t)
+            self.sigma_paused = sigma
+            return self._hold(tick, None)
+        return None
+
+    def _amplitude(self, tick: Tick) -> np.ndarray:
+        """(K,) how far each obstacle can move from its centre of oscillation, as the robot knows it (zeros:
+        static), whether or not the plans are motion-aware."""
+        b = self.world.motion_bounds(tick.t) if self.world is not None else None
+        return np.asarray(b[1], float) if b is not None else np.zeros(len(tick.obstacles))
+
+    def _paused(self, tick: Tick) -> Command:
+        """Hold still; every retry period look again (Case II: replan); resume or, after the limit, abort."""
+        sup = self.supervisor
+        if sup.pause_expired(tick.t):
+            sup.resume(tick.t)
+            sup.stats.abort_reason = f"paused for {sup.p.pause_limit_s:g} s without a safe way on"
+            return self._hold(tick, "aborted_unsafe")
+        every = max(1, int(round(sup.p.retry_every_s / self.dt)))
+        if (tick.index - int(round(sup.paused_since / self.dt))) % every == 0:
+            motion = self._motion(tick.t)
+            if sup.shaft_threat(tick.t, motion, tick.obstacles):
+                sup.stats.abort_reason = sup.shaft_threat_reason(tick.t, motion, tick.obstacles,
+                                                                 self._amplitude(tick))
+                return self._hold(tick, "aborted_unsafe")
+            if self.case == "intraop":
+                if self.pending is None:
+                    self._replan(tick, (0.0, 0.0, 0.0))
+                if self.pending is not None:
+                    sup.resume(tick.t)  # the fresh plan takes over at the hand-over tick
+            elif not sup.tip_threat(tick.t, self._ahead(tick, self.sigma_paused), motion, tick.obstacles):
+                sup.resume(tick.t)
+                self.t0 = tick.t - self.sigma_paused / self.v_d  # the same plan, from where it stopped
+        return self._hold(tick, None, self.sigma_paused)
+
+    # -- the commander -------------------------------------------------------------------------
+
+    def command(self, tick: Tick) -> Command:
+        q = tick.tip
+        if tick.k is not None:  # [sensing] estimate_k: the law and the replans use the estimate
+            self.k = tick.k
+        if self.pending is not None and tick.index >= self.pending[0]:
+            _, self.trajectory, self.reference = self.pending
+            self.sampler = ArcSampler(self.reference)
+            self.t0 = tick.t
+            self.pending = None
+            self.stats.replan_t.append(tick.t)
+            self.trajectories.append((tick.t, self.trajectory))
+        # Case II knows where the target is now; Case I only its plan, which ends at the original target
+        if self.case == "preop":
+            if tick.tip[0] >= self.sampler.end_p[0]:
+                return self._hold(tick, "trajectory_end")
+        elif tick.tip[0] >= tick.target[0]:
+            return self._hold(tick, "target_depth")
+        sup = self.supervisor
+        if sup is not None:
+            sup.record(q)
+            if sup.paused_since is not None:
+                return self._paused(tick)
+        sigma = self.v_d * (tick.t - self.t0)
+        if self.case == "preop" and sigma > self.reference.total_length + 2.0:
+            return self._hold(tick, "trajectory_end")
+        if sup is not None and tick.index % sup.p.check_every_ticks == 0:
+            verdict = self._supervise(tick, sigma)
+            if verdict is not None:
+                return verdict
+        # v = N(q)(u_d + e_u) on floats: chained.track is chained.control on components (tests/test_fast.py)
+        (vx, wy, wz), p = chained.track(q, self.sampler, tick.t, self.t0, self.v_d, self.ctrl.gains, self.k)
+        if not (math.isfinite(vx) and math.isfinite(wy) and math.isfinite(wz)):
+            return self._hold(tick, "controller_singular")
+        if self.case == "intraop" and self.pending is None and tick.target[0] - q[0] > self.ctrl.replan.stop_replan_mm:
+            due = tick.joints[0] >= self.next_replan_mm
+            if not due and self.ctrl.replan.replan_deviation_mm > 0:  # event trigger, e.g. after a disturbance
+                due = math.dist(p, q[:3].tolist()) > self.ctrl.replan.replan_deviation_mm
+            if due:
+                self.next_replan_mm = tick.joints[0] + self.params.replan_interval_mm
+                self._replan(tick, (max(vx, 0.0), wy, wz))
+        vx = min(max(vx, 0.0), self.limits.cannula_rate_mm_s)  # the needle only moves forward
+        # commanded offsets for the next tick, capped at delta_cap
+        d_next = (self.d_cmd[0] + wy * self.dt, self.d_cmd[1] + wz * self.dt)
+        mag = math.hypot(*d_next)
+        if mag > self.ctrl.delta_cap_mm:
+            d_next = (d_next[0] * self.ctrl.delta_cap_mm / mag, d_next[1] * self.ctrl.delta_cap_mm / mag)
+        d_next = slew_offsets(self.d_cmd, d_next, self.limits.stylet_rate_mm_s * self.dt)
+        q_ref, qd_ref = self._joint_reference(self.s_ref, self.d_cmd, self.s_ref + vx * self.dt, d_next)
+        self.s_ref += vx * self.dt
+        self.d_cmd = d_next
+        return Command(q_ref, qd_ref, np.array(p))
+
+    # -- what the tracker adds to the run's summary and log -----------------------------------------
+
+    def report(self, log: dict[str, np.ndarray]) -> dict[str, Any]:
+        """The closed-loop fields of ``summary.json`` (and the preoperative plan's, if any)."""
+        out = closed_loop_summary(log, self.stats, self.ctrl.gains)
+        if self.supervisor is not None:
+            out["supervisor"] = self.supervisor.stats.to_json(now=float(log["t"][-1]),
+                                                              paused_since=self.supervisor.paused_since)
+        if self.plan is not None:
+            out["preop_plan"] = preop_plan_summary(self.plan)
+        return out
+
+    def log_arrays(self) -> dict[str, np.ndarray]:
+        """``replan_t``: switch times of successful replans [s]; ``replan_failed_t``: times of the ticks
+        whose replan found no trajectory (the last valid one was kept) [s]."""
+        return {"replan_t": np.array(self.stats.replan_t, dtype=float),
+                "replan_failed_t": np.array(self.stats.failure_t, dtype=float)}
+
+    def _theta_of(self, d: tuple[float, float], theta_prev: float) -> float:
+        return continuous_theta(d, theta_prev, self.ctrl.theta_hold_mm)
+
+    def _joint_reference(self, s0: float, d0: tuple[float, float], s1: float, d1: tuple[float, float]) -> tuple:
+        th0 = self.theta_ref
+        th1 = self._theta_of(d1, th0)
+        self.theta_ref = th1
+        dl0, dl1 = math.hypot(*d0), math.hypot(*d1)
+        q_ref = np.array([s0, dl0, th0])
+        qd_ref = np.array([(s1 - s0) / self.dt, (dl1 - dl0) / self.dt, (th1 - th0) / self.dt])
+        return q_ref, qd_ref
+
+    def _hold(self, tick: Tick, reason: str | None, sigma: float | None = None) -> Command:
+        """Hold the joints where they are commanded; ``reason`` stops the run (None: a pause)."""
+        q_ref = np.array([self.s_ref, math.hypot(*self.d_cmd), self.theta_ref])
+        sigma = self.v_d * (tick.t - self.t0) if sigma is None else sigma
+        return Command(q_ref, np.zeros(3), np.array(self.sampler.sample(sigma)[0]), stop=reason)
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"mean": math.nan, "std": math.nan, "max": math.nan, "median": math.nan, "p99": math.nan}
+    return {"mean": float(x.mean()), "std": float(x.std()), "max": float(x.max()),
+            "median": float(np.median(x)), "p99": float(np.percentile(x, 99))}
+
+
+def _reasons(stats: ReplanStats) -> dict[str, Any]:
+    """{reason: count} of the failed replans: the planner's stated reason (a plugin over its time budget),
+    else the status (``failed_check``: refused by the independent clearance check, with the first reason)."""
+    out: dict[str, Any] = dict(Counter(stats.failure_reasons))
+    if stats.check_rejections:
+        out["first_check_rejection"] = {"t_s": stats.check_rejections[0][0], "reason": stats.check_rejections[0][1]}
+    return out
+
+
+def closed_loop_summary(log: dict[str, np.ndarray], stats: ReplanStats,
+                        gains: ChainedGains | None) -> dict[str, Any]:
+    """The closed-loop fields of ``summary.json`` (names documented in README); ``gains`` None (another
+    controller than the chained-form law) leaves out ``controller_gains``."""
+    err = np.linalg.norm(log["tip"][:, :3] - log["desired"], axis=1)
+    joints, ref = log["joints"], log["joints_ref"]
+    rms = np.sqrt(np.nanmean((ref - joints) ** 2, axis=0)) if len(joints) else np.full(3, np.nan)
+    rt = np.array(stats.times_ms)
+    return {
+        "tracking_error_mm": _stats(err),
+        "replans": len(stats.replan_t),
+        "replan_failures": stats.failures,
+        "replan_failure_reasons": _reasons(stats),
+        "replan_ms": ({"median": float(np.median(rt)), "p95": float(np.percentile(rt, 95)), "max": float(rt.max())}
+                      if rt.size else {"median": None, "p95": None, "max": None}),
+        "stylet_rotation_total_deg": float(np.degrees(np.abs(np.diff(joints[:, 2])).sum())),
+        "stylet_translation_travel_mm": float(np.abs(np.diff(joints[:, 1])).sum()),
+        "joint_tracking_rms": {name: float(v) for name, v in zip(JOINT_NAMES, rms, strict=True)},
+        "joint_tracking_rms_units": {"cannula_translation": "mm", "stylet_translation": "mm",
+                                     "stylet_rotation": "rad"},
+        **({} if gains is None else {"controller_gains": gains.to_dict()}),
+    }
+
+
+def continuous_theta(d: tuple[float, float], theta_prev: float, hold_mm: float) -> float:
+    """Stylet angle θ = atan2(δ_off, δ_in) [rad] of the offsets ``d`` [mm], unwrapped to be continuous with
+    ``theta_prev``; held at ``theta_prev`` while |d| < ``hold_mm`` (θ is undefined at δ = 0)."""
+    if math.hypot(d[0], d[1]) < hold_mm:
+        return theta_prev
+    th = math.atan2(d[1], d[0])
+    return th + 2.0 * math.pi * round((theta_prev - th) / (2.0 * math.pi))
+
+
+def slew_offsets(d0: tuple[float, float], d1: tuple[float, float], max_step: float) -> tuple[float, float]:
+    """The commanded offsets ``d1`` with the stylet extension |d| changed by at most ``max_step`` [mm]
+    from ``d0`` (the stylet translation's rate limit times the tick); the direction is kept."""
+    m0, m1 = math.hypot(*d0), math.hypot(*d1)
+    if abs(m1 - m0) <= max_step:
+        return d1
+    target = m0 + math.copysign(max_step, m1 - m0)
+    if m1 > 0.0:
+        return (d1[0] * target / m1, d1[1] * target / m1)
+    return (d0[0] * target / m0, d0[1] * target / m0)
+
+
+class AbortBeforeInsertion:
+    """Commander of a run whose preoperative plan found no safe trajectory: it stops at once,
+    ``aborted_unsafe``, with the reason and the plan in the summary."""
+
+    def __init__(self, plan: PlanResult, reason: str, gains: ChainedGains) -> None:
+        self.plan, self.reason, self.gains = plan, reason, gains
+        self.trajectories: list[tuple[float, Trajectory]] = []
+        self.stats = ReplanStats()
+
+    def command(self, tick: Tick) -> Command:
+        return Command(np.zeros(3), np.zeros(3), None, stop="aborted_unsafe")
+
+    def report(self, log: dict[str, np.ndarray]) -> dict[str, Any]:
+        return {**closed_loop_summary(log, ReplanStats(), self.gains), "preop_plan": preop_plan_summary(self.plan),
+                "supervisor": {**SupervisorStats().to_json(), "abort_reason": self.reason}}
+
+
+def preop_plan_summary(plan: PlanResult) -> dict[str, Any]:
+    """``summary.json`` ``preop_plan``: status, time, whether motion-aware, valid trees, best nodes and cost."""
+    best = plan.best_trajectory
+    return {"status": plan.status.value, "time_s": plan.time_s, "motion_aware": plan.info.get("motion_aware", False),
+            "valid_trees": sum(t.valid for t in plan.trajectories),
+            "nodes": best.nodes if best is not None else None, "cost": best.cost if best is not None else None}
+
+
+def trajectories_json(tracker: ChainedTracker) -> dict[str, Any]:
+    """``trajectories.json``: every tracked trajectory with its switch time, and the preoperative candidates."""
+    plan = tracker.plan
+    return {"tracked": [{"t_switch": t, **traj.to_json()} for t, traj in tracker.trajectories],
+            "preop_candidates": [tr.to_json() for tr in plan.trajectories if tr.valid] if plan is not None else []}

@@ -1,0 +1,7 @@
+"""``python -m ccs_mj.experiments.sweep SWEEP ...``: the sweep command without the main CLI."""
+
+import sys
+
+from ccs_mj.experiments.sweep.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Planners from other libraries behind the planning protocol (OMPL)."""

@@ -1,0 +1,219 @@
+"""The safety supervisor of the closed loop: look ahead, pause the insertion, abort.
+
+Units: mm, s; world frame W. It works on what the robot knows: the tip states the tracker is given
+and the obstacle motion model the planner is given (:mod:`ccs_mj.sensing.world_model`), never on the
+simulator's truth (which only judges the run afterwards, :mod:`ccs_mj.world.clearance`).
+
+Every ``check_every_ticks`` ticks it predicts, under the obstacles' known motion
+(:meth:`~ccs_mj.planning.motion.ObstacleMotion.gaps`: the exact worst case over each time window):
+
+* the **tip** along the trajectory being tracked for the next ``horizon_mm`` of path, each point at
+  the time the tracker reaches it (± ``slack_s``);
+* the **shaft** (the tip's past positions, one point per ``spacing_mm``) over the same horizon.
+
+A predicted gap below ``margin_mm`` ahead of the tip is a threat the robot can avoid: the tracker
+replans (Case II) and, if no safe plan is found, **pauses** (cannula and stylet hold) until the
+path ahead is safe again or a fresh plan is found — but only if a threatening obstacle moves
+(:meth:`SafetySupervisor.threatening`): past static obstacles waiting cannot clear the way and the
+run ends ``aborted_unsafe`` at once. If a pause lasts ``pause_limit_s`` the run ends
+``aborted_unsafe``. A threat to the shaft cannot be avoided by waiting: the run ends
+``aborted_unsafe`` at once, before the obstacle reaches the needle (the reason says whether a moving
+obstacle is predicted to reach it or the shaft is already within the margin of a static one). An
+aborted needle is then pulled out (:mod:`ccs_mj.safety.supervised`, :mod:`ccs_mj.sim.procedure`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numba
+import numpy as np
+
+from ccs_mj.planning.motion import ObstacleMotion
+from ccs_mj.world.clearance import row_norms
+
+_CLEAR_EPS_MM = 1e-9  # the early-out's bound must beat this (the exact gaps' round-off is ~1e-12 mm)
+
+
+@dataclass(frozen=True)
+class SupervisorParams:
+    """``[controller]`` keys of the supervisor (``supervisor`` = false turns it off)."""
+
+    enabled: bool = True
+    horizon_mm: float = 5.0  # look-ahead along the tracked path [mm]
+    margin_mm: float = 0.25  # a predicted surface gap below this is a threat [mm]
+    slack_s: float = 0.5  # timing slack of the predicted tip [s]
+    check_every_ticks: int = 5
+    pause_limit_s: float = 30.0  # a pause longer than this aborts the run [s]
+    retry_every_s: float = 0.5  # while paused: re-check / replan this often [s]
+    spacing_mm: float = 0.5  # shaft points kept every this much travel [mm]
+
+
+@dataclass
+class SupervisorStats:
+    pauses: int = 0
+    pause_time_s: float = 0.0
+    retractions: int = 0
+    threats: int = 0  # predicted threats ahead of the tip (each may be solved by a replan)
+    abort_reason: str | None = None
+    pause_t: list[float] = field(default_factory=list)
+
+    def to_json(self, now: float | None = None, paused_since: float | None = None) -> dict[str, Any]:
+        """The summary's ``supervisor`` table; a pause still running at ``now`` counts up to ``now``."""
+        pause = self.pause_time_s + (now - paused_since if now is not None and paused_since is not None else 0.0)
+        return {"pauses": self.pauses, "pause_time_s": pause, "retractions": self.retractions,
+                "threats": self.threats, "abort_reason": self.abort_reason}
+
+
+class SafetySupervisor:
+    """Predicts threats to the tip and the shaft; the tracker acts on its verdicts."""
+
+    def __init__(self, params: SupervisorParams, radius: np.ndarray, needle_radius: float, v_d: float,
+                 reach: np.ndarray, p0: np.ndarray) -> None:
+        """``radius`` (K,) obstacle radii, ``reach`` (K,) radius + amplitude, ``p0`` (K, 3) centres of
+        oscillation [mm]: shaft points farther than reach + margin from every p0 are never at risk."""
+        self.p = params
+        self.required = np.asarray(radius, float) + needle_radius + params.margin_mm
+        self.v_d = v_d
+        self.p0 = np.asarray(p0, float).reshape(-1, 3)
+        self.reach = np.asarray(reach, float) + needle_radius + params.margin_mm + params.spacing_mm
+        self._shaft: list[np.ndarray] = []  # shaft points that can ever be at risk
+        self._shaft_arr: np.ndarray | None = None  # the same, stacked (rebuilt when a point is added)
+        self._last: list[float] | None = None  # the last kept tip position, as floats
+        self.stats = SupervisorStats()
+        self.paused_since: float | None = None
+
+    def record(self, tip: np.ndarray) -> None:
+        """Keep the tip position as shaft when it travelled ``spacing_mm`` (tip from the tick)."""
+        pl = np.asarray(tip, float)[:3].tolist()
+        if self._last is not None and math.dist(pl, self._last) < self.p.spacing_mm:
+            return
+        self._last = pl
+        p = np.array(pl)
+        if len(self.p0) and (row_norms(self.p0 - p) <= self.reach).any():
+            self._shaft.append(p)
+            self._shaft_arr = None
+
+    def _shaft_points(self) -> np.ndarray:
+        """The recorded shaft points (n, 3), stacked once per added point."""
+        if self._shaft_arr is None:
+            self._shaft_arr = np.array(self._shaft).reshape(-1, 3)
+        return self._shaft_arr
+
+    def clear(self, ahead: np.ndarray, p0: np.ndarray, amplitude: np.ndarray) -> bool:
+        """True when no obstacle can come within its required distance of the points ``ahead`` (n, 3)
+        or of the recorded shaft, wherever it is in its range of motion (its centre within
+        ``amplitude`` (K,) of ``p0`` (K, 3); static obstacles: their centres and zero amplitude).
+
+        A lower bound of every gap :meth:`tip_threat` and :meth:`shaft_threat` compute, whatever the
+        motion model's time windows (|point − centre| ≥ |point − p0| − A), so when it holds neither can
+        find a threat: the look-ahead's cheap early-out. The bound must exceed 1e-9 mm, far above the
+        round-off of the exact gaps, so that it never disagrees with them.
+        """
+        if not len(self.required):
+            return True
+        shaft = self._shaft_points()
+        if not len(ahead) and not len(shaft):
+            return True
+        return _clear(np.ascontiguousarray(ahead, float), shaft, np.ascontiguousarray(p0, float),
+                      np.ascontiguousarray(amplitude, float), self.required, _CLEAR_EPS_MM)
+
+    def _gaps(self, motion: ObstacleMotion | None, centers: np.ndarray, pts: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> np.ndarray:
+        if motion is None:  # static obstacles: where they are now
+            return row_norms(pts[:, None, :] - centers[None]) - self.required
+        return motion.gaps(pts, lo, hi, self.required)
+
+    def tip_threat(self, t: float, ahead: np.ndarray, motion: ObstacleMotion | None, centers: np.ndarray) -> bool:
+        """Is a point ``ahead`` (n, 3) of the tip, reached at t + s/v_d, predicted too close?"""
+        if not len(self.required) or not len(ahead):
+            return False
+        s = np.concatenate([[0.0], np.cumsum(row_norms(np.diff(ahead, axis=0)))])
+        lo = np.maximum(t + s / self.v_d - self.p.slack_s, t)
+        hi = t + s / self.v_d + self.p.slack_s
+        return bool(self._gaps(motion, centers, ahead, lo, hi).min() < 0.0)
+
+    def shaft_threat(self, t: float, motion: ObstacleMotion | None, centers: np.ndarray) -> bool:
+        """Is a recorded shaft point predicted too close within the horizon's time?"""
+        if not self._shaft or not len(self.required):
+            return False
+        pts = self._shaft_points()
+        lo = np.full(len(pts), t)
+        hi = lo + self.p.horizon_mm / self.v_d
+        return bool(self._gaps(motion, centers, pts, lo, hi).min() < -self.p.margin_mm)
+
+    def clear_points(self, pts: np.ndarray, p0: np.ndarray, amplitude: np.ndarray) -> bool:
+        """:meth:`clear` for the points ``pts`` (n, 3) alone (not the recorded shaft): e.g. the part of
+        the needle still inside during a retraction."""
+        if not len(self.required) or not len(pts):
+            return True
+        return _clear(np.ascontiguousarray(pts, float), np.zeros((0, 3)), np.ascontiguousarray(p0, float),
+                      np.ascontiguousarray(amplitude, float), self.required, _CLEAR_EPS_MM)
+
+    def points_threat(self, t: float, pts: np.ndarray, motion: ObstacleMotion | None, centers: np.ndarray,
+                      until: np.ndarray | None = None) -> bool:
+        """:meth:`shaft_threat` for the points ``pts`` (n, 3) alone, each watched from ``t`` until ``until``
+        (n,) [s] (default: the horizon's time)."""
+        if not len(self.required) or not len(pts):
+            return False
+        lo = np.full(len(pts), t)
+        hi = lo + self.p.horizon_mm / self.v_d if until is None else np.maximum(np.asarray(until, float), t)
+        return bool(self._gaps(motion, centers, np.asarray(pts, float), lo, hi).min() < -self.p.margin_mm)
+
+    def shaft_threat_reason(self, t: float, motion: ObstacleMotion | None, centers: np.ndarray,
+                            amplitude: np.ndarray) -> str:
+        """Why :meth:`shaft_threat` holds, in words true to the situation: which obstacle, and whether it
+        moves (``amplitude`` (K,) of the robot's motion model, zeros for static obstacles) or is static
+        and the shaft is already within the margin of it (e.g. the tip pushed there by a disturbance)."""
+        pts = self._shaft_points()
+        lo = np.full(len(pts), t)
+        gaps = self._gaps(motion, centers, pts, lo, lo + self.p.horizon_mm / self.v_d).min(axis=0)
+        k = int(np.argmin(gaps))
+        if np.asarray(amplitude, float).reshape(-1)[k] > 0.0:
+            return f"moving obstacle {k} is predicted to reach the inserted shaft"
+        now = float((row_norms(pts - np.asarray(centers, float)[k]) - self.required[k] + self.p.margin_mm).min())
+        where = "inside" if now < 0.0 else f"{now:.2f} mm from"
+        return f"the inserted shaft is {where} static obstacle {k} (within its margin)"
+
+    def threatening(self, t: float, ahead: np.ndarray, motion: ObstacleMotion | None,
+                    centers: np.ndarray) -> np.ndarray:
+        """Indices of the obstacles predicted too close to the points ``ahead`` (as :meth:`tip_threat`)."""
+        if not len(self.required) or not len(ahead):
+            return np.zeros(0, int)
+        s = np.concatenate([[0.0], np.cumsum(row_norms(np.diff(ahead, axis=0)))])
+        lo = np.maximum(t + s / self.v_d - self.p.slack_s, t)
+        hi = t + s / self.v_d + self.p.slack_s
+        return np.flatnonzero(self._gaps(motion, centers, ahead, lo, hi).min(axis=0) < 0.0)
+
+    # -- pauses ----------------------------------------------------------------------------
+
+    def pause(self, t: float) -> None:
+        if self.paused_since is None:
+            self.paused_since = t
+            self.stats.pauses += 1
+            self.stats.pause_t.append(t)
+
+    def resume(self, t: float) -> None:
+        if self.paused_since is not None:
+            self.stats.pause_time_s += t - self.paused_since
+            self.paused_since = None
+
+    def pause_expired(self, t: float) -> bool:
+        return self.paused_since is not None and t - self.paused_since >= self.p.pause_limit_s
+
+
+@numba.njit(cache=True, nogil=True)
+def _clear(ahead: np.ndarray, shaft: np.ndarray, p0: np.ndarray, amplitude: np.ndarray, required: np.ndarray,
+           eps: float) -> bool:
+    """min over the points (ahead, then shaft) of |point − p0_k| − A_k − required_k > eps for every k."""
+    for k in range(p0.shape[0]):
+        best = math.inf
+        for pts in (ahead, shaft):
+            for i in range(pts.shape[0]):
+                dx, dy, dz = pts[i, 0] - p0[k, 0], pts[i, 1] - p0[k, 1], pts[i, 2] - p0[k, 2]
+                best = min(best, dx * dx + dy * dy + dz * dz)
+        if not math.sqrt(best) - amplitude[k] - required[k] > eps:
+            return False
+    return True

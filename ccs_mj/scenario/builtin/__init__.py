@@ -1,0 +1,1 @@
+"""The built-in scenario files (``ccs-mj scenarios``), loaded by name."""

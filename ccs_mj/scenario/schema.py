@@ -1,0 +1,705 @@
+"""Scenarios: TOML files describing the needle, the tissue scene and the run.
+
+A scenario is loaded by name (``paper`` → ``ccs_mj/scenario/builtin/paper.toml``) or by path.
+Every value is validated on load; a bad file raises :class:`ScenarioError` whose message
+names the file, the key and the fix. Units: mm, s, degrees where the key says ``_deg``.
+
+Sections (all optional; omitted ones take the defaults of ``paper.toml``'s dataclasses):
+``[needle] [entry] [workspace] [[targets]] [[obstacles]] [disturbance] [planner]
+[controller] [joints] [tissue] [sim] [sensing] [procedure]`` (``[procedure]``: dwell at the target and
+retraction, :mod:`ccs_mj.sim.procedure`). ``[planner] class`` and ``[controller] class`` (with their
+``options``) name a user's planner or controller by import path (``docs/plugins.md``); loading a
+scenario checks their syntax only: the code runs only with the user's consent (:mod:`ccs_mj.app.plugins`).
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.resources
+import math
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
+from dataclasses import replace as _dc_replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccs_mj.commanders.open_loop import ProgramStep
+from ccs_mj.commanders.tracker import TrackerParams
+from ccs_mj.controllers.pd import JOINT_NAMES, PDGains
+from ccs_mj.core.errors import ScenarioError
+from ccs_mj.needle.tissue import TissueParams
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.scenario import overrides as keys
+from ccs_mj.sensing.sensing import SensingParams
+from ccs_mj.sim.procedure import ProcedureParams
+from ccs_mj.world.environment import MAX_DIRECTIONS, Disturbance, Motion, direction_count
+
+__all__ = ["Disturbance", "Entry", "Motion", "Needle", "Obstacle", "PluginSpec", "Plugins", "ProgramStep", "Scenario",
+           "ScenarioError", "Sim", "Target", "Workspace", "builtin_scenarios", "builtin_text", "from_dict", "load",
+           "merge", "replace", "resolve", "with_settings"]
+
+
+# --- value objects ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Needle:
+    k: float = 3.0e-3  # steering coefficient [mm^-2], Table 1
+    delta_min: float = 0.5  # minimal stylet offset used by the planner [mm] (rho_min = k*delta_min)
+    delta_max: float = 6.67  # maximal stylet offset used by the planner [mm] (rho_max = k*delta_max)
+    diameter: float = 0.432  # needle diameter [mm] (paper §5.3)
+    speed: float = 1.0  # desired insertion velocity v_d [mm/s], Table 1
+
+    @property
+    def rho_min(self) -> float:
+        return self.k * self.delta_min
+
+    @property
+    def rho_max(self) -> float:
+        return self.k * self.delta_max
+
+
+@dataclass(frozen=True)
+class Entry:
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [mm]
+    angles_deg: tuple[float, float] = (0.0, 0.0)  # (beta0, gamma0) [deg]
+
+    @property
+    def beta(self) -> float:
+        return math.radians(self.angles_deg[0])
+
+    @property
+    def gamma(self) -> float:
+        return math.radians(self.angles_deg[1])
+
+
+@dataclass(frozen=True)
+class Workspace:
+    min: tuple[float, float, float] = (0.0, -100.0, -100.0)  # [mm]
+    max: tuple[float, float, float] = (200.0, 100.0, 100.0)  # [mm]
+
+    def contains(self, p: np.ndarray, margin: float = 0.0) -> bool:
+        p = np.asarray(p, float)
+        return bool(np.all(p >= np.add(self.min, margin)) and np.all(p <= np.subtract(self.max, margin)))
+
+
+@dataclass(frozen=True)
+class Target:
+    position: tuple[float, float, float]  # initial position [mm]
+    tolerance: float = 1.0  # goal tolerance [mm]
+    motion: Motion = Motion()
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    center: tuple[float, float, float]  # initial centre [mm]
+    radius: float  # [mm]
+    motion: Motion = Motion()
+
+
+@dataclass(frozen=True)
+class Sim:
+    physics_dt: float = 0.001  # [s]
+    control_dt: float = 0.01  # [s], a whole number of physics steps
+    max_time: float = 400.0  # [s], hard stop
+    program: tuple[ProgramStep, ...] = ()  # optional piecewise-constant open-loop program
+
+    @property
+    def steps_per_tick(self) -> int:
+        return int(round(self.control_dt / self.physics_dt))
+
+
+@dataclass(frozen=True)
+class PluginSpec:
+    """A user's planner or controller named by import path: ``[planner] class = "mypkg.mod:MyPlanner"``.
+
+    ``path`` is ``"module.path:Attr"`` (importable on ``sys.path``) or ``"file.py:Attr"`` (a file,
+    relative to ``base_dir``, the scenario file's folder, then to the working directory); ``key`` is
+    the scenario key that named it (``planner.class``); ``options`` are keyword arguments of the
+    constructor (``[planner.options]``). Resolved and checked by :mod:`ccs_mj.app.plugins`.
+    """
+
+    key: str
+    path: str
+    options: dict = field(default_factory=dict)
+    base_dir: str | None = None
+
+
+@dataclass(frozen=True)
+class Plugins:
+    """The scenario's ``[planner] class`` and ``[controller] class`` (None: the built-ins)."""
+
+    planner: PluginSpec | None = None
+    controller: PluginSpec | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: str  # file the scenario came from
+    needle: Needle = Needle()
+    entry: Entry = Entry()
+    workspace: Workspace = Workspace()
+    targets: tuple[Target, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()
+    disturbance: Disturbance = Disturbance()
+    sim: Sim = Sim()
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    controller: TrackerParams = field(default_factory=TrackerParams)
+    joints: PDGains = field(default_factory=PDGains)
+    tissue: TissueParams = field(default_factory=TissueParams)
+    sensing: SensingParams = field(default_factory=SensingParams)
+    plugins: Plugins = Plugins()
+    procedure: ProcedureParams = field(default_factory=ProcedureParams)
+    raw: dict = field(default_factory=dict, compare=False, repr=False)
+    base_dir: str | None = field(default=None, compare=False, repr=False)  # where plugin files are looked up
+
+    def target(self, index: int) -> Target:
+        """Target by 1-based index (the CLI's ``--target I``)."""
+        if not 1 <= index <= len(self.targets):
+            raise ScenarioError(
+                f"{self.source}: --target {index} does not exist; this scenario has "
+                f"{len(self.targets)} target(s): use 1..{len(self.targets)}"
+            )
+        return self.targets[index - 1]
+
+    def with_sim(self, **kw: Any) -> Scenario:
+        return _dc_replace(self, sim=_dc_replace(self.sim, **kw))
+
+    def with_overrides(self, overrides: dict[str, Any], where: str | None = None) -> Scenario:
+        """A copy with dotted keys of the TOML document set (``{"needle.k": 2e-3, "sim.max_time": 60}``),
+        validated exactly as a file would be (:func:`from_dict` on the edited raw document): the way to
+        edit a scenario in code. ``dataclasses.replace`` on the value objects is not validated.
+
+        The grammar and the checks are :mod:`ccs_mj.scenario.overrides`' (those of ``--set`` and sweep files): a
+        ScenarioError names the key and suggests the right one; ``where`` starts its message (default:
+        the scenario's file)."""
+        source = f"{self.source} (edited in code)" if where is None else f"{self.source} (with {where})"
+
+        def build(raw: dict) -> Scenario:
+            return from_dict(raw, source=source, name=self.name, base_dir=self.base_dir)
+
+        _, sc = keys.apply_checked(self.raw, overrides, build, self.name,
+                                   f"{self.source}: override" if where is None else f"{where}:")
+        return sc
+
+
+def with_settings(sc: Scenario, settings: Sequence[str] | None, option: str = "--set") -> Scenario:
+    """``sc`` with the command line's ``KEY=VALUE`` settings (``--set needle.k=2.5e-3``) applied and
+    validated (:meth:`Scenario.with_overrides`); ``sc`` itself when there are none."""
+    over = keys.parse_assignments(settings, option)
+    return sc.with_overrides(over, where=option) if over else sc
+
+
+def replace(sc: Scenario, **overrides: Any) -> Scenario:
+    """``replace(sc, **{"needle.k": 2e-3})``: :meth:`Scenario.with_overrides` as a function (validated,
+    unlike :func:`dataclasses.replace`)."""
+    return sc.with_overrides(overrides)
+
+
+# --- parsing helpers ----------------------------------------------------------------
+
+
+class _Ctx:
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, key: str, msg: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: [{key}] {msg}")
+
+
+# Sane ranges of the scenario's own keys (README "Scenario keys"); values outside are typos or unit
+# mistakes that would overflow later (a tick count from max_time = 1e308, a sample count, ...).
+COORD_MAX = 1e5  # |any coordinate| [mm]
+RANGES: dict[str, tuple[float, float]] = {
+    "needle.k": (0.0, 1.0), "needle.delta_min": (0.0, 100.0), "needle.delta_max": (0.0, 100.0),
+    "needle.diameter": (0.0, 20.0), "needle.speed": (0.0, 100.0),
+    "target.tolerance": (0.0, 100.0), "motion.amplitude": (0.0, 1e3), "motion.period": (0.0, 1e6),
+    "obstacle.radius": (0.0, 1e4), "disturbance.depths": (0.0, COORD_MAX), "disturbance.magnitude": (0.0, 1e3),
+    "sim.physics_dt": (1e-6, 0.1), "sim.control_dt": (1e-6, 10.0), "sim.max_time": (0.0, 1e6),
+    "program.until_mm": (0.0, COORD_MAX), "program.delta": (0.0, 100.0), "program.theta_deg": (-1e5, 1e5),
+}
+
+
+def _num(ctx: _Ctx, key: str, v: Any, *, lo: float | None = None, lo_open: bool = False,
+         hi: float | None = COORD_MAX) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ctx.fail(key, f"must be a number, got {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ctx.fail(key, f"must be finite, got {v!r}")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise ctx.fail(key, f"must be {'>' if lo_open else '>='} {lo}, got {v!r}")
+    if hi is not None and abs(v) > hi:
+        raise ctx.fail(key, f"must be <= {hi:g} in magnitude (its sane range), got {v!r}")
+    return v
+
+
+def _rng(ctx: _Ctx, key: str, v: Any, range_key: str, *, lo_open: bool = False) -> float:
+    lo, hi = RANGES[range_key]
+    return _num(ctx, key, v, lo=lo, lo_open=lo_open, hi=hi)
+
+
+def _vec(ctx: _Ctx, key: str, v: Any, n: int) -> tuple[float, ...]:
+    if not isinstance(v, list | tuple) or len(v) != n:
+        raise ctx.fail(key, f"must be a list of {n} numbers, got {v!r}")
+    return tuple(_num(ctx, key, x) for x in v)
+
+
+def _table(ctx: _Ctx, key: str, d: Any, allowed: set[str]) -> dict:
+    if not isinstance(d, dict):
+        raise ctx.fail(key, f"must be a table, got {type(d).__name__}")
+    unknown = set(d) - allowed
+    if unknown:
+        bad = sorted(unknown)[0]
+        hint = _closest(bad, allowed)
+        raise ctx.fail(f"{key}.{bad}", "unknown key" + (f"; did you mean '{hint}'?" if hint else "")
+                       + f" (allowed: {', '.join(sorted(allowed))})")
+    return d
+
+
+def _closest(word: str, options: set[str]) -> str | None:
+    import difflib
+
+    m = difflib.get_close_matches(word, sorted(options), n=1, cutoff=0.6)
+    return m[0] if m else None
+
+
+def _motion(ctx: _Ctx, key: str, d: Any) -> Motion:
+    d = _table(ctx, key, d, {"amplitude", "period"})
+    amp = _rng(ctx, f"{key}.amplitude", d.get("amplitude", 0.0), "motion.amplitude")
+    per = _rng(ctx, f"{key}.period", d.get("period", 1.0), "motion.period", lo_open=True)
+    return Motion(amp, per)
+
+
+def _delegated(ctx: _Ctx, key: str, d: Any, builder: Callable[[dict], Any],
+               keys: set[str] | None = None) -> Any:
+    if not isinstance(d, dict):
+        raise ctx.fail(key, f"must be a table, got {type(d).__name__}")
+    if keys is not None:
+        _table(ctx, key, d, keys)
+    try:
+        return builder(d)
+    except (ValueError, TypeError) as exc:
+        raise ctx.fail(key, str(exc)) from None
+
+
+# --- the loader ---------------------------------------------------------------------
+
+_SECTIONS = {"name", "description", "needle", "entry", "workspace", "targets", "obstacles", "disturbance",
+             "planner", "controller", "joints", "tissue", "sim", "sensing", "procedure"}
+
+
+def builtin_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    root = importlib.resources.files("ccs_mj.scenario.builtin")
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+MAX_SCENARIO_BYTES = 16 << 20
+"""The largest scenario file read (16 MiB; a scene of 1,000 obstacles is about 100 kB)."""
+MAX_NESTING = 32
+"""The deepest nesting of tables and arrays a scenario may have (the shipped ones nest 3 deep)."""
+
+
+def resolve(name_or_path: str | Path) -> Path:
+    """A built-in scenario name or a path to a TOML file → the file's path."""
+    import stat
+
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        try:
+            mode = p.stat().st_mode
+        except OSError:
+            raise ScenarioError(f"scenario file '{p}' does not exist") from None
+        if not stat.S_ISREG(mode):
+            kind = "a folder" if stat.S_ISDIR(mode) else "a device, pipe or socket"
+            raise ScenarioError(f"scenario file '{p}' is not a regular file ({kind}): give the path of a .toml "
+                                "file")
+        return p
+    root = importlib.resources.files("ccs_mj.scenario.builtin")
+    cand = root / f"{name_or_path}.toml"
+    if not cand.is_file():
+        raise ScenarioError(
+            f"unknown scenario '{name_or_path}': give a path to a .toml file or one of "
+            f"{', '.join(builtin_scenarios())}"
+        )
+    return Path(str(cand))
+
+
+def builtin_text(name: str) -> str:
+    """The TOML text of built-in scenario ``name`` (``ccs-mj scenarios show``); ScenarioError if unknown.
+
+    Reads the file only: nothing in it is validated, imported or run."""
+    names = builtin_scenarios()
+    if name not in names:
+        hint = _closest(str(name), set(names))
+        raise ScenarioError(f"unknown built-in scenario '{name}': " + (f"did you mean '{hint}'? " if hint else "")
+                            + f"the built-in scenarios are {', '.join(names)}")
+    return (importlib.resources.files("ccs_mj.scenario.builtin") / f"{name}.toml").read_text(encoding="utf-8")
+
+
+def load(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario (built-in name or path); a ``base = "..."`` is resolved (:func:`from_dict`)."""
+    path = resolve(name_or_path)
+    return from_dict(_read_document(path), source=str(path), name=path.stem)
+
+
+def _read_document(path: Path) -> dict:
+    """The parsed TOML document of scenario file ``path``; ScenarioError naming the file."""
+    try:
+        with path.open("rb") as f:
+            data = f.read(MAX_SCENARIO_BYTES + 1)
+        if len(data) > MAX_SCENARIO_BYTES:
+            raise ScenarioError(f"{path}: larger than {MAX_SCENARIO_BYTES >> 20} MiB, more than any scenario: is it "
+                                "the right file?")
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason}); a scenario is a "
+                            "TOML file: save it as UTF-8") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror}): check the path and its permissions") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: its tables or arrays nest too deeply to be a scenario (more than "
+                            f"{MAX_NESTING} levels): flatten them") from None
+    return raw
+
+
+# --- base = "...": a scenario that starts from another ------------------------------------------------
+
+MAX_BASE_DEPTH = 8  # bases in a chain (a scenario's base, the base's base, ...)
+_NOT_INHERITED = ("name", "description")  # they describe the base, not the scenario built on it
+
+
+def merge(base: dict, changes: dict) -> dict:
+    """``base`` with ``changes`` laid over it: tables merge key by key (recursively); every other value,
+    a list of tables (``targets``, ``obstacles``, ``sim.program``) included, replaces the base's."""
+    out = copy.deepcopy(base)
+    for k, v in changes.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
+    return out
+
+
+def _base_file(ref: Any, source: str, folder: Path) -> Path:
+    """The file ``base = ref`` names: a path (it ends in .toml or has a /) relative to ``folder``, else a built-in."""
+    if not isinstance(ref, str) or not ref.strip():
+        raise ScenarioError(f"{source}: [base] must be a built-in scenario name (e.g. base = \"paper\") or a path "
+                            f"to a .toml file relative to this file, got {ref!r}")
+    if ref.endswith(".toml") or "/" in ref or "\\" in ref:
+        p = Path(ref).expanduser()
+        p = p if p.is_absolute() else folder / p
+        if not p.is_file():
+            raise ScenarioError(f"{source}: [base] '{ref}' is not a file ({p}); a relative base is looked up in "
+                                "the folder of the file that names it")
+        return p
+    names = builtin_scenarios()
+    if ref not in names:
+        hint = _closest(ref, set(names))
+        raise ScenarioError(f"{source}: [base] '{ref}' is not a built-in scenario" + (f"; did you mean '{hint}'?"
+                            if hint else "") + f" (built-in: {', '.join(names)}; a file is named with its .toml)")
+    return Path(str(importlib.resources.files("ccs_mj.scenario.builtin") / f"{ref}.toml"))
+
+
+def _with_base(raw: dict, source: str, folder: Path, chain: tuple[str, ...]) -> dict:
+    """``raw`` laid over the document its ``base`` names (that one's own base first); ``chain``: the files so far."""
+    path = _base_file(raw["base"], source, folder)
+    key = str(path.resolve())
+    names = [Path(c).name for c in (*chain, key)]
+    if key in chain:
+        raise ScenarioError(f"{source}: [base] '{raw['base']}' makes a cycle ({' -> '.join(names)}): a scenario "
+                            "cannot start from itself; remove one of these base keys")
+    if len(chain) > MAX_BASE_DEPTH:
+        raise ScenarioError(f"{source}: [base] chain {' -> '.join(names)} is deeper than {MAX_BASE_DEPTH} bases: "
+                            "start from a scenario nearer the root (or copy its keys)")
+    parent = _read_document(path)
+    if "base" in parent:
+        parent = _with_base(parent, str(path), path.parent, (*chain, key))
+    parent = {k: v for k, v in parent.items() if k not in _NOT_INHERITED}
+    return merge(parent, {k: v for k, v in raw.items() if k != "base"})
+
+
+def _check_nesting(ctx: _Ctx, raw: Any) -> None:
+    """No table or array nested more than :data:`MAX_NESTING` deep (walked without recursion)."""
+    stack: list[tuple[Any, str, int]] = [(raw, "", 0)]
+    while stack:
+        node, key, depth = stack.pop()
+        if depth > MAX_NESTING:
+            raise ctx.fail(key.split(".")[0] or "top level", f"nests tables or arrays more than {MAX_NESTING} levels "
+                           f"deep (at '{key[:80]}{'...' if len(key) > 80 else ''}'): flatten it")
+        if isinstance(node, dict):
+            stack.extend((v, f"{key}.{k}" if key else str(k), depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{key}[{i}]", depth + 1) for i, v in enumerate(node))
+
+
+def _base_dir(source: str) -> str | None:
+    p = Path(source)
+    return str(p.resolve().parent) if p.is_file() else None
+
+
+PLUGIN_KEYS = {"class", "options"}
+
+
+def _plugin(ctx: _Ctx, section: str, d: dict, base_dir: str | None) -> PluginSpec | None:
+    """``[section] class`` / ``options`` (syntax only: :mod:`ccs_mj.app.plugins` imports and checks it)."""
+    if "class" not in d:
+        if "options" in d:
+            raise ctx.fail(f"{section}.options", f"is given without {section}.class: name the class they are for "
+                           f"(class = \"mypkg.mod:MyClass\") or remove them")
+        return None
+    path = d["class"]
+    if not isinstance(path, str) or path.count(":") != 1 or not all(path.split(":")):
+        raise ctx.fail(f"{section}.class", f"must be \"module.path:Attribute\" or \"file.py:Attribute\" "
+                       f"(e.g. \"mypkg.planners:MyPlanner\"), got {path!r}")
+    opts = d.get("options", {})
+    if not isinstance(opts, dict):
+        raise ctx.fail(f"{section}.options", f"must be a table of keyword arguments for {path}, got {opts!r}")
+    return PluginSpec(f"{section}.class", path, copy.deepcopy(opts), base_dir)
+
+
+def from_dict(raw: dict, source: str = "<dict>", name: str = "scenario",
+              base_dir: str | Path | None = None) -> Scenario:
+    """Validate a parsed TOML document into a :class:`Scenario`.
+
+    ``base = "paper"`` (a built-in name) or ``base = "other.toml"`` (a path relative to the file's folder)
+    starts the document from that scenario: the document's tables are merged over the base's, key by key,
+    and any other value (lists of tables such as ``targets`` and ``obstacles`` too) replaces the base's
+    (:func:`merge`); the base's ``name`` and ``description`` are not inherited. ``.raw`` is the merged
+    document, without ``base``.
+
+    ``base_dir``: where a plugin's ``"file.py:Attr"`` path is looked up first (default: the folder of
+    ``source`` when it is a file)."""
+    ctx = _Ctx(source)
+    base = _base_dir(source) if base_dir is None else str(base_dir)
+    _check_nesting(ctx, raw)
+    if isinstance(raw, dict) and "base" in raw:  # resolved here: .raw is whole (sweeps, scenario.json need no file)
+        here = Path(source).resolve() if Path(source).is_file() else None
+        raw = _with_base(raw, source, here.parent if here else Path.cwd(), (str(here),) if here else ())
+    _table(ctx, "top level", raw, _SECTIONS)
+    name = raw.get("name", name)
+    if not isinstance(name, str) or not name:
+        raise ctx.fail("name", f"must be a non-empty string, got {name!r}: write name = \"...\"")
+    desc = raw.get("description", "")
+    if not isinstance(desc, str):
+        raise ctx.fail("description", f"must be a string, got {desc!r}")
+
+    needle = _parse_needle(ctx, raw)
+    entry = _parse_entry(ctx, raw)
+    ws = _parse_workspace(ctx, raw, entry)
+    targets = _parse_targets(ctx, raw, entry, ws)
+    obstacles = _parse_obstacles(ctx, raw, needle, entry, targets)
+    dist = _parse_disturbance(ctx, raw)
+    sim = _parse_sim(ctx, raw)
+    _check_run_size(ctx, obstacles, targets, sim)
+    pl = _table(ctx, "planner", raw.get("planner", {}), {f.name for f in fields(PlannerParams)} | PLUGIN_KEYS)
+    ct = _table(ctx, "controller", raw.get("controller", {}), TrackerParams.keys() | PLUGIN_KEYS)
+    plugins = Plugins(_plugin(ctx, "planner", pl, base), _plugin(ctx, "controller", ct, base))
+    planner = _delegated(ctx, "planner", {k: v for k, v in pl.items() if k not in PLUGIN_KEYS},
+                         PlannerParams.from_dict)
+    controller = _delegated(ctx, "controller", {k: v for k, v in ct.items() if k not in PLUGIN_KEYS},
+                            TrackerParams.from_dict)
+    jt = raw.get("joints", {})
+    if isinstance(jt, dict):
+        _table(ctx, "joints", jt, set(JOINT_NAMES))
+        for jn, jd in jt.items():
+            if isinstance(jd, dict):
+                _table(ctx, f"joints.{jn}", jd, {"kp", "kd"})
+    joints = _delegated(ctx, "joints", jt, PDGains.from_dict)
+    tissue = _delegated(ctx, "tissue", raw.get("tissue", {}), TissueParams.from_dict,
+                        {f.name for f in fields(TissueParams)})
+    sensing = _delegated(ctx, "sensing", raw.get("sensing", {}), SensingParams.from_dict)
+    planner, controller = with_disturbance_margin(planner, controller, dist)
+    procedure = _delegated(ctx, "procedure", raw.get("procedure", {}), ProcedureParams.from_dict)
+
+    return Scenario(name=name, source=source, needle=needle, entry=entry, workspace=ws,
+                    targets=targets, obstacles=obstacles, disturbance=dist, sim=sim,
+                    planner=planner, controller=controller, joints=joints, tissue=tissue, sensing=sensing,
+                    plugins=plugins, procedure=procedure, raw=raw, base_dir=base)
+
+
+def with_disturbance_margin(planner: PlannerParams, controller: TrackerParams,
+                            dist: Disturbance) -> tuple[PlannerParams, TrackerParams]:
+    """With ``[planner] disturbance_margin = true``: the planner's ``clearance_margin_mm`` and the
+    supervisor's ``margin_mm`` grow by the scene's declared disturbance magnitude [mm], so that a tip
+    jump of that size from anywhere on a plan (or on the supervised path ahead) stays clear of every
+    obstacle; the preoperative plan, every replan and the supervisor's look-ahead use them. Without
+    the option (or without disturbances) both are returned unchanged (the paper's margins)."""
+    if not planner.disturbance_margin or dist.magnitude <= 0.0 or not dist.depths:
+        return planner, controller
+    planner = _dc_replace(planner, clearance_margin_mm=planner.clearance_margin_mm + dist.magnitude)
+    sup = _dc_replace(controller.supervisor, margin_mm=controller.supervisor.margin_mm + dist.magnitude)
+    return planner, _dc_replace(controller, supervisor=sup)
+
+
+def _parse_needle(ctx: _Ctx, raw: dict) -> Needle:
+    d = _table(ctx, "needle", raw.get("needle", {}), {"k", "delta_min", "delta_max", "diameter", "speed"})
+    base = Needle()
+    needle = Needle(
+        k=_rng(ctx, "needle.k", d.get("k", base.k), "needle.k", lo_open=True),
+        delta_min=_rng(ctx, "needle.delta_min", d.get("delta_min", base.delta_min), "needle.delta_min", lo_open=True),
+        delta_max=_rng(ctx, "needle.delta_max", d.get("delta_max", base.delta_max), "needle.delta_max", lo_open=True),
+        diameter=_rng(ctx, "needle.diameter", d.get("diameter", base.diameter), "needle.diameter", lo_open=True),
+        speed=_rng(ctx, "needle.speed", d.get("speed", base.speed), "needle.speed", lo_open=True),
+    )
+    if needle.delta_min >= needle.delta_max:
+        raise ctx.fail("needle.delta_min", f"must be < delta_max ({needle.delta_max}), got {needle.delta_min}")
+    return needle
+
+
+def _parse_entry(ctx: _Ctx, raw: dict) -> Entry:
+    d = _table(ctx, "entry", raw.get("entry", {}), {"position", "angles_deg"})
+    entry = Entry(
+        position=_vec(ctx, "entry.position", d.get("position", [0, 0, 0]), 3),
+        angles_deg=_vec(ctx, "entry.angles_deg", d.get("angles_deg", [0, 0]), 2),
+    )
+    if any(abs(a) >= 90 for a in entry.angles_deg):
+        raise ctx.fail("entry.angles_deg", f"|beta|, |gamma| must be < 90 deg, got {list(entry.angles_deg)}")
+    return entry
+
+
+def _parse_workspace(ctx: _Ctx, raw: dict, entry: Entry) -> Workspace:
+    d = _table(ctx, "workspace", raw.get("workspace", {}), {"min", "max"})
+    ws = Workspace(_vec(ctx, "workspace.min", d.get("min", list(Workspace.min)), 3),
+                   _vec(ctx, "workspace.max", d.get("max", list(Workspace.max)), 3))
+    if any(a >= b for a, b in zip(ws.min, ws.max, strict=True)):
+        raise ctx.fail("workspace", f"min {list(ws.min)} must be below max {list(ws.max)} on every axis")
+    if not ws.contains(np.array(entry.position)):
+        raise ctx.fail("entry.position", f"{list(entry.position)} is outside the workspace "
+                       f"{list(ws.min)}..{list(ws.max)}")
+    return ws
+
+
+def _parse_targets(ctx: _Ctx, raw: dict, entry: Entry, ws: Workspace) -> tuple[Target, ...]:
+    tl = raw.get("targets", [])
+    if not isinstance(tl, list) or not tl:
+        raise ctx.fail("targets", "needs at least one [[targets]] entry with a position")
+    targets = []
+    for i, t in enumerate(tl):
+        key = f"targets[{i}]"
+        t = _table(ctx, key, t, {"position", "tolerance", "motion"})
+        if "position" not in t:
+            raise ctx.fail(key, "missing 'position' = [x, y, z] in mm")
+        tgt = Target(
+            position=_vec(ctx, f"{key}.position", t["position"], 3),
+            tolerance=_rng(ctx, f"{key}.tolerance", t.get("tolerance", 1.0), "target.tolerance", lo_open=True),
+            motion=_motion(ctx, f"{key}.motion", t.get("motion", {})),
+        )
+        if not ws.contains(np.array(tgt.position), margin=tgt.motion.amplitude_mm):
+            raise ctx.fail(f"{key}.position", f"{list(tgt.position)} (± motion {tgt.motion.amplitude_mm} mm) "
+                           f"is outside the workspace {list(ws.min)}..{list(ws.max)}: move it inside")
+        if tgt.position[0] <= entry.position[0]:
+            raise ctx.fail(f"{key}.position", f"must lie deeper (larger x) than the entry point "
+                           f"{list(entry.position)}: the needle only moves forward")
+        targets.append(tgt)
+    return tuple(targets)
+
+
+def _parse_obstacles(ctx: _Ctx, raw: dict, needle: Needle, entry: Entry,
+                     targets: tuple[Target, ...]) -> tuple[Obstacle, ...]:
+    ol = raw.get("obstacles", [])
+    if not isinstance(ol, list):
+        raise ctx.fail("obstacles", "must be an array of tables [[obstacles]]")
+    obstacles = []
+    for i, o in enumerate(ol):
+        key = f"obstacles[{i}]"
+        o = _table(ctx, key, o, {"center", "radius", "motion"})
+        for req in ("center", "radius"):
+            if req not in o:
+                raise ctx.fail(key, f"missing '{req}'")
+        ob = Obstacle(
+            center=_vec(ctx, f"{key}.center", o["center"], 3),
+            radius=_rng(ctx, f"{key}.radius", o["radius"], "obstacle.radius", lo_open=True),
+            motion=_motion(ctx, f"{key}.motion", o.get("motion", {})),
+        )
+        reach = ob.radius + ob.motion.amplitude_mm + needle.diameter / 2
+        if np.linalg.norm(np.subtract(ob.center, entry.position)) <= reach:
+            raise ctx.fail(f"{key}.center", f"obstacle (radius {ob.radius} mm, motion ± "
+                           f"{ob.motion.amplitude_mm} mm) covers the entry point {list(entry.position)}: "
+                           "move it away or shrink it")
+        for j, tgt in enumerate(targets):
+            # checked like the entry: the obstacle's and the target's motions can bring them together
+            dist = np.linalg.norm(np.subtract(ob.center, tgt.position))
+            if dist <= ob.radius + ob.motion.amplitude_mm + tgt.motion.amplitude_mm + tgt.tolerance:
+                raise ctx.fail(f"{key}.center", f"target {j + 1} at {list(tgt.position)} lies inside this "
+                               f"obstacle or its motion (distance {dist:.2f} mm <= radius {ob.radius} mm + motion ± "
+                               f"{ob.motion.amplitude_mm} mm + target motion ± {tgt.motion.amplitude_mm} mm + "
+                               f"tolerance {tgt.tolerance} mm): move it away or shrink it")
+        obstacles.append(ob)
+    return tuple(obstacles)
+
+
+MAX_OBSTACLES = 1000
+"""Obstacles a scenario may have: the run logs every obstacle's centre every tick (24 bytes each)."""
+
+
+def _check_run_size(ctx: _Ctx, obstacles: tuple[Obstacle, ...], targets: tuple[Target, ...], sim: Sim) -> None:
+    """The limits that remain of obstacles × ``max_time``, checked before any work."""
+    if len(obstacles) > MAX_OBSTACLES:
+        raise ctx.fail("obstacles", f"has {len(obstacles)} obstacles, more than the {MAX_OBSTACLES} a run logs "
+                       "every tick: merge small ones into larger spheres or split the scene")
+    periods = [o.motion.period_s for o in obstacles]
+    for label, n, per in (("obstacles", len(obstacles), periods),
+                          ("targets", 1, [min(t.motion.period_s for t in targets)])):
+        count = direction_count(n, per, sim.max_time) if per else 0
+        if count > MAX_DIRECTIONS:
+            raise ctx.fail("sim.max_time", f"{sim.max_time:g} s with {n} moving {label} of shortest period "
+                           f"{min(per):g} s needs {count:,} motion directions drawn up front (one per half period, "
+                           f"eq. 23), more than the {MAX_DIRECTIONS:,} allowed: shorten max_time, lengthen the "
+                           "periods or use fewer obstacles")
+
+
+def _parse_disturbance(ctx: _Ctx, raw: dict) -> Disturbance:
+    d = _table(ctx, "disturbance", raw.get("disturbance", {}), {"depths", "magnitude"})
+    depths = d.get("depths", [])
+    if not isinstance(depths, list):
+        raise ctx.fail("disturbance.depths", f"must be a list of depths in mm, got {depths!r}")
+    dist = Disturbance(tuple(_rng(ctx, "disturbance.depths", x, "disturbance.depths") for x in depths),
+                       _rng(ctx, "disturbance.magnitude", d.get("magnitude", 0.0), "disturbance.magnitude"))
+    return dist
+
+
+def _parse_sim(ctx: _Ctx, raw: dict) -> Sim:
+    d = _table(ctx, "sim", raw.get("sim", {}), {"physics_dt", "control_dt", "max_time", "program"})
+    program = []
+    prog = d.get("program", [])
+    if not isinstance(prog, list) or not all(isinstance(st, dict) for st in prog):
+        raise ctx.fail("sim.program", f"must be an array of tables [[sim.program]] with until_mm, delta and "
+                       f"theta_deg, got {prog!r}")
+    for i, st in enumerate(prog):
+        key = f"sim.program[{i}]"
+        st = _table(ctx, key, st, {"until_mm", "delta", "theta_deg"})
+        for req in ("until_mm", "delta", "theta_deg"):
+            if req not in st:
+                raise ctx.fail(key, f"missing '{req}'")
+        program.append(ProgramStep(_rng(ctx, f"{key}.until_mm", st["until_mm"], "program.until_mm"),
+                                   _rng(ctx, f"{key}.delta", st["delta"], "program.delta"),
+                                   _rng(ctx, f"{key}.theta_deg", st["theta_deg"], "program.theta_deg")))
+    sim = Sim(
+        physics_dt=_rng(ctx, "sim.physics_dt", d.get("physics_dt", Sim.physics_dt), "sim.physics_dt"),
+        control_dt=_rng(ctx, "sim.control_dt", d.get("control_dt", Sim.control_dt), "sim.control_dt"),
+        max_time=_rng(ctx, "sim.max_time", d.get("max_time", Sim.max_time), "sim.max_time", lo_open=True),
+        program=tuple(program),
+    )
+    ratio = sim.control_dt / sim.physics_dt
+    if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+        raise ctx.fail("sim.control_dt", f"{sim.control_dt} s must be a whole number of physics steps "
+                       f"({sim.physics_dt} s); e.g. control_dt = {max(1, round(ratio)) * sim.physics_dt:g}")
+    if round(ratio) < MIN_STEPS_PER_TICK:
+        # the servo ramps each tick's reference inside mj_step: one step per tick cannot follow it (the paper
+        # scene's cannula then lags 0.4 mm RMS instead of 0.02 and Case II replans every tick)
+        raise ctx.fail("sim.control_dt", f"{sim.control_dt} s is one physics step ({sim.physics_dt} s): the joint "
+                       f"servo needs at least {MIN_STEPS_PER_TICK} physics steps per control tick; e.g. "
+                       f"physics_dt = {sim.control_dt / 10:g}")
+    return sim
+
+
+MIN_STEPS_PER_TICK = 2
+"""Physics steps a control tick needs at least: the PD servo follows each tick's reference ramp inside
+``mj_step``, which one step cannot do."""

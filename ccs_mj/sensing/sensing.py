@@ -1,0 +1,175 @@
+"""What the robot can know: sensor models of the tip tracker and of the imaging of obstacles and target
+(seeded, noisy, delayed, with dropouts).
+
+Units: mm, s, rad; world frame W. An electromagnetic tracker measures the tip's position and the
+two angles (β, γ) of its axis (5-DOF: the roll about the needle is not observable) at
+``tip_rate_hz``, each sample delivered ``tip_latency_ms`` after it was taken, lost with
+probability ``tip_dropout``. Joint encoders are exact here (they are orders of magnitude better
+than the tracker). Imaging (:class:`Imager`) measures the centres of the obstacles and of the
+target at ``obstacle_rate_hz`` with ``obstacle_noise_mm`` (1σ per axis) and ``obstacle_latency_ms``;
+with ``obstacle_motion = "estimated"`` the planner, the supervisor and the controller get the
+obstacles and the target from those images only (:mod:`ccs_mj.sensing.estimation`,
+:mod:`ccs_mj.sensing.world_model`), after ``warmup_s`` of imaging before the insertion. The scenario's
+``[sensing]`` section holds the settings; the defaults are a perfect tip sensor and the obstacles'
+true motion ("oracle", the paper's setting), which reproduce the unsensed loop exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SensingParams:
+    """The scenario's ``[sensing]`` section (defaults: a perfect sensor)."""
+
+    tip_position_noise_mm: float = 0.0  # 1σ per axis
+    tip_angle_noise_deg: float = 0.0  # 1σ on β and γ
+    tip_rate_hz: float = math.inf  # inf: every control tick
+    tip_latency_ms: float = 0.0
+    tip_dropout: float = 0.0  # probability that a sample is lost
+    obstacle_motion: str = "oracle"  # "oracle": the true motion (the paper's setting); "estimated": from images
+    obstacle_noise_mm: float = 0.0  # imaging of obstacle and target centres, 1σ per axis
+    obstacle_rate_hz: float = 10.0  # imaging frame rate
+    obstacle_latency_ms: float = 0.0  # imaging delay of a frame
+    warmup_s: float | None = None  # imaging before the insertion (None: the longest motion period)
+    estimate_k: bool = False  # estimate the tissue's steering coefficient online (the tip filter's 6th state)
+    # the tip filter's jump test (ccs_mj.sensing.estimation): its false-alarm probability per tracker sample
+    # (1e-7: one false detection per 10⁷ samples, 69 h at 40 Hz); 0 turns the test off
+    tip_jump_false_alarm: float = 1e-7
+
+    @property
+    def perfect(self) -> bool:
+        """No noise, no delay, no loss and a sample every tick: the estimate is the truth."""
+        return (self.tip_position_noise_mm == 0.0 and self.tip_angle_noise_deg == 0.0
+                and math.isinf(self.tip_rate_hz) and self.tip_latency_ms == 0.0 and self.tip_dropout == 0.0)
+
+    @property
+    def filtered(self) -> bool:
+        """Whether the robot's tip comes from the Kalman filter (an imperfect sensor, or k estimated)."""
+        return self.estimate_k or not self.perfect
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SensingParams:
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown key '{sorted(unknown)[0]}' (allowed: {', '.join(sorted(names))})")
+        kw: dict[str, Any] = {}
+        for key, v in d.items():
+            if key == "obstacle_motion":
+                if v not in OBSTACLE_MOTIONS:
+                    raise ValueError(f"'obstacle_motion' = {v!r}: use \"oracle\" (the true motion) or \"estimated\" "
+                                     "(from the imaging samples)")
+                kw[key] = v
+                continue
+            if key == "estimate_k":
+                if not isinstance(v, bool):
+                    raise ValueError(f"'estimate_k' must be true or false, got {v!r}")
+                kw[key] = v
+                continue
+            if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or v < 0:
+                raise ValueError(f"'{key}' must be a number >= 0, got {v!r}")
+            kw[key] = float(v)
+        p = cls(**kw)
+        if p.tip_dropout >= 1.0:
+            raise ValueError(f"'tip_dropout' must be < 1 (a probability), got {p.tip_dropout!r}")
+        if not p.tip_rate_hz > 0:
+            raise ValueError(f"'tip_rate_hz' must be > 0, got {p.tip_rate_hz!r}")
+        if p.tip_position_noise_mm > 50 or p.tip_angle_noise_deg > 45 or p.tip_latency_ms > 10_000:
+            raise ValueError("a sensing value is out of range (noise ≤ 50 mm, ≤ 45°, latency ≤ 10 s)")
+        if not 0 < p.obstacle_rate_hz <= 1000:
+            raise ValueError(f"'obstacle_rate_hz' must be in (0, 1000] Hz, got {p.obstacle_rate_hz!r}")
+        if not p.tip_jump_false_alarm < 0.1:
+            raise ValueError(f"'tip_jump_false_alarm' is a probability per sample: use a value in [0, 0.1) "
+                             f"(default 1e-7; 0 turns the jump test off), got {p.tip_jump_false_alarm!r}")
+        if p.obstacle_noise_mm > 50 or p.obstacle_latency_ms > 10_000:
+            raise ValueError("an imaging value is out of range (obstacle_noise_mm ≤ 50, obstacle_latency_ms ≤ 10000)")
+        if p.warmup_s is not None and not p.warmup_s <= 3600:
+            raise ValueError(f"'warmup_s' must be at most 3600 s, got {p.warmup_s!r}")
+        return p
+
+    @property
+    def measurement_sigma(self) -> np.ndarray:
+        """1σ of a tip sample (x, y, z [mm], β, γ [rad])."""
+        a = math.radians(self.tip_angle_noise_deg)
+        p = self.tip_position_noise_mm
+        return np.array([p, p, p, a, a])
+
+
+OBSTACLE_MOTIONS = ("oracle", "estimated")
+
+
+@dataclass(frozen=True)
+class TipSample:
+    """A tracker sample of the tip (x, y, z, β, γ) taken at ``t_taken`` and available at ``t_ready``."""
+
+    t_taken: float
+    t_ready: float
+    z: np.ndarray  # (5,)
+
+
+class TipTracker:
+    """The electromagnetic tracker: takes noisy samples of the true tip and delivers them late."""
+
+    def __init__(self, params: SensingParams, dt: float, rng: np.random.Generator) -> None:
+        self.p, self.dt, self.rng = params, dt, rng
+        self.sigma = params.measurement_sigma
+        self.period = 0.0 if math.isinf(params.tip_rate_hz) else 1.0 / params.tip_rate_hz
+        self._next = 0.0
+        self._queue: list[TipSample] = []
+
+    def observe(self, t: float, truth: np.ndarray) -> list[TipSample]:
+        """Take a sample now if one is due; return the samples that have arrived by ``t`` (oldest first)."""
+        if t + 1e-9 >= self._next:
+            self._next += self.period if self.period > 0 else self.dt
+            lost = self.p.tip_dropout > 0 and self.rng.random() < self.p.tip_dropout
+            noise = self.rng.standard_normal(5) * self.sigma
+            if not lost:
+                self._queue.append(TipSample(t, t + 1e-3 * self.p.tip_latency_ms, np.asarray(truth[:5], float) + noise))
+        ready = [s for s in self._queue if s.t_ready <= t + 1e-9]
+        if ready:
+            self._queue = [s for s in self._queue if s.t_ready > t + 1e-9]
+        return ready
+
+
+@dataclass(frozen=True)
+class ImageSample:
+    """An image of the obstacle and target centres (M, 3) [mm] taken at ``t_taken``, ready at ``t_ready``."""
+
+    t_taken: float
+    t_ready: float
+    centres: np.ndarray  # (M, 3): the obstacles in scenario order, then the target
+
+
+class Imager:
+    """Imaging of the obstacles and the target: noisy centres at a frame rate, delivered late.
+
+    Frames are taken at t0 + j / ``obstacle_rate_hz`` (t0 is the first call's time, e.g. the start
+    of the warm-up, which may be negative); each gets independent N(0, σ²) noise per axis.
+    """
+
+    def __init__(self, params: SensingParams, rng: np.random.Generator) -> None:
+        self.p, self.rng = params, rng
+        self.period = 1.0 / params.obstacle_rate_hz
+        self.latency = 1e-3 * params.obstacle_latency_ms
+        self._next: float | None = None
+        self._queue: list[ImageSample] = []
+
+    def observe(self, t: float, truth: np.ndarray) -> list[ImageSample]:
+        """Take a frame of ``truth`` (M, 3) if one is due at ``t``; return the frames arrived by ``t``."""
+        if self._next is None:
+            self._next = t
+        if t + 1e-9 >= self._next:
+            self._next += self.period
+            z = np.asarray(truth, float) + self.p.obstacle_noise_mm * self.rng.standard_normal(np.shape(truth))
+            self._queue.append(ImageSample(t, t + self.latency, z))
+        if not self._queue or self._queue[0].t_ready > t + 1e-9:
+            return []
+        ready = [s for s in self._queue if s.t_ready <= t + 1e-9]
+        self._queue = self._queue[len(ready):]
+        return ready

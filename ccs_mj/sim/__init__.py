@@ -1,0 +1,1 @@
+"""The co-simulation: the Tick/Command ports, the loop, the phases of a procedure."""

@@ -1,0 +1,667 @@
+"""The co-simulation loop: MuJoCo physics + the needle-tip model + a commander.
+
+Data flow of one control tick (every ``control_dt``, a whole number of physics steps)::
+
+    measured joints (MuJoCo) ──► tip model integrated over the last tick from the
+    *measured* joint motion (v_x = ṡ, δ_in = δcosθ, δ_off = δsinθ) ──► disturbances ──►
+    log row ──► commander (open-loop program, or planner + chained-form controller)
+    ──► joint references (PD inside mj_step) + tissue load + mocap bodies ──► physics
+
+Units: mm, s, rad here; :mod:`ccs_mj.robot.plant` converts to SI. The loop never reads a
+scenario: :class:`CosimSetup` (built by :mod:`ccs_mj.app.assembly`) carries what it needs. The loop
+is written once, as a generator that yields each :class:`Tick` and receives its :class:`Command`;
+:class:`Cosim` steps it one tick at a time (what :mod:`ccs_mj.app.gym` drives) and :func:`run_cosim`
+drives it with a commander. The commander is any object with ``command(tick) -> Command`` (the
+:class:`Commander` protocol; a scenario's ``[controller] class`` is built from a
+:class:`CommanderContext`); one that also has
+``report(log) -> dict`` and ``log_arrays() -> dict`` adds its own fields to every summary and
+log written (checkpoints included).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Generator
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from ccs_mj.controllers.pd import PDGains
+from ccs_mj.core.runlog import Recorder, atomic_write_json, write_log
+from ccs_mj.needle.kinematics import advance_tip
+from ccs_mj.needle.tissue import TissueParams
+from ccs_mj.planning.motion import ObstacleMotion
+from ccs_mj.planning.params import PlannerParams
+from ccs_mj.planning.problem import Problem
+from ccs_mj.planning.protocol import Planner
+from ccs_mj.planning.result import PlanResult
+from ccs_mj.robot import plant
+from ccs_mj.sensing.estimation import TipEKF
+from ccs_mj.sensing.sensing import SensingParams, TipTracker
+from ccs_mj.sensing.world_model import ObservedWorld
+from ccs_mj.sim.procedure import OUT_MM
+from ccs_mj.world.clearance import RetainedShaft, ShaftMonitor, array_min
+from ccs_mj.world.contacts import ContactLog, contacts_json
+from ccs_mj.world.environment import Disturbances, Environment
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What a commander sees at a control tick (needle units, world frame)."""
+
+    index: int
+    t: float  # [s]
+    tip: np.ndarray  # (7,) tip state q = [x, y, z, β, γ, δ_in, δ_off]
+    joints: np.ndarray  # (3,) measured [s mm, δ mm, θ rad]
+    joint_rates: np.ndarray  # (3,)
+    obstacles: np.ndarray  # (M, 3) obstacle centres now [mm]
+    obstacle_radius: np.ndarray  # (M,)
+    target: np.ndarray  # (3,) target now [mm]
+    k: float | None = None  # the estimated steering coefficient [mm⁻²] ([sensing] estimate_k), else None
+
+
+PHASES = ("insertion", "dwell", "retraction")  # the log's ``phase`` column: the index of the phase
+
+
+@dataclass(frozen=True)
+class Command:
+    """Joint references for the next tick; ``desired`` is the tracked point (or None).
+
+    ``phase``: what the references do until the next tick, one of :data:`PHASES`. The first command
+    that is not ``"insertion"`` ends the insertion at its tick (the arrival: what the summary judges the
+    insertion on); the loop then runs on, up to the scenario's ``[procedure]`` room, until a ``stop``."""
+
+    q_ref: np.ndarray  # (3,) [s mm, δ mm, θ rad]
+    qd_ref: np.ndarray  # (3,) [mm/s, mm/s, rad/s]
+    desired: np.ndarray | None = None  # (3,) [mm]
+    stop: str | None = None  # a stop reason, e.g. "target_depth"
+    phase: str = "insertion"
+
+
+@runtime_checkable
+class Commander(Protocol):
+    """A commander (a controller): *tick in, joint references out*, once per control tick.
+
+    ``command(tick)`` gets the measured state of this tick (:class:`Tick`: needle units mm, s, rad,
+    world frame W; ``tick.tip`` is the estimated tip state when the sensing is imperfect) and
+    returns the :class:`Command` for the next tick: the joint references ``q_ref`` = [cannula
+    insertion s mm, stylet extension δ mm, stylet angle θ rad] and their rates ``qd_ref`` [mm/s,
+    mm/s, rad/s] (the PD servo inside ``mj_step`` tracks both), the point it is steering to
+    (``desired`` [mm], logged, or None) and ``stop`` (a reason string ends the run after this
+    tick). Joint ranges and rate limits are the robot's (:func:`ccs_mj.robot.plant.robot_joint_limits`):
+    the loop passes every command through :class:`ccs_mj.robot.plant.ReferenceLimiter`, which ramps a
+    reference beyond them at the rate limit and clamps it to the range (``summary.json`` ``joint_limits``).
+    Optional: ``report(log) -> dict`` (fields added to ``summary.json``) and ``log_arrays() -> dict``
+    (arrays added to ``log.npz``). The built-ins are :class:`ccs_mj.commanders.open_loop.OpenLoopProgram` and
+    :class:`ccs_mj.commanders.tracker.ChainedTracker`.
+    """
+
+    def command(self, tick: Tick) -> Command: ...
+
+
+@dataclass(frozen=True, eq=False)
+class CommanderContext:
+    """What a closed-loop commander (``[controller] class``) is built from: ``factory(context, **options)``.
+
+    ``case`` "preop" (Case I: track the preoperative plan) or "intraop" (Case II: replan as you see
+    fit); ``plan`` the preoperative plan (track ``plan.best_trajectory``, never None here) for
+    ``problem`` (the entry state to the target, obstacles at t = 0); ``planner`` the scenario's
+    planner (:class:`ccs_mj.planning.protocol.Planner`) and ``planner_params`` its ``[planner]``
+    parameters (e.g. ``replan_interval_mm``), ``rng`` the generator replans draw from; the needle's
+    steering coefficient ``k`` [mm⁻²], insertion speed ``v_d`` [mm/s], the control period ``dt`` [s]
+    and the joints' ranges and rate limits ``limits`` (mm, mm/s). ``motion(t)``: the obstacle motion
+    model the robot is given at time t [s] (:class:`~ccs_mj.planning.motion.ObstacleMotion`, None when
+    the obstacles are treated as static), and ``safety`` ("tip" | "whole-needle") the clearance mode:
+    a replan's problem is ``problem.with_environment(tick.obstacles, tick.target, start,
+    motion=motion(t), clearance=safety)``, as the built-in tracker's. Frames: world frame W, as in
+    :class:`Tick`.
+    """
+
+    case: str
+    plan: PlanResult
+    problem: Problem
+    planner: Planner
+    planner_params: PlannerParams
+    rng: np.random.Generator
+    k: float
+    v_d: float
+    dt: float
+    limits: plant.JointLimits
+    motion: Callable[[float], ObstacleMotion | None] = lambda t: None
+    safety: str = "whole-needle"
+
+
+@dataclass(frozen=True)
+class CosimSetup:
+    """Everything the loop needs besides the environment and the commander.
+
+    Needle units (mm, s, rad) except the PD gains and tissue parameters (SI, as in MuJoCo).
+    ``entry`` is the tip's initial (x, y, z [mm], β, γ [rad]); the workspace box is in mm.
+    """
+
+    needle_k: float  # [mm^-2]
+    needle_diameter: float  # [mm]
+    entry: tuple[float, float, float, float, float]
+    workspace_min: tuple[float, float, float]
+    workspace_max: tuple[float, float, float]
+    physics_dt: float  # [s]
+    control_dt: float  # [s], a whole number of physics steps
+    max_time: float  # [s]
+    gains: PDGains = field(default_factory=PDGains)
+    tissue: TissueParams = field(default_factory=TissueParams)
+    sensing: SensingParams = field(default_factory=SensingParams)
+    post_time_s: float = 0.0  # [s] room after the insertion for the dwell and the retraction (the log's rows)
+
+    @property
+    def steps_per_tick(self) -> int:
+        return int(round(self.control_dt / self.physics_dt))
+
+
+@dataclass
+class RunResult:
+    """One run: its ``summary`` (``summary.json``'s content), its ``log`` (``log.npz``'s arrays, one row per
+    control tick), the folder they were written to (None: kept in memory) and commander extras."""
+
+    summary: dict[str, Any]
+    log: dict[str, np.ndarray]
+    out_dir: Path | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def frame(self) -> Any:
+        """The log as a :class:`pandas.DataFrame`, one row per tick, units in ``.attrs["units"]``; nothing is
+        written (:func:`ccs_mj.core.runlog.log_frame`)."""
+        from ccs_mj.core.runlog import log_frame
+
+        return log_frame(self)
+
+
+def build_plant(setup: CosimSetup, env: Environment) -> plant.SimModel:
+    """The MuJoCo scene with this environment's obstacles and target, at the setup's timestep."""
+    sim = plant.build_model([(c, r) for c, r in zip(env.obstacles.p0, env.obstacle_radius, strict=True)],
+                            env.target.p0[0], env.target_tolerance, setup.needle_diameter, setup.gains)
+    sim.model.opt.timestep = setup.physics_dt
+    return sim
+
+
+TRUTH_CHUNK_VALUES = 1 << 18
+"""Obstacle-centre values (floats, 2 MB) the truth is computed ahead at once: its memory bound."""
+LOG_FIRST_TICKS = 4096
+"""Rows the log holds at first; it doubles as the run reaches them, never past ``max_time``."""
+
+
+class Truth:
+    """The obstacle centres (M, 3) and the target (3,) of every tick [mm, world frame], computed a chunk
+    of ticks ahead (eq. 23 at ``t = i·control_dt``): memory grows with the obstacles, not with
+    ``max_time``. The values are those of one ``at_many`` over the whole run (each row is computed on
+    its own). Each chunk is a new array, so a :class:`Tick` keeps its own rows."""
+
+    def __init__(self, env: Environment, dt: float, max_ticks: int) -> None:
+        self.env, self.dt, self.n = env, dt, max_ticks + 1
+        self.chunk_ticks = max(1, min(self.n, TRUTH_CHUNK_VALUES // max(1, 3 * len(env.obstacle_radius))))
+        self.start = self.stop = 0
+        self.obstacles = np.zeros((0, len(env.obstacle_radius), 3))
+        self.target = np.zeros((0, 3))
+
+    def load(self, i: int) -> None:
+        """Compute the chunk that starts at tick ``i``."""
+        self.start, self.stop = i, min(i + self.chunk_ticks, self.n)
+        times = np.arange(self.start, self.stop) * self.dt
+        self.obstacles = self.env.obstacles.at_many(times)
+        self.target = self.env.target.at_many(times)[:, 0]
+
+
+class _Run:
+    """The state of one run that its summary and its log are made from."""
+
+    def __init__(self, setup: CosimSetup, env: Environment, dist: Disturbances, commander: Commander | None,
+                 sim: plant.SimModel, meta: dict[str, Any], setup_s: float,
+                 sensor_rng: np.random.Generator | None = None, world: ObservedWorld | None = None) -> None:
+        self.setup, self.env, self.dist, self.commander, self.sim = setup, env, dist, commander, sim
+        self.world = world
+        self.meta, self.setup_s = meta, setup_s
+        m = len(env.obstacle_radius)
+        # the truth of every tick, a chunk ahead: obstacle centres and target (world frame, mm)
+        self.max_ticks = int(round(setup.max_time / setup.control_dt))  # of the insertion
+        self.total_ticks = self.max_ticks + int(math.ceil(setup.post_time_s / setup.control_dt))
+        self.truth = Truth(env, setup.control_dt, self.total_ticks)
+        self.rec = Recorder({"t": (), "tip": (5,), "delta": (2,), "joints": (3,), "joints_ref": (3,),
+                             "joint_force": (3,), "disturbance_offset": (3,), "target": (3,),
+                             "obstacles": (m, 3), "desired": (3,), "tip_clearance": (), "shaft_clearance": (),
+                             **({"tip_measured": (5,), "tip_estimate": (5,)} if setup.sensing.filtered else {}),
+                             **({"k_estimate": ()} if setup.sensing.estimate_k else {}),
+                             **({} if world is None else {"obstacles_observed": (m, 3), "target_observed": (3,)}),
+                             "phase": ()},
+                            capacity=min(self.total_ticks + 1, LOG_FIRST_TICKS), max_rows=self.total_ticks + 1)
+        self.q = np.array([*setup.entry, 0.0, 0.0])
+        self.joints, _ = plant.read_joints(sim)
+        self.limiter = plant.ReferenceLimiter(sim.limits, setup.control_dt, self.joints)
+        self.stop_reason = "max_time"
+        ob = env.obstacles
+        vmax = 2.0 * math.pi * ob.amplitude / ob.period if len(ob.p0) else np.zeros(0)
+        self.monitor = ShaftMonitor(ob.p0, env.obstacle_radius, ob.amplitude, vmax, 0.5 * setup.needle_diameter)
+        self.contacts = ContactLog(ob.amplitude > 0.0, env.obstacle_radius, 0.5 * setup.needle_diameter)
+        # the end of the insertion (the first command of another phase): its row count, time, tip, joints
+        self.n_insertion: int | None = None
+        self.arrival: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.jump_rows: set[int] = set()  # rows at which a disturbance moved the tip
+        self.retained: RetainedShaft | None = None  # the shaft still inside after the insertion
+        self.tip_clearance = self.shaft_clearance = math.inf  # the last tick's minima [mm]
+        # what the robot knows of the tip: the truth itself with a perfect sensor, else the EKF's estimate
+        self.tracker_sensor: TipTracker | None = None
+        self.ekf: TipEKF | None = None
+        if setup.sensing.filtered:
+            rng = sensor_rng if sensor_rng is not None else np.random.default_rng()
+            self.tracker_sensor = TipTracker(setup.sensing, setup.control_dt, rng)
+            self.ekf = TipEKF(self.q, setup.needle_k, setup.sensing.measurement_sigma,
+                              estimate_k=setup.sensing.estimate_k,
+                              jump_false_alarm=setup.sensing.tip_jump_false_alarm)
+        self.t = 0.0
+        self.wall0 = time.perf_counter()
+
+    @property
+    def collision(self) -> dict[str, Any] | None:
+        """The run's first contact (any cause), or None."""
+        return self.contacts.first
+
+    def log(self) -> dict[str, np.ndarray]:
+        """The log so far: the recorded columns, the obstacle radii and the commander's arrays."""
+        log = self.rec.arrays()
+        log["obstacle_radius"] = self.env.obstacle_radius.copy()
+        if self.ekf is not None:
+            log["tip_jump_t"] = np.array([j.t_s for j in self.ekf.jumps], float)
+        log["needle_radius"] = np.array(0.5 * self.setup.needle_diameter)
+        extra = getattr(self.commander, "log_arrays", None)
+        if extra is not None:
+            log.update(extra())
+        return log
+
+    def summary(self, log: dict[str, np.ndarray], done: bool) -> dict[str, Any]:
+        """``summary.json`` of the run so far (fields documented in README)."""
+        wall = time.perf_counter() - self.wall0
+        t_total = self.t
+        # the insertion is judged at its end (the arrival); dwell and retraction rows come after it
+        n = len(log["t"]) if self.n_insertion is None else self.n_insertion
+        t_now, q, joints = (self.t, self.q, self.joints) if self.arrival is None else self.arrival
+        ins = log if self.n_insertion is None else {k: (v[:n] if k in self.rec_keys else v) for k, v in log.items()}
+        clear = {part: float(np.min(ins[f"{part}_clearance"], initial=math.inf)) for part in ("tip", "shaft")}
+        err = float(np.linalg.norm(q[:3] - self.env.target_position(t_now)))
+        out = {
+            **self.meta,
+            "complete": done, "stop_reason": self.stop_reason if done else "interrupted",
+            "sim_time_s": t_now, "procedure_time_s": t_total, "wall_time_s": wall,
+            "realtime_factor": t_total / wall if wall > 0 else None,
+            "setup_time_s": self.setup_s,
+            "inserted_length_mm": float(joints[0]), "tip_final": q[:5].tolist(),
+            "min_clearance_mm": clear, "shaft_clearance_exact_below_mm": self.monitor.exact_below,
+            "collided": self.collision is not None, "collision": self.collision,
+            "contacts": contacts_json(self.contacts.episodes), "contacts_by_cause": self.contacts.by_cause(),
+            "disturbance_contacts": self.contacts.count("disturbance"),
+            "outcome": outcome(self.stop_reason if done else "interrupted", self.collision, err,
+                               self.env.target_tolerance),
+            "target_error_mm": err,
+            "disturbances_applied": [{"depth_mm": dd, "offset_mm": o.tolist()} for dd, o in self.dist.applied],
+            "physics_dt": self.setup.physics_dt, "control_dt": self.setup.control_dt,
+            "sensing": {f.name: getattr(self.setup.sensing, f.name) for f in fields(SensingParams)},
+            "k_scale": self.setup.tissue.k_scale,
+            "estimation_error_mm": _estimation_error(ins),
+            "observation_error_mm": _observation_error(ins),
+            "k_estimate": _k_estimate(ins, self.setup.needle_k * self.setup.tissue.k_scale),
+            "tip_jumps": None if self.ekf is None else _tip_jumps(self.ekf, ins),
+            "mujoco_warnings": plant.warnings(self.sim),
+            "joint_limits": self.limiter.report(),
+            "retraction": self._retraction(log, n, t_now, done),
+        }
+        report = getattr(self.commander, "report", None)
+        if report is not None and len(log["t"]):
+            out.update(report(ins))
+        return out
+
+    def _retraction(self, log: dict[str, np.ndarray], n: int, t_arrival: float, done: bool) -> dict[str, Any] | None:
+        """The summary's ``retraction``: the dwell and the withdrawal after the arrival (None without them)."""
+        if self.n_insertion is None:
+            return None
+        phase = log["phase"][n:]
+        t = log["t"][n:]
+        retracting = np.flatnonzero(phase == PHASES.index("retraction"))
+        t_start = float(t[retracting[0]] - self.setup.control_dt) if len(retracting) else None
+        t_end = float(log["t"][-1])
+        contacts = self.contacts.count(since=t_arrival + 0.5 * self.setup.control_dt)
+        out_now = float(log["joints"][-1, 0]) <= OUT_MM
+        out = {
+            "start_t_s": t_start, "end_t_s": t_end,
+            "dwell_s": (t_start if t_start is not None else t_end) - t_arrival,
+            "time_s": t_end - t_start if t_start is not None else 0.0,
+            "contacts": contacts,
+            "outcome": "collided" if contacts else ("out" if out_now else ("incomplete" if done else "running")),
+            "needle_out": out_now, "inserted_end_mm": float(log["joints"][-1, 0]),
+            "min_clearance_mm": {part: float(np.min(log[f"{part}_clearance"][n:], initial=math.inf))
+                                 for part in ("tip", "shaft")},
+        }
+        extra = getattr(self.commander, "procedure_report", None)
+        if extra is not None:
+            out.update(extra())
+        return out
+
+    @property
+    def rec_keys(self) -> set[str]:
+        """The per-tick columns of the log."""
+        return set(self.rec.columns)
+
+    def write(self, out_dir: Path | None, done: bool) -> RunResult:
+        """Assemble the log and summary once; write both atomically into ``out_dir`` (if any)."""
+        log = self.log()
+        s = self.summary(log, done)
+        if out_dir is not None:
+            write_log(Path(out_dir) / "log.npz", log)
+            atomic_write_json(Path(out_dir) / "summary.json", s)
+        return RunResult(s, log, out_dir)
+
+
+def _error_stats(e: np.ndarray) -> dict[str, float]:
+    """mean, RMS, p99 and max of the errors ``e`` [mm] (zeros when there are none)."""
+    if not e.size:
+        return {"mean": 0.0, "rms": 0.0, "p99": 0.0, "max": 0.0}
+    return {"mean": float(e.mean()), "rms": float(np.sqrt((e * e).mean())), "p99": float(np.percentile(e, 99)),
+            "max": float(e.max())}
+
+
+def _estimation_error(log: dict[str, np.ndarray]) -> dict[str, float]:
+    """|estimated − true tip position| over the run (0 with a perfect sensor) [mm]."""
+    if "tip_estimate" not in log or not len(log["t"]):
+        return _error_stats(np.zeros(0))
+    return _error_stats(np.linalg.norm(log["tip_estimate"][:, :3] - log["tip"][:, :3], axis=1))
+
+
+def _tip_jumps(ekf: TipEKF, log: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The tip filter's detected jumps: count, detection and estimated onset times [s], the inserted
+    length at detection [mm], the estimated jump sizes [mm], and the test's false-alarm rate per sample."""
+    t = log["t"]
+    jumps = [j for j in ekf.jumps if len(t) and j.t_s <= t[-1] + 1e-9]  # those of the rows given (the insertion)
+    at = [float(log["joints"][min(int(np.searchsorted(t, j.t_s - 1e-9)), len(t) - 1), 0]) for j in jumps]
+    return {"detected": len(jumps), "t_s": [j.t_s for j in jumps],
+            "onset_t_s": [j.onset_t_s for j in jumps], "inserted_mm": at,
+            "size_mm": [float(np.linalg.norm(j.jump_mm)) for j in jumps],
+            "false_alarm_per_sample": ekf.jump_false_alarm}
+
+
+def _k_estimate(log: dict[str, np.ndarray], k_true: float) -> dict[str, float | None] | None:
+    """With ``estimate_k``: the tissue's true k, the final estimate and the estimate after 50 mm of
+    insertion [mm⁻²], and their relative errors; None when k is not estimated."""
+    if "k_estimate" not in log or not len(log["t"]):
+        return None
+    k = log["k_estimate"]
+    at50 = np.flatnonzero(log["joints"][:, 0] >= 50.0)
+    k50 = float(k[at50[0]]) if len(at50) else None
+    return {"true": k_true, "final": float(k[-1]), "final_rel_error": float(k[-1] / k_true - 1.0),
+            "at_50mm": k50, "at_50mm_rel_error": None if k50 is None else k50 / k_true - 1.0}
+
+
+def _observation_error(log: dict[str, np.ndarray]) -> dict[str, dict[str, float]] | None:
+    """|estimated − true| centres of the obstacles (every obstacle, every tick) and of the target [mm];
+    None when the robot was given the truth (``obstacle_motion = "oracle"``)."""
+    if "obstacles_observed" not in log:
+        return None
+    return {"obstacles": _error_stats(np.linalg.norm(log["obstacles_observed"] - log["obstacles"], axis=2).ravel()),
+            "target": _error_stats(np.linalg.norm(log["target_observed"] - log["target"], axis=1))}
+
+
+def outcome(stop_reason: str, collision: dict[str, Any] | None, target_error_mm: float, tolerance_mm: float) -> str:
+    """``collided`` (any contact, whatever its cause), ``aborted_unsafe``, ``interrupted`` (the run did not
+    finish: Ctrl-C, SIGTERM, an error), ``reached`` (ended within the target tolerance) or ``missed``."""
+    if collision is not None:
+        return "collided"
+    if stop_reason in ("aborted_unsafe", "interrupted"):
+        return stop_reason
+    return "reached" if target_error_mm <= tolerance_mm else "missed"
+
+
+def _check_contact(run: _Run, t: float, tip_c: np.ndarray, shaft_c: np.ndarray, disturbed: bool,
+                   mins: tuple[float, float] | None = None, *, phase: str = "insertion",
+                   tip: np.ndarray | None = None, inserted_mm: float = math.nan,
+                   centers_prev: np.ndarray | None = None) -> tuple[float, float]:
+    """Record every contact (clearance ≤ 0) of the tip or the shaft (:class:`~ccs_mj.world.contacts.ContactLog`:
+    episodes with their cause; ``disturbed``: a disturbance moved the tip at this tick).
+    Returns the tick's tip and shaft clearances (the minima over the obstacles, inf without any;
+    ``mins`` when the caller has them)."""
+    tip_min, shaft_min = (array_min(tip_c), array_min(shaft_c)) if mins is None else mins
+    run.tip_clearance, run.shaft_clearance = tip_min, shaft_min
+    if tip_min <= 0.0 or shaft_min <= 0.0 or run.contacts.active:
+        run.contacts.update(t, phase, tip_c, shaft_c, tip_min, shaft_min,
+                            run.q if tip is None else tip, inserted_mm, disturbed, centers_prev)
+    return tip_min, shaft_min
+
+
+def _ticks(run: _Run, out_dir: Path | None, checkpoint_every_s: float,
+           on_tick: Callable[[Tick, Command], None] | None) -> Generator[Tick, Command, None]:
+    """The control loop, one tick per ``send``: read, integrate the tip, disturb, yield the
+    :class:`Tick`, receive its :class:`Command`, log, check stops, step. Returns at a stop."""
+    setup, env, dist, sim, rec = run.setup, run.env, run.dist, run.sim, run.rec
+    n_sub, dt = setup.steps_per_tick, setup.control_dt
+    k = setup.needle_k * setup.tissue.k_scale  # the tissue's true k (the robot's models keep needle_k)
+    sensor, ekf, world = run.tracker_sensor, run.ekf, run.world
+    nan5 = np.full(5, np.nan)
+    radius = env.obstacle_radius
+    max_ticks, total_ticks = run.max_ticks, run.total_ticks
+    withdrawing = replace(setup.tissue, cutting_force_n=0.0)  # the cutting force does not resist withdrawal
+    phase, phase_code = "insertion", 0.0  # what the last command did until this tick
+    jumps: list[tuple[float, np.ndarray]] = []  # (inserted length [mm], offset [mm]) of each disturbance
+    needle_r = 0.5 * setup.needle_diameter
+    next_ckpt = checkpoint_every_s
+    nan3 = np.full(3, np.nan)
+    # 1 mm of slack: at the entry point the tip sits on the workspace boundary
+    ws_lo, ws_hi = [v - 1.0 for v in setup.workspace_min], [v + 1.0 for v in setup.workspace_max]
+    stylet, cannula = sim.limits.stylet_mm, sim.limits.cannula_mm
+    io = plant.tick_io(sim)
+    tissue = setup.tissue
+    next_dist_depth = dist.depths[0] if dist.depths else math.inf
+    truth = run.truth
+    obs_all, tgt_all, chunk0, chunk_end = truth.obstacles, truth.target, 0, 0
+    moving = bool(env.obstacles.amplitude.any() or env.target.amplitude.any())
+    offset_total = np.zeros(3)
+    q, joints = run.q, run.joints
+    j_prev = [float(v) for v in joints]  # the last tick's joints as floats (the tip model's fast path)
+    monitor = run.monitor
+    limiter = run.limiter
+    prev_obs = None  # the last tick's obstacle centres (the truth's chunks do not overlap)
+    for i in range(total_ticks + 1):
+        t = run.t = i * dt
+        if i >= chunk_end:
+            truth.load(i)
+            obs_all, tgt_all, chunk0, chunk_end = truth.obstacles, truth.target, truth.start, truth.stop
+        obs = obs_all[i - chunk0]
+        tgt_now = tgt_all[i - chunk0]
+        jl, rl = io.read()
+        joints_new, rates = np.array(jl), np.array(rl)
+        if i > 0:
+            q = run.q = advance_tip(q, j_prev, jl, k)
+            if ekf is not None:
+                ekf.predict(t, joints, joints_new)
+        joints = run.joints = joints_new
+        j_prev = jl
+        disturbed = False
+        if jl[0] >= next_dist_depth and run.n_insertion is None:
+            cb = math.cos(q[3])
+            off = dist.offset(jl[0], np.array([math.cos(q[4]) * cb, math.sin(q[4]) * cb, -math.sin(q[3])]))
+            next_dist_depth = dist.depths[len(dist.applied)] if len(dist.applied) < len(dist.depths) else math.inf
+            if off is not None:
+                before = q[:3].copy()
+                monitor.advance(before, t, obs)
+                q[:3] += off
+                offset_total = offset_total + off
+                monitor.jump(before, q[:3], t, obs)
+                disturbed = True
+                run.jump_rows.add(i)
+                jumps.append((jl[0], off))
+        elif jumps and jl[0] < jumps[-1][0] and phase == "retraction":
+            # pulled back past a disturbance: the tip follows its channel back onto the path before the jump
+            q[:3] -= jumps.pop()[1]
+        if run.retained is None:
+            mins = monitor.tick(q, t, obs)  # extends the shaft to the tip, then both clearances
+            tip_min, shaft_min = _check_contact(run, t, monitor.tip_c, monitor.shaft_c, disturbed, mins, tip=q,
+                                                inserted_mm=jl[0], centers_prev=prev_obs)
+        else:  # dwell and retraction: the shaft is what is still inside of the insertion's path
+            tip_c = monitor.tip_clearance(q, obs)
+            shaft_c = run.retained.clearance(jl[0], obs)
+            tip_min, shaft_min = _check_contact(run, t, tip_c, shaft_c, False, phase=phase, tip=q,
+                                                inserted_mm=jl[0], centers_prev=prev_obs)
+        prev_obs = obs
+        known, sensed = q, None
+        if ekf is not None:
+            for sample in sensor.observe(t, q):
+                ekf.update(sample.t_taken, sample.z)
+                sensed = sample.z
+            known = ekf.state()
+        if world is not None:  # the robot sees obstacles and target only through imaging
+            world.observe(t, np.concatenate([obs, tgt_now[None]]))
+            obs_known, tgt_known = world.centres(t), world.target(t)
+        else:
+            obs_known, tgt_known = obs, tgt_now
+        k_est = None if ekf is None else ekf.k_estimate
+        tick = Tick(i, t, known, joints, rates, obs_known, radius, tgt_known, k_est)
+        cmd = yield tick
+        # every commander's references pass this one boundary (ranges and rate limits); logged as sent
+        q_ref, qd_ref = limiter.apply(cmd.q_ref, cmd.qd_ref)
+        # the columns of rec.fields, in order
+        row = (t, q[:5], q[5:], joints, q_ref, sim.data.actuator_force[sim.act_ids], offset_total, tgt_now, obs,
+               nan3 if cmd.desired is None else cmd.desired, tip_min, shaft_min)
+        if ekf is not None:
+            row += (nan5 if sensed is None else sensed, known[:5])
+            if k_est is not None:
+                row += (k_est,)
+        if world is not None:
+            row += (obs_known, tgt_known)
+        rec.append(*row, phase_code)
+        if on_tick is not None:
+            on_tick(tick, cmd)
+        if cmd.phase != phase:
+            if run.n_insertion is None:  # the arrival: the insertion ends at this tick
+                _end_insertion(run, i, t, q, joints, needle_r)
+            phase = cmd.phase
+            phase_code = float(PHASES.index(phase))
+        if cmd.stop is not None:
+            run.stop_reason = cmd.stop
+            return
+        x, y, z = q[0], q[1], q[2]
+        inside = ws_lo[0] <= x <= ws_hi[0] and ws_lo[1] <= y <= ws_hi[1] and ws_lo[2] <= z <= ws_hi[2]
+        if not inside and run.n_insertion is None:  # a retraction leaves by the entry, on the boundary
+            run.stop_reason = "workspace_exit"
+            return
+        # after the arrival the wrapper replays the insertion's own joints backwards: the insertion's stop
+        # reason stands (the joints' ranges are MuJoCo's limits, a servo overshoot there is no new stop)
+        if run.n_insertion is None and (
+                not (stylet[0] - 0.05 <= jl[1] <= stylet[1] + 0.05) or jl[0] > cannula[1]):
+            run.stop_reason = "joint_limit"
+            return
+        if (i == max_ticks and run.n_insertion is None) or i == total_ticks:
+            return
+        io.write(q_ref, qd_ref, jl[0], q, withdrawing if phase == "retraction" else tissue)
+        if moving or i == 0:
+            io.write_scene(obs, tgt_now)
+        plant.step(sim, n_sub)
+        if out_dir is not None and t >= next_ckpt:
+            run.write(out_dir, False)
+            next_ckpt += checkpoint_every_s
+
+
+def _end_insertion(run: _Run, i: int, t: float, q: np.ndarray, joints: np.ndarray, needle_r: float) -> None:
+    """The insertion ends at tick ``i``: keep the arrival, and the path the needle now has to leave by."""
+    run.n_insertion = i + 1
+    run.arrival = (t, q.copy(), joints.copy())
+    n = len(run.rec)
+    tips = run.rec.column("tip")[:n, :3]
+    s = run.rec.column("joints")[:n, 0]
+    run.retained = RetainedShaft(tips, s, frozenset(run.jump_rows), run.env.obstacle_radius, needle_r)
+
+
+class Cosim:
+    """One co-simulation advanced a control tick at a time: the loop behind :func:`run_cosim`,
+    for callers that produce the commands themselves (e.g. :class:`ccs_mj.app.gym.NeedleSteeringEnv`)::
+
+        cs = Cosim(setup, env, disturbances)
+        tick = cs.start()
+        while tick is not None:
+            tick = cs.step(my_command(tick))
+        result = cs.result()
+
+    :meth:`step` applies the command of the current tick (log row, stop checks, joint references,
+    tissue load, ``mj_step``) and returns the next :class:`Tick`, or None when the run stopped (a
+    command's ``stop``, a workspace exit, a joint limit, ``max_time``: :attr:`stop_reason`).
+    ``commander`` (optional) only contributes its ``report``/``log_arrays`` to the summary and log.
+    The arguments are those of :func:`run_cosim`.
+    """
+
+    def __init__(self, setup: CosimSetup, env: Environment, disturbances: Disturbances,
+                 commander: Commander | None = None, *, meta: dict[str, Any] | None = None,
+                 setup_time_s: float = 0.0, out_dir: Path | None = None, checkpoint_every_s: float = 30.0,
+                 on_tick: Callable[[Tick, Command], None] | None = None,
+                 sensor_rng: np.random.Generator | None = None, world: ObservedWorld | None = None) -> None:
+        wall0 = time.perf_counter()
+        self.sim = build_plant(setup, env)
+        self.run = _Run(setup, env, disturbances, commander, self.sim, dict(meta or {}),
+                        setup_time_s + time.perf_counter() - wall0, sensor_rng, world)
+        self.out_dir = out_dir
+        self._loop = _ticks(self.run, out_dir, checkpoint_every_s, on_tick)
+        self.tick: Tick | None = None
+        self.done = False
+
+    def start(self) -> Tick | None:
+        """The first tick (t = 0); None if the run stopped before it."""
+        return self.step(None)
+
+    def step(self, cmd: Command | None) -> Tick | None:
+        """Apply ``cmd`` to the current tick and advance to the next one (None: the run stopped)."""
+        try:
+            self.tick = self._loop.send(cmd)
+        except StopIteration:
+            self.tick, self.done = None, True
+        return self.tick
+
+    @property
+    def stop_reason(self) -> str:
+        return self.run.stop_reason
+
+    def result(self, complete: bool | None = None) -> RunResult:
+        """The log and summary so far (also written into ``out_dir``, if any); ``complete``
+        defaults to whether the run has stopped."""
+        return self.run.write(self.out_dir, self.done if complete is None else complete)
+
+
+def run_cosim(
+    setup: CosimSetup,
+    env: Environment,
+    disturbances: Disturbances,
+    commander: Commander,
+    *,
+    meta: dict[str, Any] | None = None,
+    setup_time_s: float = 0.0,
+    out_dir: Path | None = None,
+    checkpoint_every_s: float = 30.0,
+    on_tick: Callable[[Tick, Command], None] | None = None,
+    sensor_rng: np.random.Generator | None = None,
+    world: ObservedWorld | None = None,
+) -> RunResult:
+    """Run one co-simulation and (if ``out_dir``) write ``log.npz`` and ``summary.json``.
+
+    ``meta`` (scenario name, seed, case, target index) heads the summary; ``setup_time_s`` is the
+    caller's set-up time (e.g. the preoperative plan), to which the model build is added. The log
+    and summary are written every ``checkpoint_every_s`` of simulated time and, whatever happens,
+    at the end (an interrupted run's summary says ``"complete": false``). ``world``: with estimated
+    obstacles (:class:`~ccs_mj.sensing.world_model.ObservedWorld`, warmed up), the loop images the truth every
+    tick and the commander's ticks carry the estimated obstacles and target (logged as
+    ``obstacles_observed``, ``target_observed``); judging (clearances, collisions, target error) stays on the truth.
+    """
+    cs = Cosim(setup, env, disturbances, commander, meta=meta, setup_time_s=setup_time_s, out_dir=out_dir,
+               checkpoint_every_s=checkpoint_every_s, on_tick=on_tick, sensor_rng=sensor_rng, world=world)
+    complete = False
+    try:
+        step, command = cs.step, commander.command
+        tick = cs.start()
+        while tick is not None:
+            tick = step(command(tick))
+        complete = True
+    finally:
+        result = cs.result(complete)
+    return result

@@ -1,0 +1,1 @@
+"""Joint-gain tuning: the rig and the ``ccs-mj tune`` command."""

@@ -1,0 +1,1 @@
+"""The truth: the environment (obstacles, target, disturbances), the clearance judge, contact episodes."""

@@ -422,3 +422,19 @@ def test_the_aliases_are_hidden_and_the_new_paths_do_not_warn():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == str(['Scenario', 'ScenarioError', 'UserError', '__version__', 'load_scenario',
                                'log_frame', 'main', 'run'])
+
+
+def test_the_layer_folders_import_light():
+    """``import ccs_mj`` and every layer folder's ``__init__`` stay light: no mujoco (the CLI sets the
+    GL backend before mujoco's first import) and none of the folder's modules."""
+    import subprocess
+    import sys
+
+    # render/ sets MUJOCO_GL and exports its renderer, so it imports mujoco by design (its own API)
+    folders = [f for f in FOLDER_LAYERS if f not in ("controllers", "render")]
+    code = ("import sys, ccs_mj\n"
+            + "".join(f"import ccs_mj.{f}\n" for f in folders)
+            + "heavy = sorted(m for m in sys.modules if m == 'mujoco' or (m.startswith('ccs_mj.') and m.count('.') > 1"
+            " and not m.startswith('ccs_mj.controllers')))\nprint(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

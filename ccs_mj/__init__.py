@@ -148,6 +148,8 @@ class _MovedModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
     def get_code(self, fullname: str) -> Any:  # runpy (``python -m ccs_mj.sweep``) asks for the code
         new = _moved_name(fullname)
+        warnings.warn(f"{fullname} moved to {new}; the old name goes in the next release", DeprecationWarning,
+                      stacklevel=2)
         real = importlib.util.find_spec(new) if new else None
         return real.loader.get_code(new) if real is not None and real.loader is not None else None  # type: ignore[union-attr]
 

@@ -264,16 +264,54 @@ def test_every_module_is_in_a_layer_folder(tree):
         layer_of(m)
 
 
+def flat_modules(root: Path = ROOT) -> set[str]:
+    """Modules directly in ``ccs_mj/`` beyond :data:`FLAT_ALLOWED`."""
+    return {f"ccs_mj/{p.name}" for p in (root / "ccs_mj").glob("*.py")} - FLAT_ALLOWED
+
+
+def uncaptioned_folders(root: Path = ROOT) -> list[str]:
+    """Layer folders whose ``__init__.py`` is missing or has no one-line docstring."""
+    bad = []
+    for folder in FOLDER_LAYERS:
+        init = (root / folder if folder == "controllers" else root / "ccs_mj" / folder) / "__init__.py"
+        doc = ast.get_docstring(ast.parse(init.read_text())) if init.is_file() else None
+        if not (doc and doc.splitlines()[0].strip()):
+            bad.append(folder)
+    return bad
+
+
+def outside_string_imports(strings: dict[str, list[str]]) -> dict[str, list[str]]:
+    return {m: s for m, s in strings.items() if s and folder_of(m) != "cli"}
+
+
 def test_at_most_three_modules_stay_flat():
-    flat = {f"ccs_mj/{p.name}" for p in (ROOT / "ccs_mj").glob("*.py")}
-    assert flat <= FLAT_ALLOWED
+    assert flat_modules() == set()
 
 
 def test_every_layer_folder_has_a_caption():
+    assert uncaptioned_folders() == []
+
+
+def test_the_flat_and_caption_checks_catch_a_deliberate_violation(tmp_path):
+    pkg = tmp_path / "ccs_mj"
+    pkg.mkdir()
+    for name in ("__init__.py", "__main__.py", "cosim.py"):
+        (pkg / name).write_text("")
+    assert flat_modules(tmp_path) == {"ccs_mj/cosim.py"}
     for folder in FOLDER_LAYERS:
-        init = (ROOT / folder if folder == "controllers" else ROOT / "ccs_mj" / folder) / "__init__.py"
-        doc = ast.get_docstring(ast.parse(init.read_text()))
-        assert doc and doc.splitlines()[0].strip(), f"{init} has no one-line caption"
+        d = tmp_path / folder if folder == "controllers" else pkg / folder
+        d.mkdir()
+        (d / "__init__.py").write_text('"""A caption."""\n' if folder != "sim" else "import os\n")
+    assert uncaptioned_folders(tmp_path) == ["sim"]
+
+
+def test_the_import_name_checks_catch_a_deliberate_violation(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text("import importlib\nname = 'x'\nimportlib.import_module(name)\nimportlib.import_module('json')\n")
+    assert dynamic_imports(f) == [3]
+    assert outside_string_imports({"ccs_mj.cli.entry": ["ccs_mj.app.runner"],
+                                   "ccs_mj.app.runner": ["ccs_mj.sim.cosim"]}) == {
+        "ccs_mj.app.runner": ["ccs_mj.sim.cosim"]}
 
 
 def test_no_upward_import_in_the_tree(tree):
@@ -301,8 +339,7 @@ def test_no_import_cycle_in_the_tree(tree):
 
 def test_no_string_imports_outside_the_cli(tree):
     _, strings = tree
-    outside = {m: s for m, s in strings.items() if s and folder_of(m) != "cli"}
-    assert outside == {}
+    assert outside_string_imports(strings) == {}
 
 
 def test_imports_by_computed_name_only_where_allowed():
@@ -418,10 +455,23 @@ def test_the_aliases_are_hidden_and_the_new_paths_do_not_warn():
 
     code = ("import warnings, sys; warnings.simplefilter('error')\n"
             "import ccs_mj, ccs_mj.sim.cosim, ccs_mj.scenario.schema, ccs_mj.commanders.tracker\n"
+            "warnings.simplefilter('ignore')\n"
+            "import ccs_mj.cosim, ccs_mj.runlog\n"
             "print(sorted(dir(ccs_mj)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == str(['Scenario', 'ScenarioError', 'UserError', '__version__', 'load_scenario',
                                'log_frame', 'main', 'run'])
+
+
+def test_python_m_of_an_old_module_path_runs_the_new_module_with_a_warning():
+    import subprocess
+    import sys
+
+    got = subprocess.run([sys.executable, "-W", "always::DeprecationWarning", "-m", "ccs_mj.plan_command", "--help"],
+                         capture_output=True, text=True)
+    assert got.returncode == 0, got.stderr
+    assert "usage: ccs_mj.cli.plan_command" in got.stdout
+    assert "ccs_mj.plan_command moved to ccs_mj.cli.plan_command" in got.stderr
 
 
 def test_the_layer_folders_import_light():

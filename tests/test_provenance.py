@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+import pytest
+
 from ccs_mj.app import runner
 from ccs_mj.core import provenance as P
 from ccs_mj.experiments.sweep import spec
@@ -35,3 +37,23 @@ def test_run_and_sweep_hash_a_scenario_alike() -> None:
 def test_digest_is_canonical() -> None:
     assert P.digest({"b": 1, "a": [1.0, 2]}) == P.digest({"a": [1.0, 2], "b": 1})
     assert P.digest({"a": 1}) != P.digest({"a": 2}) and len(P.digest({}, 20)) == 20
+
+
+def test_a_checkout_records_its_git_revision():
+    """Run from a git checkout, the code records that checkout's commit (the package's place in the tree
+    decides where the checkout is: moving a module must not lose it)."""
+    import subprocess
+
+    from ccs_mj.core.provenance import git_revision
+
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    assert git_revision() == head
+
+
+def test_the_bench_finds_its_scripts():
+    from ccs_mj.tools.bench import BENCH_DIR
+
+    assert (BENCH_DIR / "bench_planner.py").is_file(), BENCH_DIR

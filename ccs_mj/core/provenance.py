@@ -27,7 +27,7 @@ def package_version() -> str:
 @functools.cache
 def git_revision() -> str | None:
     """The git commit of the checkout the package runs from, or None (not a checkout, no git)."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]  # ccs_mj/core/ → the checkout
     if not (root / ".git").exists():
         return None
     try:

@@ -55,7 +55,7 @@ RATIO_RUNS = 5
 SECTIONS = ("openloop", "closedloop", "planner", "render", "table2", "env")
 OPTIONAL_SECTIONS = ("sweep", "suite")  # long (minutes to tens of minutes): only with --only
 Row = dict[str, Any]
-BENCH_DIR = Path(__file__).resolve().parents[1] / "benchmarks"
+BENCH_DIR = Path(__file__).resolve().parents[2] / "benchmarks"  # ccs_mj/tools/ → the checkout
 
 
 def row(name: str, value: float | None, unit: str, target: str, holds: bool | None) -> Row:

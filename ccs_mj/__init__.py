@@ -17,6 +17,8 @@ import importlib.machinery
 import importlib.util
 import sys
 import warnings
+from collections.abc import Callable
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -161,6 +163,26 @@ class _MovedModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
 if not any(isinstance(f, _MovedModules) for f in sys.meta_path):
     sys.meta_path.insert(0, _MovedModules())
+
+
+def _forward_names(package: str, init_file: str, module: str) -> Callable[[str], Any]:
+    """The module ``__getattr__`` of a folder that replaced the flat module ``package``: an old name
+    (one that is no submodule of the folder) comes from ``module``, its new home, with a
+    DeprecationWarning. Each of those folders' ``__init__`` calls this (one release)."""
+    here = Path(init_file).parent
+
+    def __getattr__(name: str) -> Any:
+        # a submodule of the package is never a forwarded name (the import system asks for it first)
+        if name.startswith("__") or (here / f"{name}.py").exists() or (here / name).is_dir():
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        try:
+            value = getattr(importlib.import_module(module), name)
+        except AttributeError:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}") from None
+        warnings.warn(f"{package}.{name} moved to {module}.{name}", DeprecationWarning, stacklevel=2)
+        return value
+
+    return __getattr__
 
 
 def __dir__() -> list[str]:
